@@ -1,0 +1,643 @@
+"""Quasi-static FEM squeeze of a free soft object between two rigid, thin, finite pads.
+
+Material: homogeneous isotropic linear elasticity on linear tetrahedra (the thesis's material), or the
+compressible Neo-Hookean solid W = μ/2 (I₁ − 3 − 2 ln J) + λ/2 (ln J)² at finite strain.
+
+Contact: the pads' faces are planes perpendicular to the closing vector c, limited to a rectangle around the
+grasp axis (:class:`ymlab.gripper.PadGeometry`, footprint taken in the reference configuration). Pad 0 sits at
+h₀ and pushes along +c, pad 1 at h₁ pushes along −c; under displacement control each moves by half the squeeze
+over ``n_steps`` load steps. Non-penetration n·(X + u) ≥ n·h is exact (primal–dual active set with Lagrange
+multipliers; no penalty). Coulomb friction with coefficient μ: a contact node sticks to the pad (its tangential
+displacement over the step is zero) while |f_t| ≤ μ f_n, and slips with f_t = −μ f_n s along its slip
+direction s otherwise; ``friction=math.inf`` gives bonded pads. The object is otherwise free (gravity 0):
+rigid motions that no active constraint blocks are removed by constraints that carry no force.
+
+The stiffness is condensed onto the nodes that may touch a pad (a Schur complement computed with one sparse
+factorisation), so that the contact iterations and all load steps of the linear model reuse one factorisation.
+
+Physics worth knowing (and tested): with gravity 0, displacement control and an energy proportional to E,
+the displacement field does not depend on E and every force is proportional to E; within a fixed contact set
+the linear solution is linear in the squeeze.
+"""
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .gripper import PadGeometry, grasp_frame
+from .meshes import TetMesh
+
+MODELS = ("linear", "neohookean")
+
+
+@dataclass(frozen=True)
+class Material:
+    """Isotropic elastic material: Young's modulus ``E_pa`` (Pa), Poisson's ratio ``nu``, ``model``."""
+
+    E_pa: float
+    nu: float = 0.3
+    model: str = "linear"
+
+    def __post_init__(self):
+        if not (np.isfinite(self.E_pa) and self.E_pa > 0):
+            raise ValueError(f"Young's modulus must be positive and finite, got E = {self.E_pa} Pa")
+        if not -1.0 < self.nu < 0.5:
+            raise ValueError(f"Poisson's ratio must lie in (-1, 0.5), got nu = {self.nu}")
+        if self.model not in MODELS:
+            raise ValueError(f"unknown material model {self.model!r}; choose one of {MODELS}")
+
+    @property
+    def lame(self) -> tuple[float, float]:
+        """Lamé parameters (λ, μ) in Pa: μ = E / 2(1+ν), λ = Eν / (1+ν)(1−2ν)."""
+        E, nu = self.E_pa, self.nu
+        return E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+
+
+# --------------------------------------------------------------------------------------------- assembly
+def shape_gradients(mesh: TetMesh) -> np.ndarray:
+    """Gradients ∇N_a (M, 4, 3) of the four linear shape functions of every tetrahedron (1/m)."""
+    x = mesh.nodes[mesh.tets]
+    Dm = np.transpose(x[:, 1:] - x[:, :1], (0, 2, 1))  # columns x_a - x_0
+    inv = np.linalg.inv(Dm)  # rows are ∇N_1..∇N_3
+    return np.concatenate([-inv.sum(axis=1, keepdims=True), inv], axis=1)
+
+
+def _scatter(mesh: TetMesh, Ke: np.ndarray) -> sp.csr_matrix:
+    """Assemble element matrices (M, 4, 3, 4, 3) into a sparse (3N, 3N) matrix."""
+    dofs = (3 * mesh.tets[:, :, None] + np.arange(3)).reshape(-1, 12)
+    rows = np.repeat(dofs, 12, axis=1).ravel()
+    cols = np.tile(dofs, (1, 12)).ravel()
+    n = 3 * mesh.n_nodes
+    return sp.csr_matrix((Ke.reshape(-1), (rows, cols)), shape=(n, n))
+
+
+def linear_stiffness(mesh: TetMesh, material: Material) -> sp.csr_matrix:
+    """Stiffness of linear elasticity: K_aibj = Σ_e V (λ ∂_i N_a ∂_j N_b + μ ∂_j N_a ∂_i N_b + μ δ_ij ∇N_a·∇N_b)."""
+    lam, mu = material.lame
+    G = shape_gradients(mesh)
+    V = mesh.volumes[:, None, None, None, None]
+    Ke = lam * np.einsum("eai,ebj->eaibj", G, G) + mu * np.einsum("eaj,ebi->eaibj", G, G)
+    Ke += mu * np.einsum("eak,ebk,ij->eaibj", G, G, np.eye(3))
+    return _scatter(mesh, V * Ke)
+
+
+def neohookean_force_and_tangent(mesh: TetMesh, material: Material, u: np.ndarray, G=None):
+    """Internal force f (3N,) in N and tangent stiffness K (3N, 3N) of the compressible Neo-Hookean solid.
+
+    P = μ (F − F⁻ᵀ) + λ ln J F⁻ᵀ,  f_ai = Σ_e V P_iJ ∂_J N_a,
+    A_iJkL = μ δ_ik δ_JL + (μ − λ ln J) F⁻ᵀ_iL F⁻ᵀ_kJ + λ F⁻ᵀ_iJ F⁻ᵀ_kL.
+    """
+    lam, mu = material.lame
+    G = shape_gradients(mesh) if G is None else G
+    ue = u.reshape(-1, 3)[mesh.tets]  # (M, 4, 3)
+    F = np.eye(3) + np.einsum("eai,eaJ->eiJ", ue, G)
+    J = np.linalg.det(F)
+    if (J <= 0).any():
+        raise RuntimeError(f"{int((J <= 0).sum())} elements inverted (J <= 0): squeeze too large for the mesh")
+    Finv_T = np.transpose(np.linalg.inv(F), (0, 2, 1))
+    lnJ = np.log(J)[:, None, None]
+    P = mu * (F - Finv_T) + lam * lnJ * Finv_T
+    V = mesh.volumes
+    fe = V[:, None, None] * np.einsum("eiJ,eaJ->eai", P, G)
+    f = np.zeros(3 * mesh.n_nodes)
+    np.add.at(f, (3 * mesh.tets[:, :, None] + np.arange(3)).ravel(), fe.ravel())
+    A = mu * np.einsum("ik,JL->iJkL", np.eye(3), np.eye(3))[None]
+    A = A + (mu - lam * lnJ[..., None, None]) * np.einsum("eiL,ekJ->eiJkL", Finv_T, Finv_T)
+    A = A + lam * np.einsum("eiJ,ekL->eiJkL", Finv_T, Finv_T)
+    Ke = V[:, None, None, None, None] * np.einsum("eiJkL,eaJ,ebL->eaibk", A, G, G)
+    return f, _scatter(mesh, Ke)
+
+
+def uniaxial_neohookean_stress(stretch: float, material: Material) -> float:
+    """First Piola stress P₁₁ (Pa) of the Neo-Hookean solid in uniaxial stress at axial stretch ``stretch``.
+
+    Deformation F = diag(λ₁, λ_t, λ_t) with the lateral stretch λ_t from the traction-free condition
+    μ (λ_t − 1/λ_t) + λ ln(λ₁ λ_t²) / λ_t = 0 (solved by Brent's method).
+    """
+    from scipy.optimize import brentq
+
+    lam, mu = material.lame
+    lateral = lambda t: mu * (t - 1 / t) + lam * math.log(stretch * t * t) / t  # noqa: E731
+    lt = brentq(lateral, 1e-3, 1e3, xtol=1e-15, rtol=1e-15)
+    J = stretch * lt * lt
+    return mu * (stretch - 1 / stretch) + lam * math.log(J) / stretch
+
+
+# --------------------------------------------------------------------------------------------- results
+@dataclass
+class SqueezeStep:
+    """State at the end of one load step. Forces in N, lengths in m.
+
+    ``normal_force_n[k]`` is the magnitude of pad k's normal force on the object and ``tangential_force_n[k]``
+    the vector sum of its tangential (friction) forces; ``contact_nodes[k]`` are the node indices touching pad
+    k, ``contact_forces_n[k]`` their force vectors on the object and ``sticking[k]`` whether each sticks.
+    """
+
+    gap_m: float
+    pad_positions_m: np.ndarray
+    normal_force_n: np.ndarray
+    tangential_force_n: np.ndarray
+    displacement_m: np.ndarray
+    contact_nodes: list
+    contact_forces_n: list
+    sticking: list
+    rigid_reaction: float = 0.0
+    iterations: int = 0
+
+
+@dataclass
+class FEMSqueezeResult:
+    """A quasi-static squeeze: the inputs and one :class:`SqueezeStep` per load step."""
+
+    mesh: TetMesh
+    material: Material
+    pads: PadGeometry
+    center_m: np.ndarray
+    frame: np.ndarray  # rows: closing c, approach a, b
+    friction: float
+    squeeze_m: float
+    initial_gap_m: float
+    steps: list = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def gaps_m(self) -> np.ndarray:
+        """Distance between the pad faces after each step (m)."""
+        return np.array([s.gap_m for s in self.steps])
+
+    @property
+    def normal_forces_n(self) -> np.ndarray:
+        """(n_steps, 2) normal force of each pad (N)."""
+        return np.array([s.normal_force_n for s in self.steps])
+
+    @property
+    def force_n(self) -> float:
+        """Mean of the two pads' normal forces at the final step (N), as the thesis reports it."""
+        return float(self.steps[-1].normal_force_n.mean())
+
+    def deformed_surface(self, step: int = -1):
+        """The deformed boundary (trimesh) at a load step."""
+        return self.mesh.surface(self.steps[step].displacement_m)
+
+
+# --------------------------------------------------------------------------------------------- contact
+def _rigid_modes(y: np.ndarray) -> np.ndarray:
+    """Six rigid-body modes (3n, 6) of points y (n, 3): translations, then rotations scaled by 1/size."""
+    centre = y.mean(axis=0)
+    size = max(np.ptp(y, axis=0).max(), 1e-12)
+    R = np.zeros((len(y), 3, 6))
+    for k in range(3):
+        R[:, k, k] = 1.0
+        e = np.zeros(3)
+        e[k] = 1.0
+        R[:, :, 3 + k] = np.cross(e, y - centre) / size
+    return R.reshape(-1, 6)
+
+
+class _ContactSet:
+    """Active-set state of the retained nodes and the solver of one linearised contact problem."""
+
+    def __init__(self, X, pad_of, frame, friction, length_scale):
+        self.X = X  # (n, 3) reference positions of retained nodes
+        self.pad_of = pad_of  # -1: cannot touch, 0 / 1: may touch that pad
+        c = frame[0]
+        self.normals = np.stack([c, -c])
+        self.tangents = frame[1:]
+        self.mu = friction
+        self.status = np.zeros(len(X), int)  # 0 free, 1 stick, 2 slip
+        self.slip_dir = np.zeros((len(X), 3))
+        self.anchor = np.zeros((len(X), 3))
+        self.tol_gap = 1e-12 * length_scale
+        self.force = np.zeros((len(X), 3))
+        self.lam_n = np.zeros(len(X))
+        self.slip_w = np.zeros(len(X))  # |tangential slip| of the last iterate (m)
+        self.length_scale = length_scale
+        self.rigid_reaction = 0.0
+
+    def start_step(self, u):
+        self.anchor = u.copy()
+
+    def add_nodes(self, X, pad_of, u):
+        """Retain more nodes (inactive, anchored at their displacement ``u`` at the start of the step)."""
+        k = len(X)
+        self.X = np.vstack([self.X, X])
+        self.pad_of = np.concatenate([self.pad_of, pad_of])
+        self.status = np.concatenate([self.status, np.zeros(k, int)])
+        self.slip_dir = np.vstack([self.slip_dir, np.zeros((k, 3))])
+        self.anchor = np.vstack([self.anchor, u])
+        self.force = np.vstack([self.force, np.zeros((k, 3))])
+        self.lam_n = np.concatenate([self.lam_n, np.zeros(k)])
+        self.slip_w = np.concatenate([self.slip_w, np.zeros(k)])
+
+    def gaps(self, y, plane):
+        """Signed gap of every retained node to its pad (m); +inf where it cannot touch."""
+        g = np.full(len(y), np.inf)
+        for k in (0, 1):
+            sel = self.pad_of == k
+            g[sel] = y[sel] @ self.normals[k] - plane[k]
+        return g
+
+    def solve(self, S, r, u, plane, current_modes=False, max_iter=200):
+        """Solve S du − Fᵀλ − Q μ = r with active gaps closed, sticking nodes anchored, free modes fixed.
+
+        ``plane[k]`` is n_k · (a point of pad k's face). Returns du (n, 3) and the number of iterations.
+        """
+        n = len(self.X)
+        sticky = self.mu > 0
+        for it in range(1, max_iter + 1):
+            act = np.flatnonzero(self.status > 0)
+            if len(act) == 0:
+                # start from the nodes closest to each pad
+                g = self.gaps(self.X + u, plane)
+                for k in (0, 1):
+                    sel = np.flatnonzero(self.pad_of == k)
+                    self.status[sel[np.argmin(g[sel])]] = 1
+                act = np.flatnonzero(self.status > 0)
+            stick = act[self.status[act] == 1] if sticky else act[:0]
+            nrm = self.normals[self.pad_of[act]]
+            m = len(act) + 2 * len(stick)
+            Gc = np.zeros((m, 3 * n))  # constraint rows
+            Fc = np.zeros((m, 3 * n))  # force directions
+            target = np.zeros(m)
+            rows = np.arange(len(act))
+            dofs = 3 * act[:, None] + np.arange(3)
+            Gc[rows[:, None], dofs] = nrm
+            fdir = nrm.copy()
+            slip = self.status[act] == 2
+            fdir[slip] -= self.mu * self.slip_dir[act[slip]]
+            Fc[rows[:, None], dofs] = fdir
+            y = self.X + u
+            target[rows] = -((y[act] * nrm).sum(1) - plane[self.pad_of[act]])
+            for t_i, t in enumerate(self.tangents):
+                r_t = len(act) + 2 * np.arange(len(stick)) + t_i
+                sd = 3 * stick[:, None] + np.arange(3)
+                Gc[r_t[:, None], sd] = t
+                Fc[r_t[:, None], sd] = t
+                target[r_t] = (self.anchor[stick] - u[stick]) @ t
+            R = _rigid_modes(y if current_modes else self.X)
+            _, sv, vt = np.linalg.svd(Gc @ R)
+            rank = int((sv > 1e-8 * max(sv.max(initial=0), 1.0)).sum())
+            Q = R @ vt[rank:].T
+            q = Q.shape[1]
+            N = 3 * n + m + q
+            A = np.zeros((N, N))
+            A[: 3 * n, : 3 * n] = S
+            rhs = r.copy()
+            if np.isfinite(self.mu):
+                # consistent linearisation of f_t = -mu f_n w/|w| across the slip direction (Newton on s)
+                P_t = self.tangents.T @ self.tangents
+                for j in act[slip]:
+                    s_j = self.slip_dir[j]
+                    k = self.mu * max(self.lam_n[j], 0.0) / max(self.slip_w[j], 1e-9 * self.length_scale)
+                    Pk = k * (P_t - np.outer(s_j, s_j))
+                    A[3 * j : 3 * j + 3, 3 * j : 3 * j + 3] += Pk
+                    rhs[3 * j : 3 * j + 3] -= Pk @ (u[j] - self.anchor[j])
+            A[: 3 * n, 3 * n : 3 * n + m] = -Fc.T
+            A[: 3 * n, 3 * n + m :] = -Q
+            A[3 * n : 3 * n + m, : 3 * n] = Gc
+            A[3 * n + m :, : 3 * n] = Q.T
+            b = np.concatenate([rhs, target, np.zeros(q)])
+            try:
+                with warnings.catch_warnings():
+                    # a first contact pair can leave a rolling mode barely blocked; later iterations resolve it
+                    warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
+                    sol = scipy.linalg.solve(A, b, check_finite=False)
+            except scipy.linalg.LinAlgError as exc:
+                raise RuntimeError("singular contact system: the contact set cannot hold the object") from exc
+            du = sol[: 3 * n].reshape(n, 3)
+            lam = sol[3 * n : 3 * n + m]
+            lam_n = lam[: len(act)]
+            scale = max(np.abs(lam_n).max(initial=0), np.abs(r).max(initial=0), np.abs(S).max() * np.abs(target).max(initial=0), 1e-300)
+            self.rigid_reaction = float(np.abs(sol[3 * n + m :]).max(initial=0) / scale)
+
+            new = self.status.copy()
+            new_dir = self.slip_dir.copy()
+            # normal: release tension, add penetration
+            new[act[lam_n < -1e-10 * scale]] = 0
+            g_new = self.gaps(y + du, plane)
+            entering = np.flatnonzero((self.status == 0) & (g_new < -self.tol_gap))
+            new[entering] = 1
+            ft = np.zeros((len(act), 3))
+            if sticky:
+                lt = lam[len(act) :].reshape(-1, 2)
+                ft_stick = lt @ self.tangents
+                ft[self.status[act] == 1] = ft_stick
+                ft[slip] = -self.mu * lam_n[slip, None] * self.slip_dir[act[slip]]
+                if np.isfinite(self.mu):
+                    si = np.flatnonzero(self.status[act] == 1)
+                    mag = np.linalg.norm(ft_stick, axis=1)
+                    over = (mag > self.mu * lam_n[si] * (1 + 1e-10) + 1e-12 * scale) & (lam_n[si] > 0)
+                    j = act[si[over]]
+                    new[j] = np.where(new[j] > 0, 2, 0)
+                    new_dir[j] = -ft_stick[over] / mag[over, None]
+                    # slipping nodes: slip must go along s; update s from the actual slip
+                    sj = act[slip]
+                    w = (u[sj] + du[sj] - self.anchor[sj]) @ self.tangents.T @ self.tangents
+                    along = (w * self.slip_dir[sj]).sum(1)
+                    back = along < 0
+                    new[sj[back]] = np.where(new[sj[back]] > 0, 1, 0)
+                    wn = np.linalg.norm(w, axis=1)
+                    upd = ~back & (wn > 1e-14 * max(wn.max(initial=0), 1e-300))
+                    new_dir[sj[upd]] = w[upd] / wn[upd, None]
+                    self.slip_w[sj] = wn
+            dir_change = np.abs(new_dir - self.slip_dir).max(initial=0)
+            changed = (new != self.status).any() or dir_change > 1e-9
+            self.slip_w[(new == 2) & (self.status != 2)] = 0.0
+            self.status, self.slip_dir = new, new_dir
+            self.lam_n[:] = 0.0
+            self.lam_n[act] = lam_n
+            if not changed:
+                self.force = np.zeros((n, 3))
+                self.force[act] = lam_n[:, None] * nrm + ft
+                return du, it
+        raise RuntimeError(f"contact active set did not converge in {max_iter} iterations")
+
+
+# --------------------------------------------------------------------------------------------- squeeze
+def squeeze(
+    mesh: TetMesh,
+    center_m,
+    closing,
+    approach,
+    squeeze_m: float,
+    material: Material,
+    pads: PadGeometry = PadGeometry(),
+    friction: float = 0.7,
+    n_steps: int = 20,
+    newton_tol: float = 1e-10,
+) -> FEMSqueezeResult:
+    """Quasi-static squeeze of ``mesh`` between two pads closing along ``closing`` by ``squeeze_m`` (m) in total.
+
+    The pads start touching the object (gap 0 at the outermost node within each pad's footprint) and each
+    moves by ``squeeze_m / 2`` in ``n_steps`` equal load steps. ``friction`` is Coulomb's μ (0: frictionless,
+    ``math.inf``: bonded). Raises ValueError for a bad material, a squeeze past the object's width, pads that
+    touch nothing, or a bad frame.
+    """
+    t0 = time.perf_counter()
+    if not isinstance(material, Material):
+        raise TypeError("material must be a ymlab.fem.Material")
+    if not (friction >= 0):
+        raise ValueError(f"friction coefficient must be >= 0, got {friction}")
+    if int(n_steps) < 1:
+        raise ValueError("n_steps must be at least 1")
+    frame = grasp_frame(closing, approach)
+    c, a, b = frame
+    center = np.asarray(center_m, float)
+    if center.shape != (3,) or not np.isfinite(center).all():
+        raise ValueError("center_m must be a finite 3-vector (m)")
+
+    # which surface nodes lie within each pad's footprint, and on which side
+    X = mesh.nodes
+    rel = X - center
+    surf = np.zeros(mesh.n_nodes, bool)
+    surf[mesh.surface_nodes] = True
+    inside = surf & (np.abs(rel @ a) <= pads.length_m / 2) & (np.abs(rel @ b) <= pads.width_m / 2)
+    side = rel @ c
+    pad_of_node = np.full(mesh.n_nodes, -1)
+    pad_of_node[inside & (side < 0)] = 0
+    pad_of_node[inside & (side > 0)] = 1
+    if not ((pad_of_node == 0).any() and (pad_of_node == 1).any()):
+        raise ValueError("the pads never touch the object: no surface node lies within a pad's footprint on both sides")
+    h0 = float((X[pad_of_node == 0] @ c).min())
+    h1 = float((X[pad_of_node == 1] @ c).max())
+    width = h1 - h0
+    if not (np.isfinite(squeeze_m) and 0 < squeeze_m < width):
+        raise ValueError(f"squeeze must be in (0, {width:.4g}) m (the object's width between the pads), got {squeeze_m}")
+
+    problem = _Problem(mesh, material, frame, friction, pad_of_node, h0, h1, float(squeeze_m), int(n_steps), newton_tol)
+    steps = problem.run_linear() if material.model == "linear" else problem.run_neohookean()
+    result = FEMSqueezeResult(mesh, material, pads, center, frame, float(friction), float(squeeze_m), width, steps)
+    result.seconds = time.perf_counter() - t0
+    return result
+
+
+def _support_dofs(X: np.ndarray) -> np.ndarray:
+    """Six statically determinate support DOFs (3-2-1 rule) on three far-apart, non-collinear nodes.
+
+    Of the nine ways to pick two axes at the second node and one at the third, the best conditioned is used.
+    """
+    A = int(np.argmax(X[:, 0]))
+    B = int(np.argmax(np.linalg.norm(X - X[A], axis=1)))
+    C = int(np.argmax(np.linalg.norm(np.cross(X - X[A], X[B] - X[A]), axis=1)))
+    R = _rigid_modes(X[[A, B, C]])
+    best, best_cond = None, np.inf
+    for drop in range(3):
+        for kc in range(3):
+            rows = [0, 1, 2] + [3 + i for i in range(3) if i != drop] + [6 + kc]
+            cond = np.linalg.cond(R[rows])
+            if cond < best_cond:
+                best, best_cond = rows, cond
+    nodes = np.array([A, B, C])
+    return np.array([3 * nodes[r // 3] + r % 3 for r in best])
+
+
+class _Flexibility:
+    """Columns of the flexibility C = K_f⁻¹ of the 3-2-1-supported stiffness, computed on demand.
+
+    For retained nodes r (containing the supports) the stiffness condensed onto r is S = Lᵀ C_ff⁻¹ L, where
+    L removes the rigid motion fixing the six support DOFs s (L u = u_f − R_f R_s⁻¹ u_s) and f = r \\ s.
+    """
+
+    def __init__(self, K: sp.spmatrix, nodes: np.ndarray):
+        n = K.shape[0]
+        self.s = _support_dofs(nodes)
+        free = np.ones(n, bool)
+        free[self.s] = False
+        self.free_dofs = np.flatnonzero(free)
+        Kf = K.tocsr()[self.free_dofs][:, self.free_dofs].tocsc()
+        self.lu = spla.splu(Kf, permc_spec="MMD_ATA")
+        self.R = _rigid_modes(nodes)
+        self.n = n
+        self.cols = np.zeros((n, 0))
+        self.col_of = {}
+
+    def ensure(self, dofs):
+        new = [d for d in dofs if d not in self.col_of and d not in set(self.s)]
+        if not new:
+            return
+        E = np.zeros((len(self.free_dofs), len(new)))
+        pos = np.searchsorted(self.free_dofs, new)
+        E[pos, np.arange(len(new))] = 1.0
+        block = np.zeros((self.n, len(new)))
+        block[self.free_dofs] = self.lu.solve(E)
+        for k, d in enumerate(new):
+            self.col_of[d] = self.cols.shape[1] + k
+        self.cols = np.hstack([self.cols, block])
+
+    def stiffness(self, r_dofs: np.ndarray):
+        """S (len(r), len(r)) on retained DOFs r (which contain the six support DOFs)."""
+        self.ensure(r_dofs)
+        is_s = np.isin(r_dofs, self.s)
+        f = r_dofs[~is_s]
+        ci = np.array([self.col_of[d] for d in f])
+        Cff = self.cols[f][:, ci]
+        Rs_inv = np.linalg.inv(self.R[self.s])
+        L = np.zeros((len(f), len(r_dofs)))
+        L[:, np.flatnonzero(~is_s)] = np.eye(len(f))
+        s_pos = [int(np.flatnonzero(r_dofs == d)[0]) for d in self.s]
+        L[:, s_pos] = -self.R[f] @ Rs_inv
+        S = L.T @ scipy.linalg.solve(Cff, L, assume_a="pos")
+        return 0.5 * (S + S.T)
+
+    def fields(self, r_dofs: np.ndarray, S: np.ndarray, U_r: np.ndarray) -> np.ndarray:
+        """Full displacement fields (3N, k) from retained displacements U_r (len(r), k): no load elsewhere."""
+        P = S @ U_r  # nodal forces on the retained DOFs
+        is_s = np.isin(r_dofs, self.s)
+        f = r_dofs[~is_s]
+        ci = np.array([self.col_of[d] for d in f])
+        s_pos = [int(np.flatnonzero(r_dofs == d)[0]) for d in self.s]
+        q = np.linalg.solve(self.R[self.s], U_r[s_pos])
+        return self.cols[:, ci] @ P[~is_s] + self.R @ q
+
+
+class _Problem:
+    def __init__(self, mesh, material, frame, friction, pad_of_node, h0, h1, squeeze_m, n_steps, newton_tol):
+        self.mesh, self.material, self.frame, self.friction = mesh, material, frame, friction
+        self.pad_of_node, self.h0, self.h1, self.squeeze_m, self.n_steps = pad_of_node, h0, h1, squeeze_m, n_steps
+        self.newton_tol = newton_tol
+        self.size = float(np.ptp(mesh.nodes, axis=0).max())
+        self.c = frame[0]
+
+    def planes(self, k):
+        t = k / self.n_steps
+        p0, p1 = self.h0 + t * self.squeeze_m / 2, self.h1 - t * self.squeeze_m / 2
+        return p0, p1
+
+    def penetrating(self, U, p0, p1, exclude):
+        """Eligible nodes (not in ``exclude``) that the pads penetrate, for displacement U (N, 3)."""
+        cand = np.flatnonzero((self.pad_of_node >= 0) & ~exclude)
+        y = self.mesh.nodes[cand] + U[cand]
+        gap = np.where(self.pad_of_node[cand] == 0, y @ self.c - p0, p1 - y @ self.c)
+        return cand[gap < -1e-9 * self.size]
+
+    def run_linear(self):
+        """Linear elasticity: one factorisation; nodes are retained (condensed onto) as they come into contact."""
+        mesh = self.mesh
+        K = linear_stiffness(mesh, self.material)
+        flex = _Flexibility(K, mesh.nodes)
+        support_nodes = np.unique(flex.s // 3)
+        start = []
+        for pad, sign in ((0, 1), (1, -1)):
+            sel = np.flatnonzero(self.pad_of_node == pad)
+            start.append(sel[np.argmin(sign * (mesh.nodes[sel] @ self.c))])
+        retained = np.unique(np.concatenate([support_nodes, start]))
+        contact = _ContactSet(mesh.nodes[retained], self.pad_of_node[retained], self.frame, self.friction, self.size)
+        is_ret = np.zeros(mesh.n_nodes, bool)
+        is_ret[retained] = True
+        U_prev = np.zeros((mesh.n_nodes, 3))
+        steps = []
+        for k in range(1, self.n_steps + 1):
+            p0, p1 = self.planes(k)
+            plane = np.array([p0, -p1])
+            contact.start_step(U_prev[retained])
+            iters = 0
+            while True:
+                r_dofs = (3 * retained[:, None] + np.arange(3)).ravel()
+                S = flex.stiffness(r_dofs)
+                u_r = U_prev[retained].ravel()
+                du, it = contact.solve(S, -S @ u_r, U_prev[retained], plane)
+                iters += it
+                U = flex.fields(r_dofs, S, (u_r + du.ravel())[:, None])[:, 0].reshape(-1, 3)
+                missed = self.penetrating(U, p0, p1, is_ret)
+                if not missed.size:
+                    break
+                retained = np.concatenate([retained, missed])
+                is_ret[missed] = True
+                contact.add_nodes(mesh.nodes[missed], self.pad_of_node[missed], U_prev[missed])
+            steps.append(self.record(contact, retained, U, p0, p1, iters))
+            U_prev = U
+        return steps
+
+    def run_neohookean(self):
+        """Finite strain: Newton iterations; the tangent is condensed onto a band of candidate nodes each time."""
+        mesh, c = self.mesh, self.c
+        X = mesh.nodes
+        band = 1.5 * self.squeeze_m + 1e-6 * self.size
+        near = np.zeros(mesh.n_nodes, bool)
+        near[(self.pad_of_node == 0) & (X @ c - self.h0 <= band)] = True
+        near[(self.pad_of_node == 1) & (self.h1 - X @ c <= band)] = True
+        while True:
+            steps, missed = self._neohookean_pass(near)
+            if not missed.size:
+                return steps
+            near[missed] = True  # a node outside the band touched: retain it and solve again
+
+    def _neohookean_pass(self, near):
+        mesh = self.mesh
+        retained = np.union1d(np.flatnonzero(near), np.unique(_support_dofs(mesh.nodes) // 3))
+        is_ret = np.zeros(mesh.n_nodes, bool)
+        is_ret[retained] = True
+        c_dofs = (3 * retained[:, None] + np.arange(3)).ravel()
+        i_dofs = (3 * np.flatnonzero(~is_ret)[:, None] + np.arange(3)).ravel()
+        contact = _ContactSet(mesh.nodes[retained], np.where(near[retained], self.pad_of_node[retained], -1), self.frame, self.friction, self.size)
+        G = shape_gradients(mesh)
+        u = np.zeros(3 * mesh.n_nodes)
+        steps = []
+        for k in range(1, self.n_steps + 1):
+            p0, p1 = self.planes(k)
+            plane = np.array([p0, -p1])
+            contact.start_step(u[c_dofs].reshape(-1, 3))
+            iters = 0
+            for _ in range(50):
+                f_int, K = neohookean_force_and_tangent(mesh, self.material, u, G)
+                S, Xc, lu = _condense(K, c_dofs, i_dofs)
+                R = -f_int
+                r_c = R[c_dofs] - Xc.T @ R[i_dofs]
+                du_c, it = contact.solve(S, r_c, u[c_dofs].reshape(-1, 3), plane, current_modes=True)
+                iters += it
+                du = np.empty_like(u)
+                du[c_dofs] = du_c.ravel()
+                du[i_dofs] = lu.solve(R[i_dofs]) - Xc @ du_c.ravel()
+                u += du
+                if np.abs(du).max() < self.newton_tol * self.size:
+                    break
+            else:
+                raise RuntimeError(f"Newton iteration did not converge at load step {k}")
+            U = u.reshape(-1, 3)
+            missed = self.penetrating(U, p0, p1, near)
+            if missed.size:
+                return steps, missed
+            steps.append(self.record(contact, retained, U.copy(), p0, p1, iters))
+        return steps, np.array([], int)
+
+    def record(self, contact, retained, U, p0, p1, iters) -> SqueezeStep:
+        nodes_k, forces_k, stick_k, fn, ft = [], [], [], np.zeros(2), np.zeros((2, 3))
+        for pad in (0, 1):
+            sel = (contact.status > 0) & (contact.pad_of == pad)
+            f = contact.force[sel]
+            nodes_k.append(retained[sel])
+            forces_k.append(f)
+            stick_k.append(contact.status[sel] == 1)
+            normal = contact.normals[pad]
+            fn[pad] = float((f @ normal).sum())
+            ft[pad] = (f - np.outer(f @ normal, normal)).sum(axis=0)
+        return SqueezeStep(
+            gap_m=p1 - p0,
+            pad_positions_m=np.array([p0, p1]),
+            normal_force_n=fn,
+            tangential_force_n=ft,
+            displacement_m=U,
+            contact_nodes=nodes_k,
+            contact_forces_n=forces_k,
+            sticking=stick_k,
+            rigid_reaction=contact.rigid_reaction,
+            iterations=iters,
+        )
+
+
+def _condense(K: sp.spmatrix, c_dofs: np.ndarray, i_dofs: np.ndarray):
+    """Schur complement S = K_cc − K_ci K_ii⁻¹ K_ic, with X = K_ii⁻¹ K_ic and the factorisation of K_ii."""
+    K = K.tocsr()
+    Kii = K[i_dofs][:, i_dofs].tocsc()
+    Kic = K[i_dofs][:, c_dofs].toarray()
+    lu = spla.splu(Kii, permc_spec="MMD_ATA")
+    X = lu.solve(Kic)
+    S = K[c_dofs][:, c_dofs].toarray() - Kic.T @ X
+    return 0.5 * (S + S.T), X, lu

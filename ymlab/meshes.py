@@ -1,0 +1,208 @@
+"""Tetrahedral meshes: fTetWild (PyPI ``wildmeshing``) with an on-disk cache, structured box meshes, quality.
+
+Coordinates are in metres. Tetrahedra are stored positively oriented (det[x1-x0, x2-x0, x3-x0] > 0).
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+#: fTetWild's target edge length as a fraction of the bounding-box diagonal used for every dataset.
+#: Chosen by the convergence study of notebook 02 (a ~5k-tet lemon).
+DEFAULT_EDGE_LENGTH_R = 0.1
+
+#: Where fTetWild results are cached unless told otherwise (git-ignored).
+DEFAULT_CACHE = Path(__file__).resolve().parent.parent / "data" / "cache" / "tetmesh"
+
+
+@dataclass(frozen=True)
+class TetMesh:
+    """A tetrahedral mesh: ``nodes`` (N, 3) in m and ``tets`` (M, 4) node indices, positively oriented."""
+
+    nodes: np.ndarray
+    tets: np.ndarray
+
+    def __post_init__(self):
+        nodes = np.ascontiguousarray(self.nodes, dtype=float)
+        tets = np.ascontiguousarray(self.tets, dtype=np.int64)
+        if nodes.ndim != 2 or nodes.shape[1] != 3 or tets.ndim != 2 or tets.shape[1] != 4 or len(tets) == 0:
+            raise ValueError(f"a TetMesh needs nodes (N, 3) and tets (M, 4); got {nodes.shape} and {tets.shape}")
+        if tets.min() < 0 or tets.max() >= len(nodes):
+            raise ValueError("tet indices out of range")
+        vol = _signed_volumes(nodes, tets)
+        tets = np.where((vol < 0)[:, None], tets[:, [0, 2, 1, 3]], tets)
+        object.__setattr__(self, "nodes", nodes)
+        object.__setattr__(self, "tets", tets)
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.nodes)
+
+    @property
+    def n_tets(self) -> int:
+        return len(self.tets)
+
+    @cached_property
+    def volumes(self) -> np.ndarray:
+        """Volume of each tetrahedron (m³)."""
+        return _signed_volumes(self.nodes, self.tets)
+
+    @cached_property
+    def surface_faces(self) -> np.ndarray:
+        """Boundary triangles (K, 3), oriented with outward normals."""
+        local = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
+        faces = self.tets[:, local].reshape(-1, 3)
+        key = np.sort(faces, axis=1)
+        _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        return faces[counts[inverse.ravel()] == 1]
+
+    @cached_property
+    def surface_nodes(self) -> np.ndarray:
+        """Indices of the nodes on the boundary."""
+        return np.unique(self.surface_faces)
+
+    def surface(self, displacement: np.ndarray | None = None) -> trimesh.Trimesh:
+        """The boundary as a trimesh, optionally displaced by a nodal field (N, 3) in m."""
+        x = self.nodes if displacement is None else self.nodes + displacement
+        return trimesh.Trimesh(x, self.surface_faces, process=False)
+
+    def min_dihedral_deg(self) -> np.ndarray:
+        """Smallest of the six dihedral angles of each tetrahedron (degrees)."""
+        return np.degrees(_dihedral_angles(self.nodes[self.tets]).min(axis=1))
+
+    def quality(self) -> dict:
+        """Summary numbers: counts, volume (m³), dihedral angles (deg), edge lengths (m)."""
+        dih = self.min_dihedral_deg()
+        e = self.nodes[self.tets[:, [0, 0, 0, 1, 1, 2]]] - self.nodes[self.tets[:, [1, 2, 3, 2, 3, 3]]]
+        edges = np.linalg.norm(e, axis=-1)
+        return {
+            "n_nodes": self.n_nodes,
+            "n_tets": self.n_tets,
+            "volume_m3": float(self.volumes.sum()),
+            "min_dihedral_deg": float(dih.min()),
+            "p01_dihedral_deg": float(np.percentile(dih, 1)),
+            "mean_edge_m": float(edges.mean()),
+        }
+
+    def save(self, path: str | Path) -> None:
+        np.savez_compressed(path, nodes=self.nodes, tets=self.tets)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "TetMesh":
+        try:
+            with np.load(path) as f:
+                return cls(f["nodes"], f["tets"])
+        except Exception as exc:
+            raise ValueError(f"{path}: not a ymlab tetrahedral mesh ({exc})") from exc
+
+
+def _signed_volumes(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    x = nodes[tets]
+    return np.linalg.det(x[:, 1:] - x[:, :1]) / 6.0
+
+
+def _dihedral_angles(x: np.ndarray) -> np.ndarray:
+    """Six dihedral angles (rad) of tetrahedra with vertices x (M, 4, 3)."""
+    faces = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
+    a, b, c = (x[:, faces[:, k]] for k in range(3))
+    n = np.cross(b - a, c - a)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    pairs = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]
+    cos = np.stack([-(n[:, i] * n[:, j]).sum(-1) for i, j in pairs], axis=1)
+    return np.arccos(np.clip(cos, -1, 1))
+
+
+def box_tet_mesh(extents_m, divisions) -> TetMesh:
+    """Structured mesh of a box centred at the origin: each of nx·ny·nz hexahedra split into 6 tetrahedra."""
+    ex = np.asarray(extents_m, float)
+    n = np.asarray(divisions, int)
+    if ex.shape != (3,) or n.shape != (3,) or (ex <= 0).any() or (n < 1).any():
+        raise ValueError("box_tet_mesh needs three positive extents and three positive division counts")
+    axes = [np.linspace(-e / 2, e / 2, k + 1) for e, k in zip(ex, n)]
+    nodes = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    idx = np.arange(len(nodes)).reshape(n + 1)
+    i, j, k = (g.ravel() for g in np.meshgrid(*[np.arange(m) for m in n], indexing="ij"))
+    corner = np.stack(
+        [idx[i + a, j + b, k + c] for a, b, c in [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)]],
+        1,
+    )
+    # Kuhn split along the 0-6 diagonal: conforming across neighbouring hexahedra.
+    split = np.array([[0, 1, 2, 6], [0, 2, 3, 6], [0, 3, 7, 6], [0, 7, 4, 6], [0, 4, 5, 6], [0, 5, 1, 6]])
+    return TetMesh(nodes, corner[:, split].reshape(-1, 4))
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level stdout (fTetWild prints its log there)."""
+    try:
+        fd = os.dup(1)
+    except OSError:
+        yield
+        return
+    with open(os.devnull, "w") as devnull:
+        os.dup2(devnull.fileno(), 1)
+        try:
+            yield
+        finally:
+            os.dup2(fd, 1)
+            os.close(fd)
+
+
+def surface_hash(surface: trimesh.Trimesh, **params) -> str:
+    """SHA-256 of a surface's vertices, faces and meshing parameters (the cache key)."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(surface.vertices, float).tobytes())
+    h.update(np.ascontiguousarray(surface.faces, np.int64).tobytes())
+    h.update(repr(sorted(params.items())).encode())
+    return h.hexdigest()[:24]
+
+
+def tetrahedralize(
+    surface: trimesh.Trimesh,
+    edge_length_r: float = DEFAULT_EDGE_LENGTH_R,
+    epsilon: float = 1e-3,
+    stop_quality: float = 10.0,
+    cache_dir: str | Path | None = DEFAULT_CACHE,
+) -> TetMesh:
+    """Tetrahedralise a closed surface with fTetWild.
+
+    ``edge_length_r`` is the target edge length relative to the bounding-box diagonal and ``epsilon`` the
+    allowed surface deviation, also relative. fTetWild's output varies slightly from run to run, so the result
+    is cached under ``cache_dir`` keyed by :func:`surface_hash`; pass ``cache_dir=None`` to always remesh.
+    """
+    if not surface.is_watertight:
+        raise ValueError("tetrahedralize needs a closed (watertight) surface")
+    if not 0 < edge_length_r < 1 or not 0 < epsilon < 0.1:
+        raise ValueError("edge_length_r must be in (0, 1) and epsilon in (0, 0.1)")
+    key = surface_hash(surface, edge_length_r=edge_length_r, epsilon=epsilon, stop_quality=stop_quality)
+    path = None
+    if cache_dir is not None:
+        path = Path(cache_dir) / f"{key}.npz"
+        if path.exists():
+            return TetMesh.load(path)
+    import wildmeshing
+
+    with _quiet_stdout():
+        tz = wildmeshing.Tetrahedralizer(stop_quality=stop_quality, edge_length_r=edge_length_r, epsilon=epsilon)
+        tz.set_log_level(6)
+        tz.set_mesh(np.asarray(surface.vertices, float), np.asarray(surface.faces, np.int32))
+        tz.tetrahedralize()
+        out = tz.get_tet_mesh()
+    nodes, tets = np.asarray(out[0], float), np.asarray(out[1], np.int64)
+    used = np.unique(tets)
+    remap = np.full(len(nodes), -1)
+    remap[used] = np.arange(len(used))
+    mesh = TetMesh(nodes[used], remap[tets])
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
+        mesh.save(tmp)
+        os.replace(tmp, path)
+    return mesh

@@ -1,0 +1,160 @@
+"""The thesis's four synthetic objects (Fig. 3.3), built procedurally, and loading of a user's own mesh.
+
+All lengths are in metres. Every object is a closed, watertight, outward-oriented triangle mesh
+centred at the origin; sizes are fixed per shape, as in the thesis (section 3.3.2).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+#: The thesis's four shapes, in the order used throughout ymlab.
+OBJECT_NAMES = ("banana", "lemon", "orange", "rectangle")
+
+#: Bounding-box diagonal (m) outside of which a loaded mesh is taken to be in the wrong unit.
+PLAUSIBLE_DIAGONAL_M = (0.005, 1.0)
+
+
+def _closed_grid_mesh(rings: np.ndarray, tip_a: np.ndarray, tip_b: np.ndarray) -> trimesh.Trimesh:
+    """Stitch rings of points (n_rings, n_around, 3) and two pole points into a closed surface."""
+    n_rings, n_around, _ = rings.shape
+    vertices = np.vstack([tip_a[None], rings.reshape(-1, 3), tip_b[None]])
+    idx = lambda i, j: 1 + i * n_around + (j % n_around)  # noqa: E731
+    faces = []
+    for j in range(n_around):
+        faces.append((0, idx(0, j + 1), idx(0, j)))
+    for i in range(n_rings - 1):
+        for j in range(n_around):
+            a, b, c, d = idx(i, j), idx(i, j + 1), idx(i + 1, j + 1), idx(i + 1, j)
+            faces += [(a, b, c), (a, c, d)]
+    last = len(vertices) - 1
+    for j in range(n_around):
+        faces.append((last, idx(n_rings - 1, j), idx(n_rings - 1, j + 1)))
+    mesh = trimesh.Trimesh(vertices, np.asarray(faces), process=True)
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh
+
+
+def _revolution(profile_r, half_length_m: float, n_rings: int = 48, n_around: int = 48) -> trimesh.Trimesh:
+    """Surface of revolution about x: radius r(s) for s in (-1, 1), x = s * half_length."""
+    s = -np.cos(np.linspace(0, np.pi, n_rings + 2)[1:-1])  # denser near the tips
+    phi = np.linspace(0, 2 * np.pi, n_around, endpoint=False)
+    r = profile_r(s)
+    rings = np.stack(
+        [np.repeat((s * half_length_m)[:, None], n_around, 1), r[:, None] * np.cos(phi), r[:, None] * np.sin(phi)],
+        axis=-1,
+    )
+    return _closed_grid_mesh(rings, np.array([-half_length_m, 0, 0]), np.array([half_length_m, 0, 0]))
+
+
+def orange() -> trimesh.Trimesh:
+    """Slightly oblate sphere, 7.0 cm across and 6.4 cm tall (z)."""
+    m = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
+    m.apply_scale([0.035, 0.035, 0.032])
+    return m
+
+
+def lemon() -> trimesh.Trimesh:
+    """Prolate lemon, 7.0 cm long (x) and 5.0 cm across, with pointed ends.
+
+    Radius profile r(s) = R (1 - s^2)^0.75 (1 + 0.35 s^2) for s = x / a in (-1, 1): the exponent above 1/2
+    makes the ends pointed where an ellipsoid would be round; the second factor keeps the body full.
+    """
+    a, R = 0.035, 0.025
+    g = lambda s: (1 - s**2) ** 0.75 * (1 + 0.35 * s**2)  # noqa: E731
+    peak = g(np.linspace(-1, 1, 20001)).max()
+    return _revolution(lambda s: R * g(s) / peak, a)
+
+
+def banana(n_rings: int = 64, n_around: int = 40) -> trimesh.Trimesh:
+    """Curved, tapered banana: 18 cm along its centre arc, 3.5 cm thick in the middle.
+
+    The centre line is a circular arc of radius 0.15 m spanning 1.2 rad in the x-z plane; the
+    cross-section is a circle of radius r(s) = 0.0175 (1 - s^2)^0.4 for arc parameter s in (-1, 1).
+    """
+    arc_r, span, R = 0.15, 1.2, 0.0175
+    s = -np.cos(np.linspace(0, np.pi, n_rings + 2))
+    theta = s * span / 2
+    centre = np.stack([arc_r * np.sin(theta), np.zeros_like(theta), arc_r * (1 - np.cos(theta))], -1)
+    tangent = np.stack([np.cos(theta), np.zeros_like(theta), np.sin(theta)], -1)
+    normal = np.stack([-np.sin(theta), np.zeros_like(theta), np.cos(theta)], -1)
+    binormal = np.cross(tangent, normal)
+    radius = R * np.clip(1 - s**2, 0, None) ** 0.4
+    phi = np.linspace(0, 2 * np.pi, n_around, endpoint=False)
+    rings = (
+        centre[1:-1, None, :]
+        + radius[1:-1, None, None]
+        * (np.cos(phi)[None, :, None] * normal[1:-1, None, :] + np.sin(phi)[None, :, None] * binormal[1:-1, None, :])
+    )
+    mesh = _closed_grid_mesh(rings, centre[0], centre[-1])
+    mesh.apply_translation(-mesh.bounds.mean(axis=0))
+    return mesh
+
+
+def rectangle() -> trimesh.Trimesh:
+    """Rectangular block 8 x 5 x 3 cm (x, y, z)."""
+    return trimesh.creation.box(extents=(0.08, 0.05, 0.03))
+
+
+_BUILDERS = {"banana": banana, "lemon": lemon, "orange": orange, "rectangle": rectangle}
+
+
+def make_object(name: str) -> trimesh.Trimesh:
+    """One of the four synthetic objects by name, in metres, centred at the origin."""
+    if name not in _BUILDERS:
+        raise ValueError(f"unknown object {name!r}; choose one of {', '.join(OBJECT_NAMES)} or load a file")
+    mesh = _BUILDERS[name]()
+    assert mesh.is_watertight and mesh.is_winding_consistent
+    return mesh
+
+
+def write_objects(folder: str | Path, names=OBJECT_NAMES) -> dict[str, Path]:
+    """Write the synthetic objects as ``.obj`` files (the thesis's inputs); returns name -> path."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    for name in names:
+        paths[name] = folder / f"{name}.obj"
+        make_object(name).export(paths[name])
+    return paths
+
+
+def load_object(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
+    """Load a user's closed surface mesh (.obj, .stl, .ply, .off) in metres (times ``scale``).
+
+    Raises ValueError naming the file when it is not a triangle mesh, is empty, is not closed and cannot be
+    repaired, or is of an absurd size (bounding-box diagonal outside 5 mm – 1 m, e.g. a mesh in millimetres:
+    pass ``scale=1e-3``).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such mesh file")
+    try:
+        mesh = trimesh.load(path, force="mesh", process=True)
+    except Exception as exc:  # trimesh raises many kinds
+        raise ValueError(f"{path}: not a readable mesh ({exc})") from exc
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0 or len(mesh.vertices) == 0:
+        raise ValueError(f"{path}: empty or not a triangle mesh")
+    if not np.isfinite(mesh.vertices).all():
+        raise ValueError(f"{path}: vertices contain NaN or infinity")
+    mesh.apply_scale(scale)
+    if not mesh.is_watertight:
+        mesh.merge_vertices()
+        trimesh.repair.fill_holes(mesh)
+        trimesh.repair.fix_winding(mesh)
+        if not mesh.is_watertight:
+            raise ValueError(f"{path}: the surface is not closed and could not be repaired (holes or non-manifold edges)")
+    trimesh.repair.fix_normals(mesh)
+    if mesh.volume <= 0:
+        raise ValueError(f"{path}: the closed surface encloses no volume")
+    diag = float(np.linalg.norm(mesh.extents))
+    lo, hi = PLAUSIBLE_DIAGONAL_M
+    if not lo <= diag <= hi:
+        raise ValueError(
+            f"{path}: bounding-box diagonal {diag:.4g} m is outside the plausible {lo}–{hi} m for a graspable object; "
+            "is the mesh in another unit? pass scale= (e.g. 1e-3 for millimetres)"
+        )
+    return mesh
