@@ -34,6 +34,7 @@ import scipy.sparse.linalg as spla
 from .gripper import PadGeometry, grasp_frame
 from .meshes import TetMesh
 
+_TRACE = None
 MODELS = ("linear", "neohookean")
 
 
@@ -251,6 +252,7 @@ class _ContactSet:
         """
         n = len(self.X)
         sticky = self.mu > 0
+        seen = {}
         for it in range(1, max_iter + 1):
             act = np.flatnonzero(self.status > 0)
             if len(act) == 0:
@@ -282,7 +284,10 @@ class _ContactSet:
                 Fc[r_t[:, None], sd] = t
                 target[r_t] = (self.anchor[stick] - u[stick]) @ t
             R = _rigid_modes(y if current_modes else self.X)
-            _, sv, vt = np.linalg.svd(Gc @ R)
+            _, sv, vt = np.linalg.svd(Gc @ R, full_matrices=False)
+            if len(sv) < 6:
+                vt = np.linalg.svd(np.vstack([Gc @ R, np.zeros((6 - len(sv), 6))]))[2]
+                sv = np.concatenate([sv, np.zeros(6 - len(sv))])
             rank = int((sv > 1e-8 * max(sv.max(initial=0), 1.0)).sum())
             Q = R @ vt[rank:].T
             q = Q.shape[1]
@@ -324,6 +329,9 @@ class _ContactSet:
             g_new = self.gaps(y + du, plane)
             entering = np.flatnonzero((self.status == 0) & (g_new < -self.tol_gap))
             new[entering] = 1
+            # a node touching down mid-step sticks where it lands (not where it was at the start of the step)
+            new_anchor = self.anchor.copy()
+            new_anchor[entering] = u[entering] + du[entering]
             ft = np.zeros((len(act), 3))
             if sticky:
                 lt = lam[len(act) :].reshape(-1, 2)
@@ -347,8 +355,27 @@ class _ContactSet:
                     upd = ~back & (wn > 1e-14 * max(wn.max(initial=0), 1e-300))
                     new_dir[sj[upd]] = w[upd] / wn[upd, None]
                     self.slip_w[sj] = wn
+            # Normal changes first, friction changes only once the contact set is settled; where a state
+            # repeats (an active-set cycle), change one node at a time.
+            in_old, in_new = self.status > 0, new > 0
+            normal = np.flatnonzero(in_old != in_new)
+            if normal.size:
+                keep = np.flatnonzero(in_old == in_new)
+                new[keep], new_dir[keep] = self.status[keep], self.slip_dir[keep]
+                self.anchor[normal] = new_anchor[normal]
+                new[normal] = np.where(in_new[normal], np.maximum(new[normal], 1), 0)
+            key = new.tobytes()
+            seen[key] = seen.get(key, 0) + 1
+            if seen[key] > 2:
+                diff = np.flatnonzero(new != self.status)
+                if diff.size > 1:
+                    rest = diff[1:]
+                    new[rest], new_dir[rest] = self.status[rest], self.slip_dir[rest]
             dir_change = np.abs(new_dir - self.slip_dir).max(initial=0)
             changed = (new != self.status).any() or dir_change > 1e-9
+            if _TRACE is not None:
+                ch = np.flatnonzero(new != self.status)
+                _TRACE.append((it, ch, self.status[ch], new[ch], dir_change, lam_n.min(), [lam_n[np.flatnonzero(act == c)] for c in ch]))
             self.slip_w[(new == 2) & (self.status != 2)] = 0.0
             self.status, self.slip_dir = new, new_dir
             self.lam_n[:] = 0.0
@@ -413,6 +440,12 @@ def squeeze(
 
     problem = _Problem(mesh, material, frame, friction, pad_of_node, h0, h1, float(squeeze_m), int(n_steps), newton_tol)
     steps = problem.run_linear() if material.model == "linear" else problem.run_neohookean()
+    f_ref = material.E_pa * squeeze_m * min(pads.length_m, pads.width_m)
+    if min(s.normal_force_n.min() for s in steps) <= 1e-6 * f_ref:
+        raise ValueError(
+            "the grasp cannot hold the object: it turns or slides out of the pads with (almost) no force "
+            f"(friction {friction}); use an antipodal grasp or more friction"
+        )
     result = FEMSqueezeResult(mesh, material, pads, center, frame, float(friction), float(squeeze_m), width, steps)
     result.seconds = time.perf_counter() - t0
     return result
@@ -510,12 +543,17 @@ class _Problem:
         p0, p1 = self.h0 + t * self.squeeze_m / 2, self.h1 - t * self.squeeze_m / 2
         return p0, p1
 
-    def penetrating(self, U, p0, p1, exclude):
-        """Eligible nodes (not in ``exclude``) that the pads penetrate, for displacement U (N, 3)."""
+    def penetrating(self, U, p0, p1, exclude, margin=0.0):
+        """Eligible nodes (not in ``exclude``) closer to a pad than ``margin`` (m) for displacement U (N, 3).
+
+        Returns an empty array unless some node penetrates; then every node within the margin is returned.
+        """
         cand = np.flatnonzero((self.pad_of_node >= 0) & ~exclude)
         y = self.mesh.nodes[cand] + U[cand]
         gap = np.where(self.pad_of_node[cand] == 0, y @ self.c - p0, p1 - y @ self.c)
-        return cand[gap < -1e-9 * self.size]
+        if not (gap < -1e-9 * self.size).any():
+            return cand[:0]
+        return cand[gap < max(margin, -1e-9 * self.size)]
 
     def run_linear(self):
         """Linear elasticity: one factorisation; nodes are retained (condensed onto) as they come into contact."""
@@ -545,7 +583,7 @@ class _Problem:
                 du, it = contact.solve(S, -S @ u_r, U_prev[retained], plane)
                 iters += it
                 U = flex.fields(r_dofs, S, (u_r + du.ravel())[:, None])[:, 0].reshape(-1, 3)
-                missed = self.penetrating(U, p0, p1, is_ret)
+                missed = self.penetrating(U, p0, p1, is_ret, margin=self.squeeze_m / self.n_steps)
                 if not missed.size:
                     break
                 retained = np.concatenate([retained, missed])

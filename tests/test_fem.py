@@ -1,0 +1,175 @@
+"""The FEM squeeze against closed forms and against itself."""
+import math
+
+import numpy as np
+import pytest
+
+from ymlab.fem import (
+    Material,
+    linear_stiffness,
+    neohookean_force_and_tangent,
+    squeeze,
+    uniaxial_neohookean_stress,
+)
+from ymlab.gripper import PadGeometry
+
+BIG_PADS = PadGeometry(length_m=0.05, width_m=0.05, thickness_m=0.002)
+L = 0.02  # cube side (m)
+
+
+def cube_squeeze(mesh, strain, material, friction=0.0, n_steps=4):
+    return squeeze(mesh, [0, 0, 0], [1, 0, 0], [0, 0, 1], strain * L, material, BIG_PADS, friction=friction, n_steps=n_steps)
+
+
+def test_linear_cube_matches_hooke(cube_mesh):
+    E, strain = 3.1e4, 0.01
+    r = cube_squeeze(cube_mesh, strain, Material(E, 0.3))
+    for k, step in enumerate(r.steps, start=1):
+        expected = E * L * L * strain * k / len(r.steps)  # F = E A eps
+        assert step.normal_force_n == pytest.approx([expected, expected], rel=1e-6)
+    # recover E as in thesis Eq. 2.4: E = F y / (x dy)
+    assert r.force_n * L / (L * L * strain * L) == pytest.approx(E, rel=1e-6)
+    # lateral expansion by Poisson's ratio: u_y at y = +L/2 is nu * eps * L / 2
+    top = np.isclose(cube_mesh.nodes[:, 1], L / 2)
+    assert r.steps[-1].displacement_m[top, 1] == pytest.approx(0.3 * strain * L / 2, rel=1e-6)
+
+
+def test_neohookean_cube_matches_closed_form(cube_mesh):
+    mat = Material(5e4, 0.3, "neohookean")
+    strain = 0.2
+    r = cube_squeeze(cube_mesh, strain, mat, n_steps=4)
+    for k, step in enumerate(r.steps, start=1):
+        stretch = 1 - strain * k / len(r.steps)
+        expected = -uniaxial_neohookean_stress(stretch, mat) * L * L
+        assert step.normal_force_n == pytest.approx([expected, expected], rel=1e-4)
+    # geometric nonlinearity is visible at 20 % strain: differs from the linear force by more than 1 %
+    lin = cube_squeeze(cube_mesh, strain, Material(5e4, 0.3), n_steps=1).force_n
+    assert abs(r.force_n / lin - 1) > 0.01
+
+
+@pytest.mark.parametrize("model,friction", [("linear", 0.0), ("linear", 0.7), ("neohookean", 0.0), ("neohookean", 0.7)])
+def test_force_proportional_to_E(cube_mesh, lemon_mesh, model, friction):
+    if model == "linear":
+        run = lambda E: squeeze(lemon_mesh, [0, 0, 0], [0, 1, 0], [0, 0, 1], 0.004, Material(E, 0.3, model), friction=friction)  # noqa: E731
+    else:
+        run = lambda E: cube_squeeze(cube_mesh, 0.1, Material(E, 0.3, model), friction=friction)  # noqa: E731
+    a, b = run(2.3e4), run(2 * 2.3e4)
+    c = run(7.3 * 2.3e4)
+    assert b.force_n / (2 * a.force_n) == pytest.approx(1, abs=1e-9)
+    assert c.force_n / (7.3 * a.force_n) == pytest.approx(1, abs=1e-9)
+    scale = np.abs(a.steps[-1].displacement_m).max()
+    assert np.abs(b.steps[-1].displacement_m - a.steps[-1].displacement_m).max() <= 1e-9 * scale
+    assert np.abs(c.steps[-1].displacement_m - a.steps[-1].displacement_m).max() <= 1e-9 * scale
+
+
+@pytest.mark.parametrize("friction", [0.0, 0.7, math.inf])
+def test_free_object_in_equilibrium(lemon_mesh, friction):
+    r = squeeze(lemon_mesh, [0.004, 0, 0.002], [0, 1, 0.1], [0, 0, 1], 0.005, Material(1e5, 0.3), friction=friction)
+    for step in r.steps:
+        f0, f1 = step.normal_force_n
+        assert f0 > 0 and abs(f0 - f1) / f0 < 1e-6
+        total = np.vstack(step.contact_forces_n).sum(axis=0)
+        assert np.linalg.norm(total) < 1e-6 * f0
+        assert step.rigid_reaction < 1e-8
+
+
+def test_coulomb_cone_and_bonded_limit(cube_mesh, lemon_mesh):
+    mu = 0.2
+    r = cube_squeeze(cube_mesh, 0.02, Material(1e5, 0.45), friction=mu)
+    slipping = 0
+    for step in r.steps:
+        for pad, (f, stick) in enumerate(zip(step.contact_forces_n, step.sticking)):
+            n = np.array([1.0, 0, 0]) * (1 if pad == 0 else -1)
+            fn = f @ n
+            ft = np.linalg.norm(f - np.outer(fn, n), axis=1)
+            assert (fn > 0).all()
+            assert (ft <= mu * fn * (1 + 1e-8)).all()
+            assert np.allclose(ft[~stick], mu * fn[~stick], rtol=1e-8)  # slipping nodes sit on the cone
+            slipping += int((~stick).sum())
+    assert slipping > 0  # the test exercises slip
+    big = squeeze(lemon_mesh, [0, 0, 0], [0, 1, 0], [0, 0, 1], 0.004, Material(1e5, 0.3), friction=1e6)
+    bonded = squeeze(lemon_mesh, [0, 0, 0], [0, 1, 0], [0, 0, 1], 0.004, Material(1e5, 0.3), friction=math.inf)
+    assert big.force_n == pytest.approx(bonded.force_n, rel=1e-9)
+    assert np.allclose(big.steps[-1].displacement_m, bonded.steps[-1].displacement_m, atol=1e-12)
+
+
+def test_friction_stiffens_monotonically(cube_mesh):
+    forces = [cube_squeeze(cube_mesh, 0.02, Material(1e5, 0.3), friction=mu).force_n for mu in (0.0, 0.1, 0.7, math.inf)]
+    assert forces[0] == pytest.approx(1e5 * L * L * 0.02, rel=1e-6)
+    assert all(a < b * (1 + 1e-12) for a, b in zip(forces, forces[1:]))
+    assert forces[-1] > forces[0] * 1.05
+
+
+def test_linear_in_squeeze_within_fixed_contact_set(cube_mesh):
+    r = cube_squeeze(cube_mesh, 0.03, Material(1e5, 0.3), friction=0.0, n_steps=3)
+    u1 = r.steps[0].displacement_m
+    for k, step in enumerate(r.steps, start=1):
+        assert np.allclose(step.displacement_m, k * u1, rtol=1e-9, atol=1e-15)
+
+
+def test_stiffness_matches_scikit_fem(lemon_mesh):
+    skfem = pytest.importorskip("skfem")
+    from skfem.models.elasticity import lame_parameters, linear_elasticity
+
+    mat = Material(2.5e5, 0.3)
+    K = linear_stiffness(lemon_mesh, mat)
+    m = skfem.MeshTet(lemon_mesh.nodes.T.copy(), lemon_mesh.tets.T.copy())
+    basis = skfem.Basis(m, skfem.ElementVector(skfem.ElementTetP1()))
+    K_ref = skfem.asm(linear_elasticity(*lame_parameters(mat.E_pa, mat.nu)), basis)
+    # skfem orders DOFs component-major per node the same way (x, y, z per node) for ElementVector
+    perm = basis.nodal_dofs.T.ravel()
+    K_ref = K_ref[perm][:, perm]
+    assert abs(K - K_ref).max() <= 1e-12 * abs(K_ref).max()
+
+
+def test_rigid_motions_cost_nothing(lemon_mesh):
+    mat = Material(1e5, 0.3)
+    K = linear_stiffness(lemon_mesh, mat)
+    x = lemon_mesh.nodes
+    for w in np.eye(3):
+        assert abs(K @ np.tile(w, len(x))).max() < 1e-9 * abs(K).max() * 1e-3
+        rot = np.cross(w, x).ravel()
+        assert abs(K @ rot).max() < 1e-9 * abs(K).max() * 1e-3
+    # Neo-Hookean at zero displacement: zero force, tangent equals the linear stiffness
+    f, Kt = neohookean_force_and_tangent(lemon_mesh, Material(1e5, 0.3, "neohookean"), np.zeros(3 * len(x)))
+    assert abs(f).max() < 1e-12
+    assert abs(Kt - K).max() <= 1e-9 * abs(K).max()
+
+
+def test_neohookean_tangent_is_the_derivative_of_the_force(cube_mesh):
+    mat = Material(1e5, 0.3, "neohookean")
+    rng = np.random.default_rng(0)
+    u = 2e-4 * rng.standard_normal(3 * cube_mesh.n_nodes)
+    du = 1e-8 * rng.standard_normal(3 * cube_mesh.n_nodes)
+    f0, K = neohookean_force_and_tangent(cube_mesh, mat, u)
+    f1, _ = neohookean_force_and_tangent(cube_mesh, mat, u + du)
+    f2, _ = neohookean_force_and_tangent(cube_mesh, mat, u - du)
+    assert np.linalg.norm((f1 - f2) / 2 - K @ du) <= 1e-6 * np.linalg.norm(K @ du)
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(material=Material.__new__(Material)), None),
+        (dict(squeeze_m=0.06), "squeeze must be"),
+        (dict(squeeze_m=-0.001), "squeeze must be"),
+        (dict(center_m=[0.0, 0.0, 0.2]), "never touch"),
+        (dict(approach=[0, 1, 0]), "parallel"),
+        (dict(friction=-0.1), "friction"),
+    ],
+)
+def test_bad_squeeze_input(lemon_mesh, kwargs, match):
+    args = dict(center_m=[0, 0, 0], closing=[0, 1, 0], approach=[0, 0, 1], squeeze_m=0.004, material=Material(1e5, 0.3))
+    args.update(kwargs)
+    if match is None:
+        with pytest.raises((TypeError, AttributeError, ValueError)):
+            squeeze(lemon_mesh, **args)
+        return
+    with pytest.raises(ValueError, match=match):
+        squeeze(lemon_mesh, **args)
+
+
+@pytest.mark.parametrize("E,nu,model", [(0.0, 0.3, "linear"), (-1e4, 0.3, "linear"), (1e5, 0.5, "linear"), (1e5, -1.0, "linear"), (math.nan, 0.3, "linear"), (1e5, 0.3, "rubber")])
+def test_bad_material(E, nu, model):
+    with pytest.raises(ValueError):
+        Material(E, nu, model)
