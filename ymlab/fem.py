@@ -61,6 +61,25 @@ class Material:
         return E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
 
 
+# --------------------------------------------------------------------------------------------- Hooke's law
+def hooke_strain(stress: np.ndarray, E_pa: float, nu: float) -> np.ndarray:
+    """Strain of an isotropic solid (thesis Eq. 2.2): ε = [(1 + ν) σ − ν tr(σ) I] / E, stress in Pa."""
+    stress = np.asarray(stress, float)
+    return ((1 + nu) * stress - nu * np.trace(stress) * np.eye(3)) / E_pa
+
+
+def hooke_stress(strain: np.ndarray, E_pa: float, nu: float) -> np.ndarray:
+    """Stress (Pa) of an isotropic solid: σ = λ tr(ε) I + 2 μ ε, the inverse of :func:`hooke_strain`."""
+    lam, mu = Material(E_pa, nu).lame
+    strain = np.asarray(strain, float)
+    return lam * np.trace(strain) * np.eye(3) + 2 * mu * strain
+
+
+def block_young_modulus(force_n: float, length_m: float, area_m2: float, shortening_m: float) -> float:
+    """Young's modulus (Pa) from a block compression (thesis Eq. 2.4 in 3-D): E = F y / (A Δy)."""
+    return force_n * length_m / (area_m2 * shortening_m)
+
+
 # --------------------------------------------------------------------------------------------- assembly
 def shape_gradients(mesh: TetMesh) -> np.ndarray:
     """Gradients ∇N_a (M, 4, 3) of the four linear shape functions of every tetrahedron (1/m)."""

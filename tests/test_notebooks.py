@@ -1,0 +1,58 @@
+"""Execute every numbered notebook with small parameters (papermill) and check what each one recorded."""
+import json
+import math
+
+import nbformat
+import pytest
+
+from ymlab.runner import QUICK_PARAMETERS, notebook_paths, run_notebooks
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    return run_notebooks(out, quick=True), out
+
+
+def test_committed_notebooks_are_clean():
+    paths = notebook_paths()
+    assert [p.stem[:2] for p in paths] == [f"{k:02d}" for k in range(1, len(paths) + 1)]
+    for p in paths:
+        nb = nbformat.read(p, as_version=4)
+        code = [c for c in nb.cells if c.cell_type == "code"]
+        assert all(not c.outputs and c.execution_count is None for c in code), f"{p.name} carries outputs"
+        tagged = [c for c in nb.cells if "parameters" in c.metadata.get("tags", [])]
+        assert len(tagged) == 1, f"{p.name} needs exactly one cell tagged 'parameters'"
+        for name in QUICK_PARAMETERS.get(p.stem, {}):
+            assert name in tagged[0].source, f"{p.name}: quick parameter {name} is not in its parameters cell"
+
+
+def test_every_notebook_ran_and_recorded(quick_run):
+    summary, out = quick_run
+    assert set(summary) == {p.stem for p in notebook_paths()}
+    for stem, entry in summary.items():
+        assert entry["results"], f"{stem} recorded nothing"
+        assert (out / f"{stem}.ipynb").exists()
+
+
+def test_01_linear_elasticity(quick_run):
+    r = quick_run[0]["01_linear_elasticity"]["results"]
+    assert r["hooke_nu"] == pytest.approx(0.3, abs=1e-12)
+    assert r["block_max_rel_error"] < 1e-6
+    assert r["block_nu_recovered"] == pytest.approx(0.3, rel=1e-6)
+    assert r["neohookean_vs_closed_form_max_rel"] < 1e-4
+    assert all(v > 1 for v in r["neohookean_over_linear"].values())  # stiffening in compression
+    assert 1.0 < r["friction_force_ratio_0.7"] < 1.5
+    assert r["scaling_max_rel_deviation"] < 1e-9
+    assert r["shape_max_deviation_m"] < 1e-12
+
+
+def test_02_objects_and_meshes(quick_run):
+    r = quick_run[0]["02_objects_and_meshes"]["results"]
+    assert set(r["extents_m"]) == {"banana", "lemon", "orange", "rectangle"}
+    assert all(q["min_dihedral_deg"] > 5 and q["n_tets"] > 300 for q in r["quality"].values())
+    params = QUICK_PARAMETERS["02_objects_and_meshes"]
+    assert len(r["convergence"]) == len(params["EDGE_LENGTHS_R"]) * len(params["CONVERGENCE_OBJECTS"])
+    for row in r["convergence"]:
+        assert row["force_n"] > 0 and math.isfinite(row["relative_to_finest"])
+    assert set(r["chosen_relative_to_finest"]) == set(params["CONVERGENCE_OBJECTS"])

@@ -1,0 +1,102 @@
+import numpy as np
+import pytest
+import trimesh
+
+from ymlab.meshes import TetMesh, box_tet_mesh, surface_hash, tetrahedralize
+from ymlab.objects import OBJECT_NAMES, load_object, make_object, write_objects
+
+EXPECTED_EXTENTS_M = {  # x, y, z in m
+    "banana": (0.172, 0.035, 0.047),  # chord of the 18 cm arc, thickness, thickness plus the arc's rise
+    "lemon": (0.070, 0.050, 0.050),
+    "orange": (0.070, 0.070, 0.064),
+    "rectangle": (0.080, 0.050, 0.030),
+}
+
+
+@pytest.mark.parametrize("name", OBJECT_NAMES)
+def test_objects_are_closed_and_sized(name):
+    m = make_object(name)
+    assert m.is_watertight and m.is_winding_consistent and m.volume > 0
+    assert m.extents == pytest.approx(EXPECTED_EXTENTS_M[name], abs=1.5e-3)
+    assert np.allclose(m.bounds.mean(axis=0), 0, atol=1e-3)
+
+
+def test_orange_is_oblate_and_lemon_pointed():
+    o = make_object("orange").extents
+    assert o[2] < o[0] * 0.95
+    lemon = make_object("lemon")
+    ell = trimesh.creation.icosphere(4)
+    ell.apply_scale([0.035, 0.025, 0.025])
+    assert lemon.volume < ell.volume  # pointed ends hold less than the ellipsoid of the same box
+
+
+def test_write_and_load_roundtrip(tmp_path):
+    paths = write_objects(tmp_path)
+    for name, p in paths.items():
+        m = load_object(p)
+        assert m.volume == pytest.approx(make_object(name).volume, rel=1e-6)
+
+
+def test_load_object_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="nothing.obj"):
+        load_object(tmp_path / "nothing.obj")
+    bad = tmp_path / "notes.obj"
+    bad.write_text("this is not a mesh\n")
+    with pytest.raises(ValueError, match="notes.obj"):
+        load_object(bad)
+    empty = tmp_path / "empty.stl"
+    empty.write_bytes(b"")
+    with pytest.raises(ValueError, match="empty.stl"):
+        load_object(empty)
+    sphere = trimesh.creation.icosphere(3, radius=0.03)
+    keep = sphere.triangles_center[:, 2] < 0.01  # cut the cap off: a large open hole
+    open_mesh = trimesh.Trimesh(sphere.vertices, sphere.faces[keep])
+    p = tmp_path / "bowl.obj"
+    open_mesh.export(p)
+    with pytest.raises(ValueError, match="bowl.obj.*not closed"):
+        load_object(p)
+    mm = make_object("lemon")
+    mm.apply_scale(1000.0)
+    p = tmp_path / "lemon_mm.stl"
+    mm.export(p)
+    with pytest.raises(ValueError, match="lemon_mm.stl.*scale"):
+        load_object(p)
+    assert load_object(p, scale=1e-3).volume == pytest.approx(make_object("lemon").volume, rel=1e-6)
+
+
+def test_box_mesh_exact():
+    m = box_tet_mesh((0.03, 0.02, 0.01), (3, 2, 1))
+    assert m.volumes.min() > 0
+    assert m.volumes.sum() == pytest.approx(0.03 * 0.02 * 0.01, rel=1e-12)
+    s = m.surface()
+    assert s.is_watertight and s.volume == pytest.approx(0.03 * 0.02 * 0.01, rel=1e-12)
+    assert m.quality()["min_dihedral_deg"] == pytest.approx(45.0)
+
+
+def test_tetmesh_orients_and_validates():
+    nodes = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    m = TetMesh(nodes, [[0, 2, 1, 3]])  # negatively oriented in, positive out
+    assert m.volumes[0] == pytest.approx(1 / 6)
+    with pytest.raises(ValueError):
+        TetMesh(nodes, [[0, 1, 2, 7]])
+    with pytest.raises(ValueError):
+        TetMesh(nodes[:, :2], [[0, 1, 2, 3]])
+
+
+def test_tetrahedralize_lemon_quality_and_cache(tmp_path):
+    surf = make_object("lemon")
+    m = tetrahedralize(surf, cache_dir=tmp_path)
+    assert m.volumes.min() > 0
+    assert m.volumes.sum() == pytest.approx(surf.volume, rel=0.02)
+    q = m.quality()
+    assert q["min_dihedral_deg"] > 5 and q["p01_dihedral_deg"] > 10
+    assert 2000 < m.n_tets < 12000
+    assert m.surface().is_watertight
+    files = list(tmp_path.glob("*.npz"))
+    assert len(files) == 1 and files[0].stem == surface_hash(surf, edge_length_r=0.1, epsilon=1e-3, stop_quality=10.0)
+    again = tetrahedralize(surf, cache_dir=tmp_path)
+    assert np.array_equal(again.nodes, m.nodes) and np.array_equal(again.tets, m.tets)
+    assert surface_hash(surf, edge_length_r=0.05) != surface_hash(surf, edge_length_r=0.1)
+    files[0].write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="not a ymlab tetrahedral mesh"):
+        tetrahedralize(surf, cache_dir=tmp_path)

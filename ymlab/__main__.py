@@ -1,0 +1,123 @@
+"""Command line: ``python -m ymlab <command> …`` over the same functions the notebooks call."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+
+def _cmd_objects(args):
+    from .objects import write_objects
+
+    for name, path in write_objects(args.out).items():
+        print(f"{name}: {path}")
+
+
+def _load_surface(spec: str, scale: float):
+    from .objects import OBJECT_NAMES, load_object, make_object
+
+    return make_object(spec) if spec in OBJECT_NAMES else load_object(spec, scale=scale)
+
+
+def _cmd_mesh(args):
+    from .meshes import tetrahedralize
+
+    mesh = tetrahedralize(_load_surface(args.object, args.scale), edge_length_r=args.edge_length_r)
+    if args.out:
+        mesh.save(args.out)
+    print(json.dumps(mesh.quality()))
+
+
+def _vec(text: str):
+    parts = [float(x) for x in text.split(",")]
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers, got {text!r}")
+    return parts
+
+
+def _cmd_squeeze(args):
+    from .fem import Material, squeeze
+    from .meshes import tetrahedralize
+
+    mesh = tetrahedralize(_load_surface(args.object, args.scale), edge_length_r=args.edge_length_r)
+    friction = math.inf if args.friction == "bonded" else float(args.friction)
+    r = squeeze(
+        mesh, args.center, args.closing, args.approach, args.squeeze, Material(args.E, args.nu, args.model), friction=friction, n_steps=args.steps
+    )
+    print(
+        json.dumps(
+            {
+                "force_n": r.force_n,
+                "pad_forces_n": r.steps[-1].normal_force_n.tolist(),
+                "initial_gap_m": r.initial_gap_m,
+                "final_gap_m": r.steps[-1].gap_m,
+                "contact_nodes": [len(n) for n in r.steps[-1].contact_nodes],
+                "seconds": round(r.seconds, 4),
+            }
+        )
+    )
+
+
+def _cmd_notebooks(args):
+    from .runner import run_notebooks
+
+    quick = args.quick or os.environ.get("QUICK", "") not in ("", "0")
+    out = args.out or ("runs/quick" if quick else "runs/full")
+    run_notebooks(out, quick=quick, only=args.only)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m ymlab", description=__doc__)
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("objects", help="write the four synthetic objects as .obj files")
+    p.add_argument("--out", default="data/objects")
+    p.set_defaults(func=_cmd_objects)
+
+    def object_args(p):
+        p.add_argument("object", help="banana, lemon, orange, rectangle, or a mesh file (.obj/.stl)")
+        p.add_argument("--scale", type=float, default=1.0, help="multiply a file's coordinates to get metres")
+        p.add_argument("--edge-length-r", type=float, default=None, help="fTetWild edge length / bbox diagonal")
+
+    p = sub.add_parser("mesh", help="tetrahedralise an object and print its quality")
+    object_args(p)
+    p.add_argument("--out", help="save the mesh (.npz)")
+    p.set_defaults(func=_cmd_mesh)
+
+    p = sub.add_parser("squeeze", help="FEM squeeze of an object between the two pads")
+    object_args(p)
+    p.add_argument("--center", type=_vec, default=[0, 0, 0], help="grasp centre x,y,z (m)")
+    p.add_argument("--closing", type=_vec, default=[0, 1, 0], help="closing direction x,y,z")
+    p.add_argument("--approach", type=_vec, default=[0, 0, 1], help="approach direction x,y,z")
+    p.add_argument("--squeeze", type=float, default=0.004, help="total squeeze (m)")
+    p.add_argument("--E", type=float, default=1e5, help="Young's modulus (Pa)")
+    p.add_argument("--nu", type=float, default=0.3, help="Poisson's ratio")
+    p.add_argument("--model", default="linear", choices=["linear", "neohookean"])
+    p.add_argument("--friction", default="0.7", help="Coulomb coefficient, or 'bonded'")
+    p.add_argument("--steps", type=int, default=20, help="load steps")
+    p.set_defaults(func=_cmd_squeeze)
+
+    p = sub.add_parser("notebooks", help="run the numbered notebooks in order with papermill")
+    p.add_argument("--quick", action="store_true", help="small parameters (also: QUICK=1)")
+    p.add_argument("--out", help="folder for the executed notebooks (default runs/full or runs/quick)")
+    p.add_argument("--only", nargs="*", help="notebook stems or numbers to run")
+    p.set_defaults(func=_cmd_notebooks)
+
+    args = ap.parse_args(argv)
+    if getattr(args, "edge_length_r", "unset") is None:
+        from .meshes import DEFAULT_EDGE_LENGTH_R
+
+        args.edge_length_r = DEFAULT_EDGE_LENGTH_R
+    try:
+        args.func(args)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,84 @@
+"""Run the numbered notebooks in order with papermill, writing executed copies to a run folder.
+
+Each notebook has a cell tagged ``parameters`` with full-scale defaults; :data:`QUICK_PARAMETERS` holds the
+small values that the tests and ``QUICK=1`` use. Every notebook writes what it measured to
+``<figures_dir>/<notebook stem>.json``, which is what the tests assert on.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+NOTEBOOKS = ROOT / "notebooks"
+
+#: Small parameters per notebook (by file stem) for a run of a few minutes.
+QUICK_PARAMETERS: dict[str, dict] = {
+    "01_linear_elasticity": {"BLOCK_DIVISIONS": 3, "E_VALUES_PA": [2e4, 1e5, 5e5], "NH_STRAINS": [0.05, 0.15]},
+    "02_objects_and_meshes": {"EDGE_LENGTHS_R": [0.2, 0.14, 0.1], "CONVERGENCE_OBJECTS": ["lemon"]},
+}
+
+
+def notebook_paths() -> list[Path]:
+    """The numbered notebooks, in order."""
+    return sorted(p for p in NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
+
+
+def run_notebooks(
+    out_dir: str | Path,
+    quick: bool = False,
+    figures_dir: str | Path | None = None,
+    only: list[str] | None = None,
+    extra_parameters: dict[str, dict] | None = None,
+) -> dict[str, dict]:
+    """Execute the notebooks in order; returns {stem: {"seconds": …, "results": <the notebook's JSON>}}.
+
+    ``figures_dir`` is where the notebooks write figures and result files (default: ``figures/`` for a full
+    run, ``<out_dir>/figures`` for a quick one, so that quick runs never overwrite the committed figures).
+    """
+    import papermill
+
+    out_dir = Path(out_dir).resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figures = Path(figures_dir).resolve() if figures_dir else (out_dir / "figures" if quick else ROOT / "figures")
+    figures.mkdir(parents=True, exist_ok=True)
+    summary = {}
+    for path in notebook_paths():
+        if only and path.stem not in only and path.stem[:2] not in only:
+            continue
+        params = dict(QUICK_PARAMETERS.get(path.stem, {})) if quick else {}
+        params.update((extra_parameters or {}).get(path.stem, {}))
+        params["FIGURES_DIR"] = str(figures)
+        t0 = time.perf_counter()
+        papermill.execute_notebook(
+            str(path), str(out_dir / path.name), parameters=params, cwd=str(NOTEBOOKS), progress_bar=False, kernel_name="python3"
+        )
+        seconds = time.perf_counter() - t0
+        result_file = figures / f"{path.stem}.json"
+        results = json.loads(result_file.read_text()) if result_file.exists() else {}
+        summary[path.stem] = {"seconds": round(seconds, 1), "results": results}
+        print(f"{path.name}: {seconds:.1f} s", flush=True)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def save_results(figures_dir: str | Path, name: str, results: dict) -> Path:
+    """Write a notebook's measured values to ``<figures_dir>/<name>.json`` (what the tests read)."""
+    import numpy as np
+
+    def plain(x):
+        if isinstance(x, dict):
+            return {str(k): plain(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [plain(v) for v in x]
+        if isinstance(x, np.ndarray):
+            return plain(x.tolist())
+        if isinstance(x, np.generic):
+            return x.item()
+        return x
+
+    path = Path(figures_dir) / f"{name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(plain(results), indent=2, sort_keys=True))
+    return path
