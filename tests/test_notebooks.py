@@ -52,7 +52,7 @@ def test_02_objects_and_meshes(quick_run):
     assert set(r["extents_m"]) == {"banana", "lemon", "orange", "rectangle"}
     assert all(q["min_dihedral_deg"] > 5 and q["n_tets"] > 300 for q in r["quality"].values())
     params = QUICK_PARAMETERS["02_objects_and_meshes"]
-    assert len(r["convergence"]) == len(params["EDGE_LENGTHS_R"]) * len(params["CONVERGENCE_OBJECTS"])
+    assert len(r["convergence"]) == len(params["EDGE_LENGTHS_R"]) * len(params["CONVERGENCE_OBJECTS"])  # none above MAX_TETS
     for row in r["convergence"]:
         assert row["force_n"] > 0 and math.isfinite(row["relative_to_finest"])
     assert set(r["chosen_relative_to_finest"]) == set(params["CONVERGENCE_OBJECTS"])

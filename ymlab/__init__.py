@@ -10,7 +10,7 @@ One module per pipeline stage; the numbered notebooks in ``notebooks/`` walk thr
 """
 from .fem import FEMSqueezeResult, Material, SqueezeStep, squeeze
 from .gripper import PadGeometry, grasp_frame
-from .meshes import TetMesh, box_tet_mesh, tetrahedralize
+from .meshes import TetMesh, box_tet_mesh, object_mesh, tetrahedralize
 from .objects import OBJECT_NAMES, load_object, make_object, write_objects
 
 __version__ = "0.1.0"
@@ -26,6 +26,7 @@ __all__ = [
     "grasp_frame",
     "load_object",
     "make_object",
+    "object_mesh",
     "squeeze",
     "tetrahedralize",
     "write_objects",

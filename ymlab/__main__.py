@@ -22,10 +22,17 @@ def _load_surface(spec: str, scale: float):
     return make_object(spec) if spec in OBJECT_NAMES else load_object(spec, scale=scale)
 
 
-def _cmd_mesh(args):
-    from .meshes import tetrahedralize
+def _mesh(args):
+    from .meshes import object_mesh, tetrahedralize
+    from .objects import OBJECT_NAMES
 
-    mesh = tetrahedralize(_load_surface(args.object, args.scale), edge_length_r=args.edge_length_r)
+    if args.object in OBJECT_NAMES:
+        return object_mesh(args.object, edge_length_r=args.edge_length_r)
+    return tetrahedralize(_load_surface(args.object, args.scale), edge_length_r=args.edge_length_r)
+
+
+def _cmd_mesh(args):
+    mesh = _mesh(args)
     if args.out:
         mesh.save(args.out)
     print(json.dumps(mesh.quality()))
@@ -40,9 +47,8 @@ def _vec(text: str):
 
 def _cmd_squeeze(args):
     from .fem import Material, squeeze
-    from .meshes import tetrahedralize
 
-    mesh = tetrahedralize(_load_surface(args.object, args.scale), edge_length_r=args.edge_length_r)
+    mesh = _mesh(args)
     friction = math.inf if args.friction == "bonded" else float(args.friction)
     r = squeeze(
         mesh, args.center, args.closing, args.approach, args.squeeze, Material(args.E, args.nu, args.model), friction=friction, n_steps=args.steps

@@ -41,3 +41,57 @@ def grasp_frame(closing, approach) -> np.ndarray:
         raise ValueError("approach vector is parallel to the closing vector")
     a = a / na
     return np.stack([c, a, np.cross(c, a)])
+
+
+@dataclass(frozen=True)
+class GripperGeometry:
+    """The thin two-finger gripper (m): pads, fingers above them, and the body (palm) they slide in.
+
+    In the grasp frame (c, a, b) with the origin at the grasp centre: pad k's contact face lies in the plane
+    c·x = ∓width/2, the pad spans ``pad.length_m`` along a centred on the axis; each finger continues from the
+    pad's top edge for ``finger_length_m`` against the approach (towards −a), with the pad's thickness and width;
+    the body sits above the fingers, ``body_height_m`` along −a, spanning the full opening along c plus the
+    fingers' thickness, ``body_depth_m`` along b. SAPIEN's gripper (notebook 04) is built from the same boxes.
+    """
+
+    pad: PadGeometry = PadGeometry()
+    finger_length_m: float = 0.045
+    body_height_m: float = 0.03
+    body_depth_m: float = 0.03
+    max_opening_m: float = 0.085
+    min_opening_m: float = 0.005
+
+    def __post_init__(self):
+        if min(self.finger_length_m, self.body_height_m, self.body_depth_m, self.max_opening_m) <= 0:
+            raise ValueError("gripper dimensions must be positive")
+        if not 0 <= self.min_opening_m < self.max_opening_m:
+            raise ValueError("need 0 <= min_opening_m < max_opening_m")
+
+    def boxes(self, width_m: float, clearance_m: float = 0.0) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """(name, centre, half-extents) of each box in grasp-frame coordinates (c, a, b), fingers at ``width_m``.
+
+        ``clearance_m`` shaves that much off each pad's contact face (the tolerance for touching there).
+        """
+        p, t = self.pad, self.pad.thickness_m
+        half = width_m / 2
+        top = -p.length_m / 2  # the pads' upper edge (towards the gripper body)
+        out = []
+        for k, sign in ((0, -1.0), (1, 1.0)):
+            pad_c = sign * (half + clearance_m + (t - clearance_m) / 2)
+            out.append((f"pad{k}", np.array([pad_c, 0.0, 0.0]), np.array([(t - clearance_m) / 2, p.length_m / 2, p.width_m / 2])))
+            out.append(
+                (
+                    f"finger{k}",
+                    np.array([sign * (half + t / 2), top - self.finger_length_m / 2, 0.0]),
+                    np.array([t / 2, self.finger_length_m / 2, p.width_m / 2]),
+                )
+            )
+        body_half_c = self.max_opening_m / 2 + t
+        out.append(
+            (
+                "body",
+                np.array([0.0, top - self.finger_length_m - self.body_height_m / 2, 0.0]),
+                np.array([body_half_c, self.body_height_m / 2, self.body_depth_m / 2]),
+            )
+        )
+        return out

@@ -206,3 +206,20 @@ def tetrahedralize(
         mesh.save(tmp)
         os.replace(tmp, path)
     return mesh
+
+
+def object_mesh(name: str, edge_length_r: float = DEFAULT_EDGE_LENGTH_R, cache_dir: str | Path | None = DEFAULT_CACHE) -> TetMesh:
+    """The tetrahedral mesh ymlab uses for one of the four synthetic objects.
+
+    Curved objects go through fTetWild (:func:`tetrahedralize`). fTetWild coarsens flat faces to a few large
+    triangles, which leaves the thin pads too few nodes to touch on the rectangle, so the rectangle gets a
+    structured mesh of cubes (6 tetrahedra each) of side ``edge_length_r`` × diagonal / 2 (5 mm by default),
+    exact in shape and the same on every run.
+    """
+    from .objects import make_object
+
+    surface = make_object(name)
+    if name == "rectangle":
+        h = edge_length_r * float(np.linalg.norm(surface.extents)) / 2
+        return box_tet_mesh(surface.extents, np.maximum(1, np.round(surface.extents / h)).astype(int))
+    return tetrahedralize(surface, edge_length_r=edge_length_r, cache_dir=cache_dir)

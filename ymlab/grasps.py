@@ -1,0 +1,330 @@
+"""Antipodal grasp sampling (thesis §4.1.1, Fig. 4.3) and grasp files in HDF5.
+
+A grasp has two contacts P1, P2 on the surface, the closing vector c = (P2 − P1)/|P2 − P1| and an approach
+vector a ⊥ c. It is *antipodal* within friction coefficient μ when c lies in the friction cone of the inward
+normal at P1 and of the outward normal at P2: the angle between them is at most atan μ.
+
+Sampling (Fig. 4.3): P1 is drawn on the surface with probability proportional to area; the closing vector is
+drawn uniformly (in solid angle) inside P1's friction cone; a ray from P1 along c gives P2. For a non-convex
+object (the banana) the ray may leave and re-enter the surface; P2 is then the **farthest** crossing, where the
+outer finger, coming from outside along −c, touches first, and the grasp is rejected because its chord leaves
+the object (the pads would squeeze two separate parts, and the centre would lie outside). Likewise P1 must be
+where the inner finger touches first: nothing of the object may lie beyond P1 along −c. The grasp is kept when
+c also lies in P2's cone and |P1P2| fits the gripper's opening. Then up to ``n2_max`` approach vectors are drawn
+uniformly in the plane ⊥ c until the gripper's boxes (:class:`ymlab.gripper.GripperGeometry`) are free of the
+object; failing that, a new closing vector for the same P1 (at most ``n1_max``), then a new P1.
+
+Orientation convention: the unit quaternion [w, x, y, z] rotates the gripper's body axes into the object frame
+with body x = closing c, body z = approach a and body y = a × c.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from .gripper import GripperGeometry
+
+FORMAT = "ymlab-grasps-1"
+
+
+@dataclass(frozen=True)
+class GraspSamplerConfig:
+    """Parameters of the antipodal sampler. ``mu`` is the sampler's friction coefficient (thesis: 0.01)."""
+
+    n_grasps: int = 50
+    mu: float = 0.01
+    n1_max: int = 10  # closing vectors tried per P1
+    n2_max: int = 10  # approach vectors tried per closing vector
+    max_p1: int = 5000  # P1 draws before giving up
+    contact_clearance_m: float = 5e-4  # how far the surface may reach into a pad at its contact face
+    point_spacing_m: float = 1e-3  # spacing of the surface points used for collision checks
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.n_grasps < 1 or self.n1_max < 1 or self.n2_max < 1 or self.max_p1 < 1:
+            raise ValueError("grasp counts and attempt limits must be positive")
+        if not 0 <= self.mu < 1:
+            raise ValueError(f"sampler friction coefficient must be in [0, 1), got {self.mu}")
+
+
+@dataclass
+class GraspSet:
+    """Grasps on one object (all in m, object frame). Arrays have one row per grasp."""
+
+    object_name: str
+    center_m: np.ndarray
+    quaternion_wxyz: np.ndarray
+    p1_m: np.ndarray
+    p2_m: np.ndarray
+    normal1: np.ndarray  # outward surface normal at P1
+    normal2: np.ndarray  # outward surface normal at P2
+    width_m: np.ndarray
+    config: GraspSamplerConfig = field(default_factory=GraspSamplerConfig)
+    gripper: GripperGeometry = field(default_factory=GripperGeometry)
+    stats: dict = field(default_factory=dict)
+
+    def __len__(self):
+        return len(self.center_m)
+
+    @property
+    def closing(self) -> np.ndarray:
+        return quaternion_to_axes(self.quaternion_wxyz)[0]
+
+    @property
+    def approach(self) -> np.ndarray:
+        return quaternion_to_axes(self.quaternion_wxyz)[1]
+
+    def grasp(self, i: int) -> dict:
+        """Grasp ``i`` as keyword arguments of :func:`ymlab.fem.squeeze` (center_m, closing, approach)."""
+        c, a = quaternion_to_axes(self.quaternion_wxyz[i : i + 1])
+        return {"center_m": self.center_m[i], "closing": c[0], "approach": a[0]}
+
+
+def axes_to_quaternion(closing: np.ndarray, approach: np.ndarray) -> np.ndarray:
+    """[w, x, y, z] of the rotation whose body axes are x = closing, z = approach, y = approach × closing."""
+    c = np.atleast_2d(closing)
+    a = np.atleast_2d(approach)
+    R = np.stack([c, np.cross(a, c), a], axis=-1)  # columns are the body axes
+    q = Rotation.from_matrix(R).as_quat()  # x, y, z, w
+    q = np.concatenate([q[:, 3:], q[:, :3]], axis=1)
+    return np.where(q[:, :1] < 0, -q, q)  # w >= 0
+
+
+def quaternion_to_axes(q_wxyz: np.ndarray):
+    """(closing, approach) unit vectors (n, 3) from quaternions [w, x, y, z] (n, 4)."""
+    q = np.atleast_2d(q_wxyz)
+    R = Rotation.from_quat(np.concatenate([q[:, 1:], q[:, :1]], axis=1)).as_matrix()
+    return R[:, :, 0], R[:, :, 2]
+
+
+def in_friction_cone(direction, axis, mu: float) -> np.ndarray:
+    """Whether ``direction`` lies within the cone of half-angle atan(μ) around ``axis`` (any dimension, rows)."""
+    d = np.atleast_2d(direction).astype(float)
+    n = np.atleast_2d(axis).astype(float)
+    cos = (d * n).sum(-1) / (np.linalg.norm(d, axis=-1) * np.linalg.norm(n, axis=-1))
+    return cos >= np.cos(np.arctan(mu)) - 1e-12
+
+
+def sample_in_cone(axis: np.ndarray, mu: float, rng: np.random.Generator) -> np.ndarray:
+    """A unit vector uniform in solid angle inside the cone of half-angle atan(μ) around unit ``axis``."""
+    cos_max = np.cos(np.arctan(mu))
+    cos_t = 1 - rng.random() * (1 - cos_max)
+    sin_t = np.sqrt(max(0.0, 1 - cos_t * cos_t))
+    phi = 2 * np.pi * rng.random()
+    e1, e2 = _perpendicular_basis(axis)
+    return cos_t * axis + sin_t * (np.cos(phi) * e1 + np.sin(phi) * e2)
+
+
+def _perpendicular_basis(v: np.ndarray):
+    helper = np.array([1.0, 0, 0]) if abs(v[0]) < 0.9 else np.array([0, 1.0, 0])
+    e1 = np.cross(v, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(v, e1)
+
+
+class AntipodalSampler:
+    """The sampler of Fig. 4.3 on one closed surface (m)."""
+
+    def __init__(self, surface: trimesh.Trimesh, gripper: GripperGeometry = GripperGeometry(), config: GraspSamplerConfig = GraspSamplerConfig()):
+        if not surface.is_watertight:
+            raise ValueError("grasp sampling needs a closed (watertight) surface")
+        self.mesh = surface
+        self.gripper = gripper
+        self.config = config
+        self.vertex_faces = np.asarray(surface.vertex_faces)
+        self.ray = surface.ray  # Embree (embreex) where installed, else trimesh's own ray-triangle code
+        rng = np.random.default_rng(12345)  # a fixed cloud: collision checks do not depend on the grasp seed
+        n_pts = int(min(60000, max(2000, surface.area / config.point_spacing_m**2)))
+        pts, _ = trimesh.sample.sample_surface(surface, n_pts, seed=rng)
+        self.points = np.vstack([surface.vertices, pts])
+        self.scale = float(np.linalg.norm(surface.extents))
+        self.stats = {"p1": 0, "closing": 0, "not_antipodal": 0, "chord_leaves": 0, "width": 0, "approach": 0, "collision": 0}
+
+    def opposing_contact(self, p1: np.ndarray, c: np.ndarray):
+        """(P2, face index, number of crossings beyond P1) for the ray from P1 along c; P2 is the farthest crossing."""
+        eps = 1e-6 * self.scale
+        loc, _, tri = self.ray.intersects_location([p1 + eps * c], [c], multiple_hits=True)
+        if len(loc) == 0:
+            return None, -1, 0
+        t = (loc - p1) @ c
+        keep = t > 2 * eps
+        if not keep.any():
+            return None, -1, 0
+        loc, tri, t = loc[keep], tri[keep], t[keep]
+        order = np.argsort(t)
+        # merge duplicate hits on shared edges
+        distinct = np.concatenate([[True], np.diff(t[order]) > 10 * eps])
+        # Embree works in single precision and may report a far hit on a neighbouring triangle: intersect the
+        # candidate triangles' planes in double precision and keep the one the point lies inside
+        near = np.unique(tri[t >= t.max() - 10 * eps])
+        around = self.vertex_faces[self.mesh.faces[near].ravel()].ravel()
+        cand = np.unique(np.concatenate([near, around[around >= 0]]))
+        tris = self.mesh.triangles[cand]
+        n = self.mesh.face_normals[cand]
+        t_hit = ((tris[:, 0] - p1) * n).sum(1) / (n @ c)
+        pts = p1 + t_hit[:, None] * c
+        bary = trimesh.triangles.points_to_barycentric(tris, pts)
+        ahead = t_hit > 0
+        k = int(np.argmax(np.where(ahead, bary.min(axis=1), -np.inf)))
+        return pts[k], int(cand[k]), int(distinct.sum())
+
+    def behind_p1(self, p1: np.ndarray, c: np.ndarray) -> bool:
+        """Whether some of the object lies beyond P1 along −c (the inner finger would touch it first)."""
+        eps = 1e-6 * self.scale
+        loc, _, _ = self.ray.intersects_location([p1 - eps * c], [-c], multiple_hits=True)
+        return bool(len(loc) and ((p1 - loc) @ c > 10 * eps).any())
+
+    def collides(self, center: np.ndarray, c: np.ndarray, a: np.ndarray, width: float) -> bool:
+        """Whether the gripper's boxes at this pose overlap the object."""
+        b = np.cross(c, a)
+        local = (self.points - center) @ np.stack([c, a, b]).T
+        for name, bc, half in self.gripper.boxes(width, self.config.contact_clearance_m):
+            if (np.abs(local - bc) <= half).all(axis=1).any():
+                return True
+        centres = np.array([center + bc @ np.stack([c, a, b]) for _, bc, _ in self.gripper.boxes(width)])
+        return bool(self.mesh.contains(centres).any())
+
+    def sample(self, object_name: str = "object") -> GraspSet:
+        cfg = self.config
+        rng = np.random.default_rng(cfg.seed)
+        mesh = self.mesh
+        face_p = mesh.area_faces / mesh.area_faces.sum()
+        normals = mesh.face_normals
+        rows = []
+        while len(rows) < cfg.n_grasps:
+            if self.stats["p1"] >= cfg.max_p1:
+                raise RuntimeError(
+                    f"{object_name}: found only {len(rows)} of {cfg.n_grasps} antipodal, collision-free grasps after "
+                    f"{cfg.max_p1} contact points (opening {self.gripper.max_opening_m} m); tries: {self.stats}"
+                )
+            self.stats["p1"] += 1
+            f = rng.choice(len(face_p), p=face_p)
+            r1, r2 = rng.random(2)
+            if r1 + r2 > 1:
+                r1, r2 = 1 - r1, 1 - r2
+            tri = mesh.triangles[f]
+            p1 = tri[0] + r1 * (tri[1] - tri[0]) + r2 * (tri[2] - tri[0])
+            n1 = normals[f]
+            found = self._grasp_at(p1, n1, rng)
+            if found is not None:
+                rows.append(found)
+        arr = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        return GraspSet(
+            object_name=object_name,
+            center_m=arr["center"],
+            quaternion_wxyz=axes_to_quaternion(arr["closing"], arr["approach"]),
+            p1_m=arr["p1"],
+            p2_m=arr["p2"],
+            normal1=arr["n1"],
+            normal2=arr["n2"],
+            width_m=arr["width"],
+            config=cfg,
+            gripper=self.gripper,
+            stats=dict(self.stats),
+        )
+
+    def _grasp_at(self, p1, n1, rng):
+        cfg, g = self.config, self.gripper
+        for _ in range(cfg.n1_max):
+            self.stats["closing"] += 1
+            c = sample_in_cone(-n1, cfg.mu, rng)
+            p2, f2, crossings = self.opposing_contact(p1, c)
+            if p2 is None:
+                self.stats["not_antipodal"] += 1
+                continue
+            n2 = self.mesh.face_normals[f2]
+            if not in_friction_cone(c, n2, cfg.mu)[0]:
+                self.stats["not_antipodal"] += 1
+                continue
+            if crossings != 1 or self.behind_p1(p1, c):
+                self.stats["chord_leaves"] += 1
+                continue
+            width = float(np.linalg.norm(p2 - p1))
+            if not g.min_opening_m <= width <= g.max_opening_m:
+                self.stats["width"] += 1
+                continue
+            center = 0.5 * (p1 + p2)
+            e1, e2 = _perpendicular_basis(c)
+            for _ in range(cfg.n2_max):
+                self.stats["approach"] += 1
+                beta = 2 * np.pi * rng.random()
+                a = np.cos(beta) * e1 + np.sin(beta) * e2
+                if self.collides(center, c, a, width):
+                    self.stats["collision"] += 1
+                    continue
+                return {"center": center, "closing": c, "approach": a, "p1": p1, "p2": p2, "n1": n1, "n2": n2, "width": width}
+        return None
+
+
+def sample_grasps(
+    surface: trimesh.Trimesh,
+    object_name: str = "object",
+    config: GraspSamplerConfig = GraspSamplerConfig(),
+    gripper: GripperGeometry = GripperGeometry(),
+) -> GraspSet:
+    """Sample ``config.n_grasps`` antipodal, collision-free grasps on a closed surface (see module docstring)."""
+    return AntipodalSampler(surface, gripper, config).sample(object_name)
+
+
+# --------------------------------------------------------------------------------------------- HDF5 files
+_ARRAYS = {"center_m": 3, "quaternion_wxyz": 4, "p1_m": 3, "p2_m": 3, "normal1": 3, "normal2": 3, "width_m": None}
+
+
+def save_grasps(grasps: GraspSet, path: str | Path) -> Path:
+    """Write a grasp set to HDF5 (atomically: a temporary file, then a rename)."""
+    import h5py
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with h5py.File(tmp, "w") as f:
+        f.attrs["format"] = FORMAT
+        f.attrs["object"] = grasps.object_name
+        f.attrs["quaternion_convention"] = "[w, x, y, z]; body x = closing (P1 -> P2), body z = approach, body y = z cross x"
+        f.attrs["units"] = "m"
+        f.attrs["sampler"] = json.dumps(asdict(grasps.config))
+        f.attrs["gripper"] = json.dumps(asdict(grasps.gripper))
+        f.attrs["stats"] = json.dumps(grasps.stats)
+        for k in _ARRAYS:
+            f.create_dataset(k, data=np.asarray(getattr(grasps, k), float))
+    os.replace(tmp, path)
+    return path
+
+
+def load_grasps(path: str | Path) -> GraspSet:
+    """Read a grasp file written by :func:`save_grasps`; a clear error names a missing, truncated or foreign file."""
+    import h5py
+
+    from .gripper import PadGeometry
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such grasp file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise ValueError(f"{path}: not a readable HDF5 file (truncated or not HDF5): {exc}") from exc
+    with f:
+        if f.attrs.get("format") != FORMAT:
+            raise ValueError(f"{path}: not a ymlab grasp file (format attribute {f.attrs.get('format')!r}, expected {FORMAT!r})")
+        try:
+            data = {k: np.asarray(f[k][()], float) for k in _ARRAYS}
+            sampler = json.loads(f.attrs["sampler"])
+            gripper = json.loads(f.attrs["gripper"])
+            stats = json.loads(f.attrs.get("stats", "{}"))
+            name = str(f.attrs["object"])
+        except (KeyError, OSError, ValueError) as exc:
+            raise ValueError(f"{path}: grasp file is incomplete or damaged ({exc})") from exc
+    n = len(data["center_m"])
+    for k, cols in _ARRAYS.items():
+        shape = (n,) if cols is None else (n, cols)
+        if data[k].shape != shape:
+            raise ValueError(f"{path}: dataset {k!r} has shape {data[k].shape}, expected {shape}")
+    gripper["pad"] = PadGeometry(**gripper["pad"])
+    return GraspSet(name, config=GraspSamplerConfig(**sampler), gripper=GripperGeometry(**gripper), stats=stats, **data)
