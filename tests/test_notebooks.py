@@ -54,5 +54,15 @@ def test_02_objects_and_meshes(quick_run):
     params = QUICK_PARAMETERS["02_objects_and_meshes"]
     assert len(r["convergence"]) == len(params["EDGE_LENGTHS_R"]) * len(params["CONVERGENCE_OBJECTS"])  # none above MAX_TETS
     for row in r["convergence"]:
-        assert row["force_n"] > 0 and math.isfinite(row["relative_to_finest"])
+        assert row["n_tets"] > 300 and math.isfinite(row["relative_mean"]) and row["relative_mean"] > 0
     assert set(r["chosen_relative_to_finest"]) == set(params["CONVERGENCE_OBJECTS"])
+
+
+def test_03_grasp_sampling(quick_run, tmp_path):
+    r = quick_run[0]["03_grasp_sampling"]["results"]
+    n = QUICK_PARAMETERS["03_grasp_sampling"]["N_GRASPS"]
+    assert set(r["acceptance"]) == {"banana", "lemon", "orange", "rectangle"}
+    for row in r["acceptance"].values():
+        assert row["grasps"] == n and 0 < row["antipodal_rate"] <= 1 and 0 < row["collision_free_rate"] <= 1
+    assert all(a <= r["half_angle_deg"] + 1e-9 for a in r["max_normal_angle_deg"].values())
+    assert r["triangle_antipodal_counts"]["0.01"] == 0 and r["triangle_antipodal_counts"]["0.5"] > 0

@@ -328,3 +328,39 @@ def load_grasps(path: str | Path) -> GraspSet:
             raise ValueError(f"{path}: dataset {k!r} has shape {data[k].shape}, expected {shape}")
     gripper["pad"] = PadGeometry(**gripper["pad"])
     return GraspSet(name, config=GraspSamplerConfig(**sampler), gripper=GripperGeometry(**gripper), stats=stats, **data)
+
+
+def antipodal_2d(polygon, mu: float, n_samples: int, seed: int = 0):
+    """The sampler's first two steps on a 2-D polygon (thesis Fig. 4.1a), for illustration.
+
+    ``polygon`` (k, 2) lists the vertices counter-clockwise. Returns P1 (n, 2), P2 (n, 2) and whether each
+    closing vector lies in the friction cones at both contacts.
+    """
+    poly = np.asarray(polygon, float)
+    rng = np.random.default_rng(seed)
+    a, b = poly, np.roll(poly, -1, axis=0)
+    edge = b - a
+    length = np.linalg.norm(edge, axis=1)
+    outward = np.stack([edge[:, 1], -edge[:, 0]], 1) / length[:, None]
+    p1s, p2s, ok = [], [], []
+    for _ in range(n_samples):
+        e = rng.choice(len(poly), p=length / length.sum())
+        p1 = a[e] + rng.random() * edge[e]
+        theta = np.arctan(mu) * (2 * rng.random() - 1)
+        n_in = -outward[e]
+        c = np.array([np.cos(theta) * n_in[0] - np.sin(theta) * n_in[1], np.sin(theta) * n_in[0] + np.cos(theta) * n_in[1]])
+        # ray p1 + t c against every edge a + s (b - a)
+        M = np.stack([np.repeat(c[None], len(poly), 0), -edge], axis=2)
+        rhs = a - p1
+        det = np.linalg.det(M)
+        good = np.abs(det) > 1e-12
+        ts = np.full(len(poly), -np.inf)
+        sol = np.linalg.solve(M[good], rhs[good][..., None])[..., 0]
+        inside = (sol[:, 1] >= 0) & (sol[:, 1] <= 1) & (sol[:, 0] > 1e-9)
+        ts[np.flatnonzero(good)[inside]] = sol[inside, 0]
+        k = int(np.argmax(ts))
+        p2 = p1 + ts[k] * c
+        p1s.append(p1)
+        p2s.append(p2)
+        ok.append(bool(in_friction_cone(c, outward[k], mu)[0]))
+    return np.array(p1s), np.array(p2s), np.array(ok)

@@ -95,3 +95,9 @@ class GripperGeometry:
             )
         )
         return out
+
+    def world_boxes(self, center_m, closing, approach, width_m: float) -> dict[str, np.ndarray]:
+        """Corners (8, 3) of each box in object coordinates for a grasp at ``center_m`` with fingers at ``width_m``."""
+        frame = grasp_frame(closing, approach)
+        signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+        return {name: np.asarray(center_m) + (bc + signs * half) @ frame for name, bc, half in self.boxes(width_m)}

@@ -155,6 +155,19 @@ def _quiet_stdout():
             os.close(fd)
 
 
+@contextlib.contextmanager
+def _in_temporary_directory():
+    import tempfile
+
+    cwd = os.getcwd()
+    with tempfile.TemporaryDirectory(prefix="ymlab-ftetwild-") as tmp:
+        os.chdir(tmp)
+        try:
+            yield
+        finally:
+            os.chdir(cwd)
+
+
 def surface_hash(surface: trimesh.Trimesh, **params) -> str:
     """SHA-256 of a surface's vertices, faces and meshing parameters (the cache key)."""
     h = hashlib.sha256()
@@ -189,7 +202,7 @@ def tetrahedralize(
             return TetMesh.load(path)
     import wildmeshing
 
-    with _quiet_stdout():
+    with _quiet_stdout(), _in_temporary_directory():  # fTetWild drops a __tracked_surface.stl in the cwd
         tz = wildmeshing.Tetrahedralizer(stop_quality=stop_quality, edge_length_r=edge_length_r, epsilon=epsilon)
         tz.set_log_level(6)
         tz.set_mesh(np.asarray(surface.vertices, float), np.asarray(surface.faces, np.int32))

@@ -16,7 +16,8 @@ NOTEBOOKS = ROOT / "notebooks"
 #: Small parameters per notebook (by file stem) for a run of a few minutes.
 QUICK_PARAMETERS: dict[str, dict] = {
     "01_linear_elasticity": {"BLOCK_DIVISIONS": 3, "E_VALUES_PA": [2e4, 1e5, 5e5], "NH_STRAINS": [0.05, 0.15]},
-    "02_objects_and_meshes": {"EDGE_LENGTHS_R": [0.2, 0.14, 0.1], "CONVERGENCE_OBJECTS": ["lemon"]},
+    "02_objects_and_meshes": {"EDGE_LENGTHS_R": [0.2, 0.14, 0.1], "CONVERGENCE_OBJECTS": ["lemon"], "CONVERGENCE_GRASPS": 2},
+    "03_grasp_sampling": {"N_GRASPS": 6},
 }
 
 
