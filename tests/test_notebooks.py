@@ -66,3 +66,15 @@ def test_03_grasp_sampling(quick_run, tmp_path):
         assert row["grasps"] == n and 0 < row["antipodal_rate"] <= 1 and 0 < row["collision_free_rate"] <= 1
     assert all(a <= r["half_angle_deg"] + 1e-9 for a in r["max_normal_angle_deg"].values())
     assert r["triangle_antipodal_counts"]["0.01"] == 0 and r["triangle_antipodal_counts"]["0.5"] > 0
+
+
+def test_04_squeeze_simulation(quick_run):
+    r = quick_run[0]["04_squeeze_simulation"]["results"]
+    assert r["pad_mm"] == [20.0, 10.0, 2.0]
+    for label in ("soft", "stiff"):
+        run = r[label]
+        assert abs(run["rel_to_static"]) < 5e-3
+        assert run["distance_final_m"] < run["distance_initial_m"]
+    assert r["stiff"]["distance_final_m"] > r["soft"]["distance_final_m"]  # the drives give more to the stiffer object
+    assert r["stiff"]["force_n"] > r["soft"]["force_n"]
+    assert 0.2 < r["depth_seen_fraction"] < 1.0

@@ -11,4 +11,5 @@ fi
 "$VENV/bin/python" -m pip install --quiet --upgrade pip
 "$VENV/bin/python" -m pip install --quiet -r environment.txt
 "$VENV/bin/python" -m pip install --quiet --no-deps -e .
+"$VENV/bin/python" -m ymlab.vulkan setup
 "$VENV/bin/python" -c "import ymlab, torch, torchvision, sapien, wildmeshing; print('ymlab environment ready:', 'torch', torch.__version__, '| sapien', sapien.__version__)"

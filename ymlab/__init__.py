@@ -6,17 +6,28 @@ One module per pipeline stage; the numbered notebooks in ``notebooks/`` walk thr
 - :mod:`ymlab.meshes`: tetrahedral meshes (fTetWild), quality, the structured box mesh
 - :mod:`ymlab.gripper`: the thin gripper's pad geometry and the grasp frame
 - :mod:`ymlab.fem`: the quasi-static FEM squeeze with exact contact and Coulomb friction
+- :mod:`ymlab.grasps`: antipodal grasp sampling and grasp files (HDF5)
+- :mod:`ymlab.forces`: the force-sensor model and Butterworth force extraction
+- :mod:`ymlab.simulation`: one squeeze sample in SAPIEN (gripper, drives, depth camera) coupled to the FEM
+- :mod:`ymlab.vulkan`: a CPU Vulkan device (Mesa lavapipe) for SAPIEN's renderer
 - :mod:`ymlab.runner`: executing the notebooks with papermill
 """
-from .fem import FEMSqueezeResult, Material, SqueezeStep, squeeze
+from .fem import FEMSqueezeResult, Material, SqueezeStep
+from .fem import squeeze as fem_squeeze
 from .gripper import PadGeometry, grasp_frame
 from .meshes import TetMesh, box_tet_mesh, object_mesh, tetrahedralize
 from .objects import OBJECT_NAMES, load_object, make_object, write_objects
+from .simulation import Grasp, SimObject, SqueezeConfig, SqueezeResult, squeeze
 
 __version__ = "0.1.0"
 
 __all__ = [
     "FEMSqueezeResult",
+    "Grasp",
+    "SimObject",
+    "SqueezeConfig",
+    "SqueezeResult",
+    "fem_squeeze",
     "Material",
     "OBJECT_NAMES",
     "PadGeometry",

@@ -67,6 +67,36 @@ def _cmd_squeeze(args):
     )
 
 
+def _cmd_simulate(args):
+    from .grasps import load_grasps
+    from .simulation import Grasp, SimObject, SqueezeConfig, squeeze
+
+    grasps = load_grasps(args.grasps)
+    if not 0 <= args.index < len(grasps):
+        raise ValueError(f"{args.grasps}: grasp index {args.index} out of range (the file holds {len(grasps)})")
+    obj = SimObject.from_name(grasps.object_name) if args.object is None else SimObject(args.object, _mesh(args))
+    r = squeeze(obj, Grasp.from_set(grasps, args.index), args.E, args.nu, SqueezeConfig(squeeze_m=args.squeeze), render=not args.no_render)
+    if args.out:
+        import numpy as np
+
+        np.savez_compressed(args.out, depth_initial_m=r.depth_initial_m, depth_final_m=r.depth_final_m, time_s=r.time_s,
+                            force_raw_n=r.force_raw_n, force_filtered_n=r.force_filtered_n, distance_trace_m=r.distance_trace_m)
+    print(json.dumps({"object": r.object_name, "E_pa": r.E_pa, "nu": r.nu, "force_n": r.force_n, "static_force_n": r.static_force_n,
+                      "distance_initial_m": r.distance_initial_m, "distance_final_m": r.distance_final_m,
+                      "seconds": {k: round(v, 4) for k, v in r.timing_s.items()}}))
+
+
+def _cmd_grasps(args):
+    from .grasps import GraspSamplerConfig, sample_grasps, save_grasps
+
+    surface = _load_surface(args.object, args.scale)
+    name = args.object if args.object in __import__("ymlab").OBJECT_NAMES else Path(args.object).stem
+    g = sample_grasps(surface, name, GraspSamplerConfig(n_grasps=args.n, mu=args.mu, seed=args.seed))
+    out = Path(args.out or f"data/grasps/{name}.h5")
+    save_grasps(g, out)
+    print(json.dumps({"object": name, "grasps": len(g), "file": str(out), "tries": g.stats}))
+
+
 def _cmd_notebooks(args):
     from .runner import run_notebooks
 
@@ -105,6 +135,28 @@ def main(argv=None):
     p.add_argument("--friction", default="0.7", help="Coulomb coefficient, or 'bonded'")
     p.add_argument("--steps", type=int, default=20, help="load steps")
     p.set_defaults(func=_cmd_squeeze)
+
+    p = sub.add_parser("grasps", help="sample antipodal grasps on an object and write them to HDF5")
+    p.add_argument("object", help="banana, lemon, orange, rectangle, or a mesh file")
+    p.add_argument("--scale", type=float, default=1.0)
+    p.add_argument("-n", type=int, default=50, help="number of grasps")
+    p.add_argument("--mu", type=float, default=0.01, help="the sampler's friction coefficient")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="grasp file (default data/grasps/<object>.h5)")
+    p.set_defaults(func=_cmd_grasps)
+
+    p = sub.add_parser("simulate", help="one squeeze sample in SAPIEN at a grasp from a grasp file")
+    p.add_argument("grasps", help="grasp file (.h5) written by `grasps`")
+    p.add_argument("--index", type=int, default=0, help="which grasp of the file")
+    p.add_argument("--object", help="mesh file, when the grasps are not on one of the four objects")
+    p.add_argument("--scale", type=float, default=1.0)
+    p.add_argument("--edge-length-r", type=float, default=None)
+    p.add_argument("--E", type=float, default=1e5, help="Young's modulus (Pa)")
+    p.add_argument("--nu", type=float, default=0.3, help="Poisson's ratio")
+    p.add_argument("--squeeze", type=float, default=0.003, help="squeeze (m)")
+    p.add_argument("--no-render", action="store_true", help="PhysX only, no depth images")
+    p.add_argument("--out", help="save images and traces (.npz)")
+    p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("notebooks", help="run the numbered notebooks in order with papermill")
     p.add_argument("--quick", action="store_true", help="small parameters (also: QUICK=1)")

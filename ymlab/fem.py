@@ -185,6 +185,7 @@ class FEMSqueezeResult:
     squeeze_m: float
     initial_gap_m: float
     steps: list = field(default_factory=list)
+    initial_pad_positions_m: np.ndarray = field(default_factory=lambda: np.zeros(2))  # h0, h1 along c
     seconds: float = 0.0
 
     @property
@@ -465,7 +466,7 @@ def squeeze(
             "the grasp cannot hold the object: it turns or slides out of the pads with (almost) no force "
             f"(friction {friction}); use an antipodal grasp or more friction"
         )
-    result = FEMSqueezeResult(mesh, material, pads, center, frame, float(friction), float(squeeze_m), width, steps)
+    result = FEMSqueezeResult(mesh, material, pads, center, frame, float(friction), float(squeeze_m), width, steps, np.array([h0, h1]))
     result.seconds = time.perf_counter() - t0
     return result
 

@@ -67,33 +67,39 @@ class GripperGeometry:
         if not 0 <= self.min_opening_m < self.max_opening_m:
             raise ValueError("need 0 <= min_opening_m < max_opening_m")
 
-    def boxes(self, width_m: float, clearance_m: float = 0.0) -> list[tuple[str, np.ndarray, np.ndarray]]:
-        """(name, centre, half-extents) of each box in grasp-frame coordinates (c, a, b), fingers at ``width_m``.
+    def finger_boxes(self, clearance_m: float = 0.0) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """(name, centre, half-extents) of one finger's pad and finger in the finger's frame (m).
 
-        ``clearance_m`` shaves that much off each pad's contact face (the tolerance for touching there).
+        The finger frame has its origin at the centre of the pad's contact face, x pointing away from the object
+        (the finger opens along +x), z along the approach, y = z × x. ``clearance_m`` shaves that much off the
+        pad's contact face (the tolerance for touching there).
         """
         p, t = self.pad, self.pad.thickness_m
-        half = width_m / 2
-        top = -p.length_m / 2  # the pads' upper edge (towards the gripper body)
+        return [
+            ("pad", np.array([clearance_m + (t - clearance_m) / 2, 0.0, 0.0]), np.array([(t - clearance_m) / 2, p.width_m / 2, p.length_m / 2])),
+            ("finger", np.array([t / 2, 0.0, -p.length_m / 2 - self.finger_length_m / 2]), np.array([t / 2, p.width_m / 2, self.finger_length_m / 2])),
+        ]
+
+    def body_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(centre, half-extents) of the body in the gripper's base frame (x = closing, z = approach, y = z × x)."""
+        t = self.pad.thickness_m
+        z = -self.pad.length_m / 2 - self.finger_length_m - self.body_height_m / 2
+        return np.array([0.0, 0.0, z]), np.array([self.max_opening_m / 2 + t, self.body_depth_m / 2, self.body_height_m / 2])
+
+    def boxes(self, width_m: float, clearance_m: float = 0.0) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """(name, centre, half-extents) of every box in grasp-frame coordinates (c, a, b), fingers at ``width_m``.
+
+        Base frame (x, y, z) = (c, a × c, a) = (c, −b, a); finger k's frame is the base frame turned to open
+        along ∓c and moved to its contact face at ∓width/2.
+        """
         out = []
+        to_cab = lambda v: np.array([v[0], v[2], -v[1]])  # noqa: E731  base (x, y, z) -> (c, a, b)
         for k, sign in ((0, -1.0), (1, 1.0)):
-            pad_c = sign * (half + clearance_m + (t - clearance_m) / 2)
-            out.append((f"pad{k}", np.array([pad_c, 0.0, 0.0]), np.array([(t - clearance_m) / 2, p.length_m / 2, p.width_m / 2])))
-            out.append(
-                (
-                    f"finger{k}",
-                    np.array([sign * (half + t / 2), top - self.finger_length_m / 2, 0.0]),
-                    np.array([t / 2, self.finger_length_m / 2, p.width_m / 2]),
-                )
-            )
-        body_half_c = self.max_opening_m / 2 + t
-        out.append(
-            (
-                "body",
-                np.array([0.0, top - self.finger_length_m - self.body_height_m / 2, 0.0]),
-                np.array([body_half_c, self.body_height_m / 2, self.body_depth_m / 2]),
-            )
-        )
+            for name, centre, half in self.finger_boxes(clearance_m):
+                base_centre = np.array([sign * (width_m / 2 + centre[0]), sign * centre[1], centre[2]])
+                out.append((f"{name}{k}", to_cab(base_centre), np.abs(to_cab(half))))
+        centre, half = self.body_box()
+        out.append(("body", to_cab(centre), np.abs(to_cab(half))))
         return out
 
     def world_boxes(self, center_m, closing, approach, width_m: float) -> dict[str, np.ndarray]:

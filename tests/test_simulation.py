@@ -1,0 +1,108 @@
+"""The SAPIEN squeeze: scene, coupling with the FEM, drive compliance, the depth camera."""
+import numpy as np
+import pytest
+
+import ymlab
+from ymlab.grasps import GraspSamplerConfig, sample_grasps
+from ymlab.simulation import Grasp, SimObject, SqueezeConfig, SqueezeSimulator, grasp_response
+
+
+@pytest.fixture(scope="module")
+def lemon_setup():
+    obj = SimObject.from_name("lemon")
+    gs = sample_grasps(ymlab.make_object("lemon"), "lemon", GraspSamplerConfig(n_grasps=1, seed=0))
+    grasp = Grasp.from_set(gs, 0)
+    return obj, grasp, grasp_response(obj, grasp, 0.3, SqueezeConfig(), cache_dir=None)
+
+
+@pytest.fixture(scope="module")
+def headless():
+    return SqueezeSimulator(SqueezeConfig(), render=False)
+
+
+def test_headless_squeeze_matches_fem_and_closes(lemon_setup, headless):
+    obj, grasp, resp = lemon_setup
+    r = headless.run(obj, grasp, 1e5, 0.3, response=resp)
+    assert r.depth_initial_m is None and r.depth_final_m is None
+    assert r.distance_final_m < r.distance_initial_m
+    assert r.squeeze_final_m > 0.5 * SqueezeConfig().squeeze_m
+    assert r.force_n == pytest.approx(r.static_force_n, rel=5e-3)
+    # and the static force is the FEM's own force at that squeeze, solved directly
+    direct = ymlab.fem.squeeze(obj.mesh, grasp.center_m, grasp.closing, grasp.approach, r.squeeze_final_m, ymlab.Material(1e5, 0.3), friction=0.7)
+    assert r.static_force_n == pytest.approx(direct.force_n, rel=2e-3)
+
+
+def test_stiffer_object_closes_the_gripper_less(lemon_setup, headless):
+    obj, grasp, resp = lemon_setup
+    soft = headless.run(obj, grasp, 2e4, 0.3, response=resp)
+    stiff = headless.run(obj, grasp, 5e5, 0.3, response=resp)
+    assert stiff.distance_final_m > soft.distance_final_m + 1e-5
+    assert stiff.force_n > 10 * soft.force_n
+
+
+def test_same_seed_same_sample(lemon_setup, headless):
+    obj, grasp, resp = lemon_setup
+    a = headless.run(obj, grasp, 1e5, 0.3, response=resp, seed=4)
+    b = headless.run(obj, grasp, 1e5, 0.3, response=resp, seed=4)
+    c = headless.run(obj, grasp, 1e5, 0.3, response=resp, seed=5)
+    assert np.array_equal(a.force_raw_n, b.force_raw_n) and a.force_n == b.force_n
+    assert not np.array_equal(a.force_raw_n, c.force_raw_n)
+
+
+def test_bad_inputs(lemon_setup, headless):
+    obj, grasp, resp = lemon_setup
+    with pytest.raises(ValueError, match="Young"):
+        headless.run(obj, grasp, -1.0, 0.3, response=resp)
+    with pytest.raises(ValueError, match="Poisson"):
+        headless.run(obj, grasp, 1e5, 0.5, response=resp)
+    with pytest.raises(ValueError, match="squeeze"):
+        SqueezeConfig(squeeze_m=0.2)
+    far = Grasp(grasp.center_m + np.array([0, 0, 0.2]), grasp.closing, grasp.approach, grasp.contact_m, grasp.normal)
+    with pytest.raises(ValueError, match="never touch"):
+        grasp_response(obj, far, 0.3, SqueezeConfig(), cache_dir=None)
+
+
+def test_response_scales_and_interpolates(lemon_setup):
+    _, _, resp = lemon_setup
+    s = resp.squeeze_m[5]
+    assert resp.force_n(3e4, s)[0] == pytest.approx(3e4 * resp.force_per_pa[5], rel=1e-12)
+    assert (resp.force_n(1e5, -1e-3) == 0).all()
+    mid = 0.5 * (resp.squeeze_m[5] + resp.squeeze_m[6])
+    assert np.allclose(resp.surface_displacement(mid), 0.5 * (resp.surface_displacement_m[5] + resp.surface_displacement_m[6]))
+
+
+@pytest.fixture(scope="module")
+def rendering():
+    from ymlab import vulkan
+
+    if vulkan.configure() == "none":
+        pytest.fail("no Vulkan device for SAPIEN: run `python -m ymlab.vulkan setup` (make setup does)")
+    return SqueezeSimulator(SqueezeConfig(), render=True)
+
+
+def test_depth_of_a_box_at_known_distance(rendering):
+    sapien = rendering.sapien
+    b = rendering.scene.create_actor_builder()
+    b.add_box_visual(half_size=[0.01, 0.05, 0.05])
+    box = b.build_kinematic(name="target")
+    box.set_pose(sapien.Pose([0.06, 0.0, 0.0]))  # its near face at x = 0.05 m
+    rendering.look(np.zeros(3), np.eye(3))  # camera at the origin looking along +x
+    depth = rendering.depth()
+    h, w = depth.shape
+    assert depth[h // 2, w // 2] == pytest.approx(0.05, abs=5e-4)
+    assert np.abs(depth[h // 4 : 3 * h // 4, w // 4 : 3 * w // 4] - 0.05).max() < 5e-4
+    rendering.scene.remove_entity(box)
+
+
+def test_rendered_squeeze_shows_contact(lemon_setup, rendering):
+    obj, grasp, resp = lemon_setup
+    r = rendering.run(obj, grasp, 1e5, 0.3, response=resp)
+    c = SqueezeConfig().camera
+    for d in (r.depth_initial_m, r.depth_final_m):
+        assert d.shape == (c.height_px, c.width_px) and d.dtype == np.float32
+        seen = d[d > 0]
+        assert 0.2 < seen.size / d.size < 1.0
+        assert 0.03 < np.median(seen) < 0.07  # the object and the pad, about 5 cm away
+    both = (r.depth_initial_m > 0) & (r.depth_final_m > 0)
+    change = np.abs(r.depth_final_m - r.depth_initial_m)[both]
+    assert change.max() > 1e-3  # the pad moved and the surface around it is pressed in

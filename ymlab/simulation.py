@@ -1,0 +1,489 @@
+"""One squeeze sample (thesis §4.1.2, §4.2.2): SAPIEN gripper, scene and depth camera; ymlab FEM for the object.
+
+SAPIEN 3.0.3 has rigid bodies and articulations but no soft bodies in its Python API, so the soft object's
+mechanics come from :mod:`ymlab.fem` and everything else from SAPIEN:
+
+- the gripper is an articulation built in code (:class:`ymlab.gripper.GripperGeometry`): a base fixed at the
+  grasp pose and two prismatic fingers with PD drives, thin pads at their tips;
+- each physics step the FEM's contact reaction at the current gap acts on the finger links, so the distance
+  read from SAPIEN includes the drives' compliance and the force trace the gripper's dynamics;
+- the object is rendered from the FEM's deformed surface; a depth camera at local spherical coordinates
+  (r, θ, φ) of a frame at the contact point takes the initial and the final depth image.
+
+Speed comes from the physics of :mod:`ymlab.fem`: for the linear material the response of one grasp is one
+force-versus-squeeze curve at E = 1 Pa (forces scale with E) and the displacement fields at the load steps
+(linear in the squeeze within a contact set, so interpolation between steps is exact). It is solved once per
+(object, grasp, ν) — :func:`grasp_response`, cached on disk — and reused for every E.
+
+Sequence: the fingers start open, close until each pad is ``approach_gap_m`` from its contact (the initial
+state), squeeze until the drives' targets are ``squeeze_m`` closer, and hold for ``hold_s``; the final state is
+the end of the hold.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .fem import Material
+from .fem import squeeze as fem_squeeze
+from .forces import DEFAULT_NOISE_N, ForceFilter, add_sensor_noise, extract_force
+from .gripper import GripperGeometry, grasp_frame
+from .meshes import DEFAULT_CACHE, TetMesh
+
+RESPONSE_CACHE = DEFAULT_CACHE.parent / "responses"
+
+#: Default squeeze (m): 3 mm is under 9 % of the thinnest object (the banana's 35 mm), where the linear
+#: model's geometric error stays at a few per cent (notebook 01), and the indentation still spans tens of
+#: pixels in a 448² image taken from 5 cm.
+DEFAULT_SQUEEZE_M = 0.003
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Depth camera (thesis Table 4.1): ``r_m``, ``theta_deg``, ``phi_deg`` in the contact frame, pixels, optics.
+
+    The contact frame has its origin at the contact point P1, z along the outward surface normal, x along the
+    approach vector (made perpendicular to z) and y = z × x; the camera sits at
+    r (sin θ cos φ, sin θ sin φ, cos θ) and looks at the origin, its image up along x.
+    """
+
+    r_m: float = 0.05
+    theta_deg: float = 10.0
+    phi_deg: float = 90.0
+    width_px: int = 448
+    height_px: int = 448
+    fovy_deg: float = 45.0
+    near_m: float = 0.005
+    far_m: float = 1.0
+
+
+@dataclass(frozen=True)
+class SqueezeConfig:
+    """Everything about one squeeze but the object, the grasp, E and ν (SI units)."""
+
+    squeeze_m: float = DEFAULT_SQUEEZE_M
+    approach_gap_m: float = 0.001  # pad-to-contact distance in the initial state
+    pregrasp_gap_m: float = 0.004  # how much further open the fingers start
+    close_speed_m_s: float = 0.05
+    squeeze_speed_m_s: float = 0.02
+    settle_s: float = 0.02
+    hold_s: float = 0.3
+    timestep_s: float = 1e-3
+    drive_stiffness_n_m: float = 5e4
+    drive_damping_n_s_m: float = 100.0
+    finger_mass_kg: float = 0.05
+    force_noise_n: float = DEFAULT_NOISE_N
+    force_filter: ForceFilter = ForceFilter()
+    friction: float = 0.7  # pads on the object (thesis Table 4.1: dynamic friction 0.7)
+    fem_steps: int = 20
+    fem_range: float = 1.5  # the FEM curve covers this multiple of the squeeze (drive overshoot)
+    camera: CameraConfig = CameraConfig()
+    gripper: GripperGeometry = GripperGeometry()
+
+    def __post_init__(self):
+        if not 0 < self.squeeze_m < 0.05:
+            raise ValueError(f"squeeze must be in (0, 0.05) m, got {self.squeeze_m}")
+        if self.timestep_s <= 0 or self.hold_s < self.force_filter.window_s:
+            raise ValueError("timestep must be positive and the hold at least as long as the averaging window")
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """A grasp on an object (m): centre, closing and approach vectors, contact P1 and its outward normal."""
+
+    center_m: np.ndarray
+    closing: np.ndarray
+    approach: np.ndarray
+    contact_m: np.ndarray
+    normal: np.ndarray
+
+    @classmethod
+    def from_set(cls, grasps, i: int) -> "Grasp":
+        """Grasp ``i`` of a :class:`ymlab.grasps.GraspSet`."""
+        g = grasps.grasp(i)
+        return cls(g["center_m"], g["closing"], g["approach"], grasps.p1_m[i], grasps.normal1[i])
+
+
+@dataclass
+class SimObject:
+    """An object to squeeze: its name, closed surface and tetrahedral mesh (m)."""
+
+    name: str
+    mesh: TetMesh
+
+    @classmethod
+    def from_name(cls, name: str) -> "SimObject":
+        from .meshes import object_mesh
+
+        return cls(name, object_mesh(name))
+
+
+# --------------------------------------------------------------------------------------------- FEM response
+@dataclass
+class GraspResponse:
+    """The FEM's answer for one (object, grasp, ν) at E = 1 Pa, for every squeeze up to ``squeeze_m[-1]``.
+
+    ``force_per_pa[k, p]`` is pad p's normal force (N per Pa of E) at squeeze ``squeeze_m[k]`` (m), and
+    ``surface_displacement_m[k]`` the displacement of the surface nodes ``surface_nodes``; ``contact_offsets_m``
+    are the distances from the grasp centre to each pad's first contact along ∓c.
+    """
+
+    squeeze_m: np.ndarray
+    force_per_pa: np.ndarray
+    surface_nodes: np.ndarray
+    surface_displacement_m: np.ndarray
+    contact_offsets_m: np.ndarray
+    seconds: float = 0.0
+
+    def force_n(self, E_pa: float, squeeze_m) -> np.ndarray:
+        """Each pad's force (N) at squeeze(s) ``squeeze_m``: E times the interpolated curve; 0 without contact."""
+        s = np.atleast_1d(np.asarray(squeeze_m, float))
+        k = np.clip(np.searchsorted(self.squeeze_m, s) - 1, 0, len(self.squeeze_m) - 2)
+        s0, s1 = self.squeeze_m[k], self.squeeze_m[k + 1]
+        w = ((s - s0) / (s1 - s0))[:, None]
+        f = (1 - w) * self.force_per_pa[k] + w * self.force_per_pa[k + 1]  # extrapolates the last segment
+        f[s <= 0] = 0.0
+        return E_pa * f
+
+    def surface_displacement(self, squeeze_m: float) -> np.ndarray:
+        """Displacement of the surface nodes at a squeeze (interpolated between load steps; 0 without contact)."""
+        if squeeze_m <= 0:
+            return np.zeros_like(self.surface_displacement_m[0])
+        k = int(np.clip(np.searchsorted(self.squeeze_m, squeeze_m) - 1, 0, len(self.squeeze_m) - 2))
+        w = (squeeze_m - self.squeeze_m[k]) / (self.squeeze_m[k + 1] - self.squeeze_m[k])
+        return (1 - w) * self.surface_displacement_m[k] + w * self.surface_displacement_m[k + 1]
+
+    def save(self, path: Path) -> None:
+        tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.npz")
+        np.savez_compressed(tmp, **{k: v for k, v in asdict(self).items()})
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Path) -> "GraspResponse":
+        with np.load(path) as f:
+            return cls(**{k: (f[k] if f[k].ndim else float(f[k])) for k in f.files})
+
+
+def _response_key(obj: SimObject, grasp: Grasp, nu: float, config: SqueezeConfig) -> str:
+    h = hashlib.sha256()
+    for a in (obj.mesh.nodes, obj.mesh.tets, grasp.center_m, grasp.closing, grasp.approach):
+        h.update(np.ascontiguousarray(a, float).tobytes())
+    h.update(repr((nu, config.friction, config.squeeze_m * config.fem_range, config.fem_steps, config.gripper.pad)).encode())
+    return h.hexdigest()[:24]
+
+
+def grasp_response(obj: SimObject, grasp: Grasp, nu: float = 0.3, config: SqueezeConfig = SqueezeConfig(), cache_dir=RESPONSE_CACHE) -> GraspResponse:
+    """Solve the FEM once at E = 1 Pa for this (object, grasp, ν) (cached under ``cache_dir`` unless None)."""
+    path = None
+    if cache_dir is not None:
+        path = Path(cache_dir) / f"{_response_key(obj, grasp, nu, config)}.npz"
+        if path.exists():
+            try:
+                return GraspResponse.load(path)
+            except Exception:
+                path.unlink()  # a damaged cache entry is recomputed
+    t0 = time.perf_counter()
+    r = fem_squeeze(
+        obj.mesh, grasp.center_m, grasp.closing, grasp.approach, config.squeeze_m * config.fem_range, Material(1.0, nu),
+        config.gripper.pad, friction=config.friction, n_steps=config.fem_steps,
+    )
+    surf = obj.mesh.surface_nodes
+    c = r.frame[0]
+    h0, h1 = r.initial_pad_positions_m
+    offsets = np.array([float(grasp.center_m @ c - h0), float(h1 - grasp.center_m @ c)])
+    resp = GraspResponse(
+        squeeze_m=np.concatenate([[0.0], r.initial_gap_m - r.gaps_m]),
+        force_per_pa=np.vstack([[0.0, 0.0], r.normal_forces_n]),
+        surface_nodes=surf,
+        surface_displacement_m=np.stack([np.zeros((len(surf), 3))] + [s.displacement_m[surf] for s in r.steps]),
+        contact_offsets_m=offsets,
+        seconds=time.perf_counter() - t0,
+    )
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        resp.save(path)
+    return resp
+
+
+# --------------------------------------------------------------------------------------------- results
+@dataclass
+class SqueezeResult:
+    """One sample: depth images (H, W) in m (0 where nothing is seen), traces at the physics rate, forces in N.
+
+    ``force_n`` is the extracted force (mean of both pads' filtered normal forces over the averaging window);
+    ``static_force_n`` the FEM's force at the final distance, for reference; distances are between the pad faces.
+    """
+
+    object_name: str
+    E_pa: float
+    nu: float
+    depth_initial_m: np.ndarray | None
+    depth_final_m: np.ndarray | None
+    time_s: np.ndarray
+    distance_trace_m: np.ndarray
+    force_raw_n: np.ndarray
+    force_filtered_n: np.ndarray
+    force_n: float
+    static_force_n: float
+    distance_initial_m: float
+    distance_final_m: float
+    squeeze_final_m: float
+    timing_s: dict = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------------------------- SAPIEN
+def _pose(position, rotation: np.ndarray):
+    import sapien
+    from scipy.spatial.transform import Rotation
+
+    q = Rotation.from_matrix(rotation).as_quat()  # x, y, z, w
+    return sapien.Pose(np.asarray(position, np.float32), [q[3], q[0], q[1], q[2]])
+
+
+def contact_frame(grasp: Grasp) -> np.ndarray:
+    """Rows (x, y, z) of the contact frame: z the outward normal at P1, x the approach made ⊥ z, y = z × x."""
+    z = np.asarray(grasp.normal, float) / np.linalg.norm(grasp.normal)
+    x = np.asarray(grasp.approach, float) - (grasp.approach @ z) * z
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z])
+
+
+def camera_pose(grasp: Grasp, cam: CameraConfig):
+    """(position (3,), rotation (3, 3)) of the camera; SAPIEN cameras look along +x with +z up."""
+    fx, fy, fz = contact_frame(grasp)
+    th, ph = np.radians(cam.theta_deg), np.radians(cam.phi_deg)
+    pos = grasp.contact_m + cam.r_m * (np.sin(th) * np.cos(ph) * fx + np.sin(th) * np.sin(ph) * fy + np.cos(th) * fz)
+    forward = grasp.contact_m - pos
+    forward /= np.linalg.norm(forward)
+    left = np.cross(fx, forward)
+    left /= np.linalg.norm(left)
+    up = np.cross(forward, left)
+    return pos, np.stack([forward, left, up], axis=1)
+
+
+class SqueezeSimulator:
+    """A SAPIEN scene with the gripper (and, when ``render``, a depth camera), reused across samples."""
+
+    def __init__(self, config: SqueezeConfig = SqueezeConfig(), render: bool = True):
+        if render:
+            from .vulkan import configure
+
+            configure()
+        import sapien
+
+        self.sapien = sapien
+        self.config = config
+        self.render = render
+        sapien.physx.set_scene_config(gravity=np.zeros(3, np.float32))  # thesis Table 4.1: gravity 0
+        if render:
+            sapien.render.set_camera_shader_dir("minimal")
+            self.scene = sapien.Scene()
+            self.scene.set_ambient_light([0.6, 0.6, 0.6])
+        else:
+            self.scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
+        self.scene.set_timestep(config.timestep_s)
+        self._build_gripper()
+        self.camera = None
+        self._object_entity = None
+        if render:
+            c = config.camera
+            self.camera = self.scene.add_camera("depth", c.width_px, c.height_px, np.radians(c.fovy_deg), c.near_m, c.far_m)
+
+    def _build_gripper(self):
+        sapien, cfg = self.sapien, self.config
+        g = cfg.gripper
+        ab = self.scene.create_articulation_builder()
+        base = ab.create_link_builder()
+        base.set_name("base")
+        centre, half = g.body_box()
+        if self.render:  # a PhysX-only scene has no renderer: no visuals
+            base.add_box_visual(sapien.Pose(centre), half, material=[0.3, 0.3, 0.3, 1])
+        base.set_mass_and_inertia(1.0, sapien.Pose(), [1e-3, 1e-3, 1e-3])
+        self.links = []
+        for k, yaw in ((0, np.pi), (1, 0.0)):
+            link = ab.create_link_builder(base)
+            link.set_name(f"finger{k}")
+            for name, c, h in g.finger_boxes() if self.render else []:
+                link.add_box_visual(sapien.Pose(c), h, material=[0.8, 0.8, 0.85, 1] if name == "pad" else [0.5, 0.5, 0.55, 1])
+            m = cfg.finger_mass_kg
+            link.set_mass_and_inertia(m, sapien.Pose(), [m * 1e-4] * 3)
+            link.set_joint_name(f"finger{k}_joint")
+            rot = sapien.Pose(q=[np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
+            link.set_joint_properties("prismatic", [[0.0, g.max_opening_m / 2]], rot, sapien.Pose())
+            self.links.append(link)
+        self.gripper = ab.build(fix_root_link=True)
+        self.gripper.set_name("gripper")
+        self.joints = [j for j in self.gripper.get_active_joints()]
+        for j in self.joints:
+            j.set_drive_properties(cfg.drive_stiffness_n_m, cfg.drive_damping_n_s_m, force_limit=1e4, mode="force")
+        self.finger_links = [lk for lk in self.gripper.get_links() if lk.name.startswith("finger")]
+
+    def _show_object(self, obj: SimObject, displacement: np.ndarray | None):
+        """Replace the object's render body by its surface displaced by ``displacement`` (surface nodes)."""
+        sapien = self.sapien
+        import trimesh
+
+        if self._object_entity is not None:
+            self.scene.remove_entity(self._object_entity)
+        faces = obj.mesh.surface_faces
+        nodes = np.unique(faces)
+        remap = np.full(obj.mesh.n_nodes, -1)
+        remap[nodes] = np.arange(len(nodes))
+        v = obj.mesh.nodes[nodes] + (0 if displacement is None else displacement)
+        tri = remap[faces]
+        normals = trimesh.Trimesh(v, tri, process=False).vertex_normals
+        mat = sapien.render.RenderMaterial(base_color=[0.9, 0.8, 0.2, 1.0])
+        shape = sapien.render.RenderShapeTriangleMesh(
+            v.astype(np.float32), tri.astype(np.uint32), normals.astype(np.float32), np.zeros((len(v), 2), np.float32), mat
+        )
+        body = sapien.render.RenderBodyComponent()
+        body.attach(shape)
+        entity = sapien.Entity()
+        entity.add_component(body)
+        entity.set_name(obj.name)
+        self.scene.add_entity(entity)
+        self._object_entity = entity
+
+    def depth(self) -> np.ndarray:
+        """The camera's depth image (m, float32): distance along the optical axis, 0 where nothing is seen."""
+        c = self.config.camera
+        self.scene.update_render()
+        self.camera.take_picture()
+        d = self.camera.get_picture("GbufferDepth")
+        d = d[..., 0] if d.ndim == 3 else d
+        z = c.near_m * c.far_m / (c.far_m - d * (c.far_m - c.near_m))
+        return np.where(d >= 1.0, 0.0, z).astype(np.float32)
+
+    def color(self) -> np.ndarray:
+        """The camera's colour picture (H, W, 3) in [0, 1]."""
+        self.scene.update_render()
+        self.camera.take_picture()
+        return np.clip(self.camera.get_picture("Color")[..., :3], 0, 1)
+
+    def show(self, obj: SimObject, grasp: Grasp, response: GraspResponse, squeeze_m: float, pad_distance_m: float | None = None):
+        """Pose gripper and object for a picture: the object deformed by ``squeeze_m``, the pads at their contacts."""
+        frame = grasp_frame(grasp.closing, grasp.approach)
+        c, a = frame[0], frame[1]
+        self.gripper.set_root_pose(_pose(grasp.center_m, np.stack([c, np.cross(a, c), a], axis=1)))
+        q = response.contact_offsets_m - squeeze_m / 2 if pad_distance_m is None else np.full(2, pad_distance_m / 2)
+        self.gripper.set_qpos(q.astype(np.float32))
+        self._show_object(obj, response.surface_displacement(squeeze_m))
+
+    def look(self, position, rotation):
+        self.camera.entity.set_pose(_pose(position, rotation))
+
+    def run(self, obj: SimObject, grasp: Grasp, E_pa: float, nu: float = 0.3, response: GraspResponse | None = None, seed: int = 0) -> SqueezeResult:
+        """Squeeze ``obj`` at ``grasp`` with Young's modulus ``E_pa`` (Pa) and Poisson's ratio ``nu``."""
+        cfg = self.config
+        if not (np.isfinite(E_pa) and E_pa > 0):
+            raise ValueError(f"Young's modulus must be positive and finite, got {E_pa} Pa")
+        if not -1 < nu < 0.5:
+            raise ValueError(f"Poisson's ratio must lie in (-1, 0.5), got {nu}")
+        t_start = time.perf_counter()
+        resp = response or grasp_response(obj, grasp, nu, cfg)
+        t_fem = time.perf_counter() - t_start
+        q_contact = resp.contact_offsets_m
+        if (q_contact + cfg.approach_gap_m + cfg.pregrasp_gap_m > cfg.gripper.max_opening_m / 2).any():
+            raise ValueError("the grasp is wider than the gripper can open")
+        if (q_contact - cfg.squeeze_m / 2 <= 0).any():
+            raise ValueError(f"a squeeze of {cfg.squeeze_m} m would close a finger past the grasp centre")
+        rng = np.random.default_rng(seed)
+        frame = grasp_frame(grasp.closing, grasp.approach)
+        c, a = frame[0], frame[1]
+        R_base = np.stack([c, np.cross(a, c), a], axis=1)
+        self.gripper.set_root_pose(_pose(grasp.center_m, R_base))
+        q_open = q_contact + cfg.approach_gap_m + cfg.pregrasp_gap_m
+        self.gripper.set_qpos(q_open.astype(np.float32))
+        self.gripper.set_qvel(np.zeros(2, np.float32))
+        dt = cfg.timestep_s
+        q_initial = q_contact + cfg.approach_gap_m
+        q_final = q_contact - cfg.squeeze_m / 2
+        n_close = int(np.ceil(cfg.pregrasp_gap_m / cfg.close_speed_m_s / dt))
+        n_settle = int(np.ceil(cfg.settle_s / dt))
+        n_squeeze = int(np.ceil((cfg.approach_gap_m + cfg.squeeze_m / 2) / cfg.squeeze_speed_m_s / dt))
+        n_hold = int(np.ceil(cfg.hold_s / dt))
+        targets = np.concatenate(
+            [
+                q_open + np.linspace(0, 1, n_close)[:, None] * (q_initial - q_open),
+                np.repeat(q_initial[None], n_settle, 0),
+                q_initial + np.linspace(0, 1, n_squeeze)[:, None] * (q_final - q_initial),
+                np.repeat(q_final[None], n_hold, 0),
+            ]
+        )
+        initial_index = n_close + n_settle - 1
+        n = len(targets)
+        width = q_contact.sum()
+        forces = np.zeros((n, 2))
+        dist = np.zeros(n)
+        outward = [-c, c]
+        links = self.finger_links
+        depth_initial = None
+        t_render = 0.0
+        t0 = time.perf_counter()
+        for i in range(n):
+            q = self.gripper.get_qpos()
+            dist[i] = q[0] + q[1]
+            f = resp.force_n(E_pa, width - dist[i])[0]
+            forces[i] = f
+            for k in (0, 1):
+                links[k].add_force_torque((f[k] * outward[k]).astype(np.float32), np.zeros(3, np.float32))
+                self.joints[k].set_drive_target(float(targets[i, k]))
+            self.scene.step()
+            if i == initial_index and self.render:
+                tr = time.perf_counter()
+                self._show_object(obj, resp.surface_displacement(width - dist[i]))
+                self.look(*camera_pose(grasp, cfg.camera))
+                depth_initial = self.depth()
+                t_render += time.perf_counter() - tr
+        t_physics = time.perf_counter() - t0 - t_render
+        raw = add_sensor_noise(forces, cfg.force_noise_n, rng)
+        rate = 1.0 / dt
+        ext = extract_force(raw, rate, cfg.force_filter)
+        window = int(round(cfg.force_filter.window_s * rate))
+        d_final = float(dist[-window:].mean())
+        s_final = float(width - d_final)
+        depth_final = None
+        if self.render:
+            tr = time.perf_counter()
+            self._show_object(obj, resp.surface_displacement(width - dist[-1]))
+            self.look(*camera_pose(grasp, cfg.camera))
+            depth_final = self.depth()
+            t_render += time.perf_counter() - tr
+        return SqueezeResult(
+            object_name=obj.name,
+            E_pa=float(E_pa),
+            nu=float(nu),
+            depth_initial_m=depth_initial,
+            depth_final_m=depth_final,
+            time_s=np.arange(n) * dt,
+            distance_trace_m=dist,
+            force_raw_n=raw,
+            force_filtered_n=ext.filtered_n,
+            force_n=ext.force_n,
+            static_force_n=float(resp.force_n(E_pa, s_final)[0].mean()),
+            distance_initial_m=float(dist[initial_index]),
+            distance_final_m=d_final,
+            squeeze_final_m=s_final,
+            timing_s={"fem": t_fem, "physics": t_physics, "render": t_render, "total": time.perf_counter() - t_start},
+        )
+
+
+_SIMULATORS: dict = {}
+
+
+def squeeze(obj, grasp: Grasp, E_pa: float, nu: float = 0.3, config: SqueezeConfig = SqueezeConfig(), render: bool = True, seed: int = 0) -> SqueezeResult:
+    """One sample: squeeze ``obj`` (a name or :class:`SimObject`) at ``grasp`` with E (Pa) and ν.
+
+    Checks the inputs before simulating; the FEM response of the grasp is computed once and cached.
+    """
+    if isinstance(obj, str):
+        obj = SimObject.from_name(obj)
+    key = (config, render)
+    if key not in _SIMULATORS:
+        _SIMULATORS[key] = SqueezeSimulator(config, render)
+    return _SIMULATORS[key].run(obj, grasp, E_pa, nu, seed=seed)
