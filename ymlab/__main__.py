@@ -97,6 +97,31 @@ def _cmd_grasps(args):
     print(json.dumps({"object": name, "grasps": len(g), "file": str(out), "tries": g.stats}))
 
 
+def _cmd_generate(args):
+    import dataclasses
+
+    from .dataset import DatasetConfig, generate
+    from .simulation import CameraConfig, SqueezeConfig
+
+    base = DatasetConfig()
+    squeeze = dataclasses.replace(
+        base.squeeze,
+        squeeze_m=args.squeeze,
+        force_noise_n=args.noise,
+        camera=dataclasses.replace(base.squeeze.camera, width_px=args.image_size, height_px=args.image_size),
+    )
+    config = DatasetConfig(
+        objects=tuple(args.objects), samples_per_object=args.samples_per_object, grasps_per_object=args.grasps_per_object,
+        E_range_pa=(args.E_min, args.E_max), E_distribution=args.E_distribution, nu=args.nu, squeeze=squeeze,
+        store_traces=args.traces, seed=args.seed,
+    )
+    index = generate(args.out, config, workers=args.workers, scheduler=args.scheduler, max_shards=args.max_shards)
+    if index is None:
+        print(f"stopped after {args.max_shards} shards; run again to resume")
+    else:
+        print(json.dumps({"samples": len(index), "folder": str(args.out)}))
+
+
 def _cmd_notebooks(args):
     from .runner import run_notebooks
 
@@ -157,6 +182,25 @@ def main(argv=None):
     p.add_argument("--no-render", action="store_true", help="PhysX only, no depth images")
     p.add_argument("--out", help="save images and traces (.npz)")
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("generate", help="generate (or resume) a dataset of squeeze samples")
+    p.add_argument("out", help="dataset folder")
+    p.add_argument("--objects", nargs="+", default=["banana", "lemon", "orange", "rectangle"])
+    p.add_argument("--samples-per-object", type=int, default=2500)
+    p.add_argument("--grasps-per-object", type=int, default=50)
+    p.add_argument("--E-min", type=float, default=2e4, help="Pa")
+    p.add_argument("--E-max", type=float, default=5e5, help="Pa")
+    p.add_argument("--E-distribution", default="uniform", choices=["uniform", "loguniform"])
+    p.add_argument("--nu", type=float, default=0.3)
+    p.add_argument("--squeeze", type=float, default=0.003, help="m")
+    p.add_argument("--noise", type=float, default=0.02, help="force-sensor noise sigma (N)")
+    p.add_argument("--image-size", type=int, default=448, help="depth image side (pixels)")
+    p.add_argument("--traces", action="store_true", help="also store force and distance traces")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    p.add_argument("--scheduler", help="a Dask scheduler address, to run on a cluster instead")
+    p.add_argument("--max-shards", type=int, default=None, help="stop after this many new shards")
+    p.set_defaults(func=_cmd_generate)
 
     p = sub.add_parser("notebooks", help="run the numbered notebooks in order with papermill")
     p.add_argument("--quick", action="store_true", help="small parameters (also: QUICK=1)")

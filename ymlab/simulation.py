@@ -388,7 +388,8 @@ class SqueezeSimulator:
         resp = response or grasp_response(obj, grasp, nu, cfg)
         t_fem = time.perf_counter() - t_start
         q_contact = resp.contact_offsets_m
-        if (q_contact + cfg.approach_gap_m + cfg.pregrasp_gap_m > cfg.gripper.max_opening_m / 2).any():
+        half_open = cfg.gripper.max_opening_m / 2
+        if (q_contact + cfg.approach_gap_m > half_open).any():
             raise ValueError("the grasp is wider than the gripper can open")
         if (q_contact - cfg.squeeze_m / 2 <= 0).any():
             raise ValueError(f"a squeeze of {cfg.squeeze_m} m would close a finger past the grasp centre")
@@ -397,13 +398,13 @@ class SqueezeSimulator:
         c, a = frame[0], frame[1]
         R_base = np.stack([c, np.cross(a, c), a], axis=1)
         self.gripper.set_root_pose(_pose(grasp.center_m, R_base))
-        q_open = q_contact + cfg.approach_gap_m + cfg.pregrasp_gap_m
+        q_open = np.minimum(q_contact + cfg.approach_gap_m + cfg.pregrasp_gap_m, half_open)
         self.gripper.set_qpos(q_open.astype(np.float32))
         self.gripper.set_qvel(np.zeros(2, np.float32))
         dt = cfg.timestep_s
         q_initial = q_contact + cfg.approach_gap_m
         q_final = q_contact - cfg.squeeze_m / 2
-        n_close = int(np.ceil(cfg.pregrasp_gap_m / cfg.close_speed_m_s / dt))
+        n_close = max(1, int(np.ceil(cfg.pregrasp_gap_m / cfg.close_speed_m_s / dt)))
         n_settle = int(np.ceil(cfg.settle_s / dt))
         n_squeeze = int(np.ceil((cfg.approach_gap_m + cfg.squeeze_m / 2) / cfg.squeeze_speed_m_s / dt))
         n_hold = int(np.ceil(cfg.hold_s / dt))

@@ -1,0 +1,148 @@
+"""Dataset generation: determinism across workers and interruptions, safety, the Dask path, loading."""
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from ymlab.dataset import DatasetConfig, SqueezeDataset, dataset_checksum, generate, load_index, plan, split_indices
+from ymlab.simulation import CameraConfig, SqueezeConfig
+
+SMALL = DatasetConfig(
+    objects=("lemon", "rectangle"),
+    samples_per_object=6,
+    grasps_per_object=2,
+    squeeze=SqueezeConfig(camera=CameraConfig(width_px=96, height_px=96)),
+    seed=5,
+)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("ds") / "one_worker"
+    generate(folder, SMALL, workers=1, progress=False)
+    return folder, dataset_checksum(folder)
+
+
+def test_index_and_shards(reference):
+    folder, _ = reference
+    index = load_index(folder)
+    assert len(index) == SMALL.n_samples and list(index["sample"]) == list(range(SMALL.n_samples))
+    assert set(index.object) == set(SMALL.objects)
+    lo, hi = SMALL.E_range_pa
+    assert ((index.E_pa >= lo) & (index.E_pa < hi)).all()
+    assert (index.distance_final_m < index.distance_initial_m).all()
+    assert np.allclose(index.force_n, index.static_force_n, rtol=0.03)  # sensor noise of 0.02 N on small forces
+    with h5py.File(folder / "shards" / index.shard[0]) as f:
+        assert f["depth_initial"].dtype == np.uint16 and f["depth_initial"].shape[1:] == (96, 96)
+        assert f["depth_initial"].compression == "gzip"
+    per_sample = sum(p.stat().st_size for p in (folder / "shards").iterdir()) / len(index)
+    assert per_sample < 200e3  # the 448² figure is measured by benchmarks/dataset_generation.py
+
+
+def test_two_workers_identical(reference, tmp_path):
+    _, checksum = reference
+    generate(tmp_path / "two", SMALL, workers=2, progress=False)
+    assert dataset_checksum(tmp_path / "two") == checksum
+
+
+def test_interrupted_then_resumed_is_identical(reference, tmp_path):
+    _, checksum = reference
+    folder = tmp_path / "resumed"
+    assert generate(folder, SMALL, workers=1, progress=False, max_shards=1) is None
+    assert len(list((folder / "shards").glob("*.h5"))) == 1
+    generate(folder, SMALL, workers=1, progress=False)
+    assert dataset_checksum(folder) == checksum
+
+
+def test_killed_run_leaves_no_partial_shard_and_resumes(reference, tmp_path):
+    _, checksum = reference
+    folder = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "ymlab", "generate", str(folder), "--objects", "lemon", "rectangle", "--samples-per-object", "6",
+           "--grasps-per-object", "2", "--image-size", "96", "--seed", "5", "--workers", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while time.time() < deadline and not list((folder / "shards").glob("*.h5")) if (folder / "shards").exists() else time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(0.5)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    for p in (folder / "shards").glob("*.h5"):
+        with h5py.File(p) as f:
+            assert f.attrs["complete"]
+    generate(folder, SMALL, workers=1, progress=False)
+    assert dataset_checksum(folder) == checksum
+
+
+def test_corrupt_and_foreign_files_are_named(reference, tmp_path):
+    folder, _ = reference
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(folder, copy)
+    shard = sorted((copy / "shards").glob("*.h5"))[0]
+    data = shard.read_bytes()
+    shard.write_bytes(data[: len(data) // 3])
+    with pytest.raises(ValueError, match=shard.name):
+        generate(copy, SMALL, workers=1, progress=False)
+    assert len(shard.read_bytes()) == len(data) // 3  # nothing is deleted behind the user's back
+    shard.write_bytes(data)
+    (copy / "shards" / "notes.txt").write_text("hello")
+    with pytest.raises(ValueError, match="notes.txt"):
+        generate(copy, SMALL, workers=1, progress=False)
+    (copy / "shards" / "notes.txt").unlink()
+    with pytest.raises(ValueError, match="another configuration"):
+        generate(copy, dataclasses.replace(SMALL, seed=6), workers=1, progress=False)
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "photo.png").write_bytes(b"x")
+    with pytest.raises(ValueError, match="not a ymlab dataset"):
+        generate(other, SMALL, workers=1, progress=False)
+
+
+def test_dask_local_cluster_same_dataset(reference, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    _, checksum = reference
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            generate(tmp_path / "dask", SMALL, client=client, progress=False)
+    assert dataset_checksum(tmp_path / "dask") == checksum
+
+
+def test_loader_and_splits(reference):
+    folder, _ = reference
+    ds = SqueezeDataset(folder)
+    item = ds[3]
+    assert item["depth_initial"].shape == (1, 96, 96) and item["depth_final"].dtype.is_floating_point
+    assert 0.02 < float(item["depth_final"][item["depth_final"] > 0].median()) < 0.08
+    index = load_index(folder)
+    assert float(item["E_pa"]) == pytest.approx(index.E_pa[3], rel=1e-6)
+    tr, va = split_indices(index, "sample", 0.25, seed=0)
+    assert len(va) == 3 and len(set(tr) & set(va)) == 0 and len(tr) + len(va) == len(index)
+    tr, va = split_indices(index, "grasp", 0.5, seed=0)
+    keys = lambda rows: set(zip(index.object[rows], index.grasp_id[rows]))  # noqa: E731
+    assert not keys(tr) & keys(va)
+    tr, va = split_indices(index, "object", holdout_object="lemon")
+    assert set(index.object[va]) == {"lemon"} and "lemon" not in set(index.object[tr])
+    import torch
+
+    batch = next(iter(torch.utils.data.DataLoader(SqueezeDataset(folder, rows=tr), batch_size=4, num_workers=2)))
+    assert batch["depth_final"].shape == (4, 1, 96, 96)
+
+
+def test_plan_and_config_errors():
+    tasks = plan(DatasetConfig(samples_per_object=2500, grasps_per_object=50))
+    assert len(tasks) == 200 and sum(len(t.samples) for t in tasks) == 10000
+    assert sorted(i for t in tasks for i in t.samples) == list(range(10000))
+    with pytest.raises(ValueError):
+        DatasetConfig(objects=("apple",))
+    with pytest.raises(ValueError):
+        DatasetConfig(E_range_pa=(5e5, 2e4))
+    with pytest.raises(ValueError):
+        DatasetConfig(gravity_m_s2=9.81)
+    assert DatasetConfig.from_json(SMALL.to_json()) == SMALL

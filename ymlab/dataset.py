@@ -1,0 +1,478 @@
+"""Dataset generation at the thesis's scale (§4.2.2, Table 4.1) and loading for training.
+
+A dataset folder holds
+
+- ``dataset.json``: the :class:`DatasetConfig` it was made with (and a format tag);
+- ``meshes/<object>.npz`` and ``grasps/<object>.h5``: the exact meshes and grasps every worker uses;
+- ``shards/<object>_g<grasp>.h5``: one HDF5 shard per (object, grasp) with its samples: scalars, and the two
+  depth images as uint16 in units of ``depth_resolution_m`` (0: nothing seen), chunked per image and
+  compressed; force traces optionally;
+- ``index.csv``: one row per sample (object, grasp id, E, ν, force, distances, shard and row).
+
+Sample ``i``'s randomness (its E, its sensor noise) comes from ``numpy.random.default_rng([seed, i])``, so the
+dataset is the same whatever the number of workers and however often it was interrupted. Each shard is written
+to a temporary name and renamed when complete, so a killed run leaves no partial shard; rerunning resumes,
+skipping the shards that exist. Work runs on local processes, or on a Dask cluster given a ``dask.distributed``
+client or a scheduler address.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import re
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .forces import ForceFilter
+from .gripper import GripperGeometry, PadGeometry
+from .objects import OBJECT_NAMES
+from .simulation import CameraConfig, SqueezeConfig
+
+FORMAT = "ymlab-dataset-1"
+SHARD_FORMAT = "ymlab-shard-1"
+SCALARS = ("sample", "E_pa", "nu", "force_n", "static_force_n", "distance_initial_m", "distance_final_m", "squeeze_final_m")
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """What to generate. Defaults: the thesis's Table 4.1 (2,500 samples per object over 50 grasps each)."""
+
+    objects: tuple = OBJECT_NAMES
+    samples_per_object: int = 2500
+    grasps_per_object: int = 50
+    E_range_pa: tuple = (2e4, 5e5)  # uniform on [low, high)
+    E_distribution: str = "uniform"  # or "loguniform"
+    nu: float = 0.3
+    density_kg_m3: float = 1000.0  # recorded for completeness: a quasi-static squeeze at gravity 0 does not see it
+    gravity_m_s2: float = 0.0
+    squeeze: SqueezeConfig = SqueezeConfig()
+    depth_resolution_m: float = 1e-5  # depth images stored as uint16 in this unit (0.01 mm; 0.655 m at most)
+    store_traces: bool = False
+    seed: int = 0
+
+    def __post_init__(self):
+        if not self.objects or any(o not in OBJECT_NAMES for o in self.objects):
+            raise ValueError(f"objects must be among {OBJECT_NAMES}, got {self.objects}")
+        if self.samples_per_object < 1 or self.grasps_per_object < 1:
+            raise ValueError("samples_per_object and grasps_per_object must be positive")
+        lo, hi = self.E_range_pa
+        if not 0 < lo < hi:
+            raise ValueError(f"E range must satisfy 0 < low < high, got {self.E_range_pa}")
+        if self.E_distribution not in ("uniform", "loguniform"):
+            raise ValueError("E_distribution must be 'uniform' or 'loguniform'")
+        if self.gravity_m_s2 != 0.0:
+            raise ValueError("the quasi-static FEM squeeze models gravity 0 only (thesis Table 4.1)")
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.objects) * self.samples_per_object
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "DatasetConfig":
+        d = json.loads(text)
+        sq = d.pop("squeeze")
+        sq["camera"] = CameraConfig(**sq["camera"])
+        sq["force_filter"] = ForceFilter(**sq["force_filter"])
+        grip = sq["gripper"]
+        grip["pad"] = PadGeometry(**grip["pad"])
+        sq["gripper"] = GripperGeometry(**grip)
+        d["squeeze"] = SqueezeConfig(**sq)
+        d["objects"] = tuple(d["objects"])
+        d["E_range_pa"] = tuple(d["E_range_pa"])
+        return cls(**d)
+
+    def replace(self, **changes) -> "DatasetConfig":
+        return dataclasses.replace(self, **changes)
+
+
+def sample_parameters(config: DatasetConfig, i: int) -> tuple[float, int]:
+    """(E in Pa, noise seed) of sample ``i``, from ``default_rng([seed, i])`` alone."""
+    rng = np.random.default_rng([config.seed, i])
+    lo, hi = config.E_range_pa
+    u = rng.random()
+    E = lo + u * (hi - lo) if config.E_distribution == "uniform" else float(np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))))
+    return float(E), int(rng.integers(2**31))
+
+
+@dataclass(frozen=True)
+class ShardTask:
+    """The samples of one (object, grasp): global sample indices."""
+
+    object_name: str
+    grasp_id: int
+    samples: tuple
+
+    @property
+    def name(self) -> str:
+        return f"{self.object_name}_g{self.grasp_id:03d}"
+
+
+def plan(config: DatasetConfig) -> list[ShardTask]:
+    """Shards: sample j of an object uses grasp j mod grasps_per_object."""
+    tasks = []
+    for o, name in enumerate(config.objects):
+        first = o * config.samples_per_object
+        for g in range(config.grasps_per_object):
+            idx = tuple(range(first + g, first + config.samples_per_object, config.grasps_per_object))
+            if idx:
+                tasks.append(ShardTask(name, g, idx))
+    return tasks
+
+
+def _config_hash(config: DatasetConfig) -> str:
+    return hashlib.sha256(config.to_json().encode()).hexdigest()[:16]
+
+
+# --------------------------------------------------------------------------------------------- workers
+_WORKER: dict = {}
+
+
+def _worker_state(folder: Path, config: DatasetConfig):
+    """Per process: one simulator, and the dataset's meshes and grasps (loaded once)."""
+    from .grasps import load_grasps
+    from .meshes import TetMesh
+    from .simulation import SimObject, SqueezeSimulator
+
+    key = (str(folder), _config_hash(config))
+    if _WORKER.get("key") != key:
+        _WORKER.clear()
+        _WORKER["key"] = key
+        _WORKER["sim"] = SqueezeSimulator(config.squeeze, render=True)
+        _WORKER["objects"] = {n: SimObject(n, TetMesh.load(folder / "meshes" / f"{n}.npz")) for n in config.objects}
+        _WORKER["grasps"] = {n: load_grasps(folder / "grasps" / f"{n}.h5") for n in config.objects}
+    return _WORKER
+
+
+def run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
+    """Simulate one shard's samples and write the shard atomically; returns a summary (picklable).
+
+    BLAS runs on one thread here: its results can differ in the last bits with the thread count, and the
+    dataset must not depend on where it was made (a local process, the main process, a Dask worker).
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        return _run_shard(folder, config_json, task)
+
+
+def _run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
+    import h5py
+
+    from .simulation import Grasp, grasp_response
+
+    folder = Path(folder)
+    config = DatasetConfig.from_json(config_json)
+    t0 = time.perf_counter()
+    state = _worker_state(folder, config)
+    sim, obj = state["sim"], state["objects"][task.object_name]
+    grasp = Grasp.from_set(state["grasps"][task.object_name], task.grasp_id)
+    response = grasp_response(obj, grasp, config.nu, config.squeeze, cache_dir=None)
+    rows = {k: [] for k in SCALARS}
+    pads, depth0, depth1, traces = [], [], [], []
+    res = config.depth_resolution_m
+    for i in task.samples:
+        E, noise_seed = sample_parameters(config, i)
+        r = sim.run(obj, grasp, E, config.nu, response=response, seed=noise_seed)
+        for k, v in (("sample", i), ("E_pa", E), ("nu", config.nu), ("force_n", r.force_n), ("static_force_n", r.static_force_n),
+                     ("distance_initial_m", r.distance_initial_m), ("distance_final_m", r.distance_final_m), ("squeeze_final_m", r.squeeze_final_m)):
+            rows[k].append(v)
+        window = int(round(config.squeeze.force_filter.window_s / config.squeeze.timestep_s))
+        pads.append(r.force_filtered_n[-window:].mean(axis=0))
+        depth0.append(np.clip(np.round(r.depth_initial_m / res), 0, 65535).astype(np.uint16))
+        depth1.append(np.clip(np.round(r.depth_final_m / res), 0, 65535).astype(np.uint16))
+        if config.store_traces:
+            traces.append(np.stack([r.force_raw_n[:, 0], r.force_raw_n[:, 1], r.distance_trace_m], axis=1))
+    path = folder / "shards" / f"{task.name}.h5"
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with h5py.File(tmp, "w") as f:
+        f.attrs["format"] = SHARD_FORMAT
+        f.attrs["config_hash"] = _config_hash(config)
+        f.attrs["object"] = task.object_name
+        f.attrs["grasp_id"] = task.grasp_id
+        f.attrs["depth_resolution_m"] = res
+        for k in SCALARS:
+            f.create_dataset(k, data=np.asarray(rows[k], np.int64 if k == "sample" else np.float64))
+        f.create_dataset("force_per_pad_n", data=np.asarray(pads))
+        h, w = depth0[0].shape
+        for name, imgs in (("depth_initial", depth0), ("depth_final", depth1)):
+            f.create_dataset(name, data=np.stack(imgs), chunks=(1, h, w), compression="gzip", compression_opts=4, shuffle=True)
+        if traces:
+            f.create_dataset("traces", data=np.stack(traces).astype(np.float32), compression="gzip", compression_opts=4, shuffle=True)
+        f.attrs["complete"] = True
+    os.replace(tmp, path)
+    return {"shard": task.name, "samples": len(task.samples), "seconds": time.perf_counter() - t0, "precompute_s": response.seconds}
+
+
+# --------------------------------------------------------------------------------------------- driver
+_SHARD_NAME = re.compile(r"^(?P<obj>[a-z]+)_g(?P<g>\d{3})\.h5$")
+
+
+def _check_shard(path: Path, config: DatasetConfig, task: ShardTask) -> None:
+    """Raise ValueError naming ``path`` unless it is a complete shard of this dataset for ``task``."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            ok = f.attrs.get("format") == SHARD_FORMAT and bool(f.attrs.get("complete", False))
+            if not ok:
+                raise ValueError(f"{path}: not a complete ymlab shard")
+            if f.attrs.get("config_hash") != _config_hash(config):
+                raise ValueError(f"{path}: shard of a dataset made with another configuration")
+            samples = f["sample"][()]
+            if tuple(samples) != task.samples:
+                raise ValueError(f"{path}: holds samples {samples[:3]}… but this dataset expects {task.samples[:3]}…")
+            for k in ("depth_initial", "depth_final"):
+                if f[k].shape[0] != len(samples):
+                    raise ValueError(f"{path}: dataset {k!r} has {f[k].shape[0]} images for {len(samples)} samples")
+    except OSError as exc:
+        raise ValueError(f"{path}: corrupt or truncated shard ({exc}); move it away to regenerate it") from exc
+
+
+def _prepare(folder: Path, config: DatasetConfig) -> None:
+    """Write dataset.json, the meshes and the grasps (or check the ones already there)."""
+    from .grasps import GraspSamplerConfig, load_grasps, sample_grasps, save_grasps
+    from .meshes import TetMesh, object_mesh
+    from .objects import make_object
+
+    folder.mkdir(parents=True, exist_ok=True)
+    meta = folder / "dataset.json"
+    if meta.exists():
+        try:
+            existing = json.loads(meta.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{meta}: not valid JSON ({exc})") from exc
+        if existing.get("format") != FORMAT:
+            raise ValueError(f"{meta}: not a ymlab dataset (format {existing.get('format')!r})")
+        if DatasetConfig.from_json(json.dumps(existing["config"])) != config:
+            raise ValueError(f"{folder}: holds a dataset made with another configuration; choose another folder")
+    else:
+        for p in folder.iterdir():
+            raise ValueError(f"{folder}: not empty and not a ymlab dataset (found {p.name})")
+        tmp = meta.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"format": FORMAT, "config": json.loads(config.to_json())}, indent=2))
+        os.replace(tmp, meta)
+    for sub in ("meshes", "grasps", "shards"):
+        (folder / sub).mkdir(exist_ok=True)
+    for o, name in enumerate(config.objects):
+        mpath = folder / "meshes" / f"{name}.npz"
+        if not mpath.exists():
+            mesh = object_mesh(name)
+            tmp = mpath.with_name(f".{name}.tmp.npz")
+            mesh.save(tmp)
+            os.replace(tmp, mpath)
+        else:
+            TetMesh.load(mpath)
+        gpath = folder / "grasps" / f"{name}.h5"
+        if not gpath.exists():
+            g = sample_grasps(make_object(name), name, GraspSamplerConfig(n_grasps=config.grasps_per_object, seed=config.seed * 1000 + o), config.squeeze.gripper)
+            save_grasps(g, gpath)
+        elif len(load_grasps(gpath)) != config.grasps_per_object:
+            raise ValueError(f"{gpath}: holds a different number of grasps than the configuration asks for")
+
+
+def _pending(folder: Path, config: DatasetConfig, tasks: list[ShardTask]) -> list[ShardTask]:
+    shards = folder / "shards"
+    expected = {t.name + ".h5": t for t in tasks}
+    for p in sorted(shards.iterdir()):
+        if p.name.startswith(".") and ".tmp" in p.name:
+            p.unlink()  # a temporary file of an interrupted run
+            continue
+        if p.name not in expected:
+            raise ValueError(f"{p}: a file that does not belong to this dataset")
+    todo = []
+    for name, task in expected.items():
+        path = shards / name
+        if path.exists():
+            _check_shard(path, config, task)
+        else:
+            todo.append(task)
+    return todo
+
+
+def generate(
+    folder: str | Path,
+    config: DatasetConfig = DatasetConfig(),
+    workers: int | None = None,
+    client=None,
+    scheduler: str | None = None,
+    progress: bool = True,
+    max_shards: int | None = None,
+):
+    """Generate (or resume) a dataset in ``folder``; returns the index table (pandas).
+
+    ``workers`` local processes (default: all cores); or a ``dask.distributed`` ``client``, or a
+    ``scheduler`` address to connect one. ``max_shards`` stops after that many new shards (for tests of
+    resuming).
+    """
+    import pandas as pd
+    from tqdm.auto import tqdm
+
+    folder = Path(folder)
+    _prepare(folder, config)
+    tasks = plan(config)
+    todo = _pending(folder, config, tasks)
+    if max_shards is not None:
+        todo = todo[:max_shards]
+    done_samples = config.n_samples - sum(len(t.samples) for t in _pending(folder, config, tasks))
+    bar = tqdm(total=config.n_samples, initial=done_samples, unit="sample", disable=not progress, desc=f"dataset {folder.name}", smoothing=0.1)
+    config_json = config.to_json()
+    try:
+        if todo and (client is not None or scheduler is not None):
+            from distributed import Client, as_completed
+
+            own = client is None
+            client = client or Client(scheduler)
+            try:
+                futures = client.map(run_shard, [str(folder.resolve())] * len(todo), [config_json] * len(todo), todo, pure=False)
+                for fut in as_completed(futures):
+                    bar.update(fut.result()["samples"])
+            finally:
+                if own:
+                    client.close()
+        elif todo:
+            n = workers or os.cpu_count() or 1
+            if n == 1:
+                for t in todo:
+                    bar.update(run_shard(str(folder), config_json, t)["samples"])
+            else:
+                import multiprocessing as mp
+                from concurrent.futures import ProcessPoolExecutor, as_completed
+
+                with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn")) as ex:
+                    futures = [ex.submit(run_shard, str(folder), config_json, t) for t in todo]
+                    for fut in as_completed(futures):
+                        bar.update(fut.result()["samples"])
+    finally:
+        bar.close()
+    if _pending(folder, config, tasks):
+        return None  # stopped early (max_shards): no index yet
+    return write_index(folder, config)
+
+
+def write_index(folder: Path, config: DatasetConfig):
+    """Rebuild ``index.csv`` from the shards (one row per sample, sorted by sample index)."""
+    import h5py
+    import pandas as pd
+
+    rows = []
+    for t in plan(config):
+        path = Path(folder) / "shards" / f"{t.name}.h5"
+        with h5py.File(path, "r") as f:
+            d = {k: f[k][()] for k in SCALARS}
+        for r in range(len(d["sample"])):
+            rows.append({"sample": int(d["sample"][r]), "object": t.object_name, "grasp_id": t.grasp_id, **{k: float(d[k][r]) for k in SCALARS[1:]},
+                         "shard": f"{t.name}.h5", "row": r})
+    index = pd.DataFrame(rows).sort_values("sample").reset_index(drop=True)
+    tmp = Path(folder) / ".index.csv.tmp"
+    index.to_csv(tmp, index=False, float_format="%.17g")
+    os.replace(tmp, Path(folder) / "index.csv")
+    return index
+
+
+def load_index(folder: str | Path):
+    """The index table of a finished dataset."""
+    import pandas as pd
+
+    path = Path(folder) / "index.csv"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no index; the dataset is unfinished (rerun generate to resume)")
+    return pd.read_csv(path)
+
+
+def dataset_checksum(folder: str | Path) -> str:
+    """SHA-256 over the index's values and every shard's arrays (independent of file layout and timing)."""
+    import h5py
+
+    folder = Path(folder)
+    h = hashlib.sha256()
+    index = load_index(folder)
+    h.update(index.drop(columns=[]).to_csv(index=False, float_format="%.17g").encode())
+    for shard in sorted(index.shard.unique()):
+        with h5py.File(folder / "shards" / shard, "r") as f:
+            for k in sorted(f.keys()):
+                h.update(k.encode())
+                h.update(np.ascontiguousarray(f[k][()]).tobytes())
+    return h.hexdigest()
+
+
+# --------------------------------------------------------------------------------------------- loading
+def split_indices(index, by: str = "sample", val_fraction: float = 0.2, seed: int = 0, holdout_object: str | None = None):
+    """(train rows, validation rows) of an index table: a random split of samples (the thesis's), of grasps
+    (validation grasps never seen in training), or of objects (``holdout_object`` held out)."""
+    rng = np.random.default_rng(seed)
+    n = len(index)
+    if by == "sample":
+        perm = rng.permutation(n)
+        k = int(round(val_fraction * n))
+        return np.sort(perm[k:]), np.sort(perm[:k])
+    if by == "grasp":
+        keys = index.object.astype(str) + "/" + index.grasp_id.astype(str)
+        groups = np.array(sorted(keys.unique()))
+        val = set(rng.permutation(groups)[: int(round(val_fraction * len(groups)))])
+        is_val = keys.isin(val).to_numpy()
+        return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+    if by == "object":
+        if holdout_object not in set(index.object):
+            raise ValueError(f"holdout_object must be one of {sorted(set(index.object))}, got {holdout_object!r}")
+        is_val = (index.object == holdout_object).to_numpy()
+        return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+    raise ValueError(f"split by 'sample', 'grasp' or 'object', not {by!r}")
+
+
+class SqueezeDataset:
+    """A ``torch.utils.data.Dataset`` over a dataset folder, reading images lazily from the HDF5 shards.
+
+    Item: dict with ``depth_initial``, ``depth_final`` (1, H, W) float32 in m (0: nothing seen), ``force_n``,
+    ``distance_initial_m``, ``distance_final_m``, ``E_pa`` (float32 scalars), ``object`` (index into
+    :data:`ymlab.objects.OBJECT_NAMES`), ``grasp_id`` and ``sample``.
+    """
+
+    def __init__(self, folder: str | Path, rows=None, transform=None):
+        self.folder = Path(folder)
+        self.index = load_index(self.folder)
+        self.rows = np.arange(len(self.index)) if rows is None else np.asarray(rows)
+        self.transform = transform
+        self._files: dict = {}
+        self._pid = None
+        meta = json.loads((self.folder / "dataset.json").read_text())
+        self.depth_resolution_m = float(meta["config"]["depth_resolution_m"])
+
+    def __len__(self):
+        return len(self.rows)
+
+    def _file(self, shard):
+        import h5py
+
+        if self._pid != os.getpid():  # a DataLoader worker: open files afresh in each process
+            self._files, self._pid = {}, os.getpid()
+        if shard not in self._files:
+            self._files[shard] = h5py.File(self.folder / "shards" / shard, "r")
+        return self._files[shard]
+
+    def __getitem__(self, k):
+        import torch
+
+        r = self.index.iloc[int(self.rows[k])]
+        f = self._file(r["shard"])
+        row = int(r["row"])
+        res = self.depth_resolution_m
+        item = {
+            "depth_initial": torch.from_numpy(f["depth_initial"][row].astype(np.float32) * res)[None],
+            "depth_final": torch.from_numpy(f["depth_final"][row].astype(np.float32) * res)[None],
+            "force_n": torch.tensor(r["force_n"], dtype=torch.float32),
+            "distance_initial_m": torch.tensor(r["distance_initial_m"], dtype=torch.float32),
+            "distance_final_m": torch.tensor(r["distance_final_m"], dtype=torch.float32),
+            "E_pa": torch.tensor(r["E_pa"], dtype=torch.float32),
+            "object": OBJECT_NAMES.index(r["object"]),
+            "grasp_id": int(r["grasp_id"]),
+            "sample": int(r["sample"]),
+        }
+        return self.transform(item) if self.transform else item
