@@ -78,3 +78,34 @@ def test_04_squeeze_simulation(quick_run):
     assert r["stiff"]["distance_final_m"] > r["soft"]["distance_final_m"]  # the drives give more to the stiffer object
     assert r["stiff"]["force_n"] > r["soft"]["force_n"]
     assert 0.2 < r["depth_seen_fraction"] < 1.0
+
+
+def test_05_dataset(quick_run):
+    r = quick_run[0]["05_dataset"]["results"]
+    p = QUICK_PARAMETERS["05_dataset"]
+    assert r["samples"] == 4 * p["SAMPLES_PER_OBJECT"]
+    lo, hi = r["E_range_pa"]
+    assert 2e4 <= lo < hi < 5e5
+    assert set(r["force_per_pa_by_object"]) == {"banana", "lemon", "orange", "rectangle"}
+    assert 0 < r["kb_per_sample"] < 200
+    assert r["within_grasp_rel_std"] < 0.05
+
+
+def test_06_training(quick_run):
+    r = quick_run[0]["06_training"]["results"]
+    assert r["preset"] == "cpu" and r["epochs"] == 2
+    assert math.isfinite(r["final_train_loss"]) and math.isfinite(r["final_val_loss"])
+    assert set(r["p95_pct"]) == {"train", "validation"}
+    assert all(math.isfinite(v) and v >= 0 for v in r["p95_pct"].values())
+
+
+def test_07_results(quick_run):
+    r = quick_run[0]["07_results"]["results"]
+    t = r["table_5_1"]
+    assert [(row["split"], row["level"]) for row in t] == [(s, lv) for s in ("train", "validation") for lv in ("68 %", "95 %", "99.7 %")]
+    assert all(math.isfinite(row["ymlab (%)"]) and row["thesis (%)"] > 0 for row in t)
+    for name in ("table_5_2", "table_5_3"):
+        ranges = [(row["split"], row["E range (Pa)"]) for row in r[name]]
+        assert ranges == [(s, e) for s in ("train", "validation") for e in ("2e4-5e4", "5e4-2e5", "2e5-5e5", "overall")]
+        assert all(math.isfinite(row["error (%)"]) or row["samples"] < 2 for row in r[name])
+    assert set(r["hypothesis"]) >= {"quantile_pct", "upper_confidence_limit_pct", "holds"}

@@ -122,6 +122,18 @@ def _cmd_generate(args):
         print(json.dumps({"samples": len(index), "folder": str(args.out)}))
 
 
+def _cmd_train(args):
+    from .training import preset, train
+
+    changes = {k: v for k, v in {"epochs": args.epochs, "image_size": args.image_size, "split": args.split, "holdout_object": args.holdout_object,
+                                 "device": args.device, "seed": args.seed}.items() if v is not None}
+    config = preset(args.preset, **changes)
+    out = args.out or f"data/training/{args.preset}_{config.split}"
+    r = train(args.dataset, config, out)
+    print(json.dumps({"out": str(out), "epochs": len(r.history), "best_epoch": r.best_epoch, "val_p95_pct": float(r.history.val_p95_pct.min()),
+                      "seconds": round(r.seconds, 1)}))
+
+
 def _cmd_notebooks(args):
     from .runner import run_notebooks
 
@@ -201,6 +213,18 @@ def main(argv=None):
     p.add_argument("--scheduler", help="a Dask scheduler address, to run on a cluster instead")
     p.add_argument("--max-shards", type=int, default=None, help="stop after this many new shards")
     p.set_defaults(func=_cmd_generate)
+
+    p = sub.add_parser("train", help="train the Siamese regressor on a dataset (resumable)")
+    p.add_argument("dataset", help="dataset folder written by `generate`")
+    p.add_argument("--preset", default="cpu", choices=["cpu", "thesis"])
+    p.add_argument("--epochs", type=int)
+    p.add_argument("--image-size", type=int)
+    p.add_argument("--split", choices=["sample", "grasp", "object"])
+    p.add_argument("--holdout-object")
+    p.add_argument("--device", help="cpu, cuda, or auto (default)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--out", help="training folder (default data/training/<preset>_<split>)")
+    p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("notebooks", help="run the numbered notebooks in order with papermill")
     p.add_argument("--quick", action="store_true", help="small parameters (also: QUICK=1)")

@@ -18,6 +18,8 @@ QUICK_PARAMETERS: dict[str, dict] = {
     "01_linear_elasticity": {"BLOCK_DIVISIONS": 3, "E_VALUES_PA": [2e4, 1e5, 5e5], "NH_STRAINS": [0.05, 0.15]},
     "02_objects_and_meshes": {"EDGE_LENGTHS_R": [0.2, 0.14, 0.1], "CONVERGENCE_OBJECTS": ["lemon"], "CONVERGENCE_GRASPS": 2},
     "03_grasp_sampling": {"N_GRASPS": 6},
+    "05_dataset": {"SAMPLES_PER_OBJECT": 4, "GRASPS_PER_OBJECT": 2, "IMAGE_SIZE": 96, "WORKERS": 1},
+    "06_training": {"EPOCHS": 2, "IMAGE_SIZE": 32},
 }
 
 
@@ -44,6 +46,7 @@ def run_notebooks(
     out_dir.mkdir(parents=True, exist_ok=True)
     figures = Path(figures_dir).resolve() if figures_dir else (out_dir / "figures" if quick else ROOT / "figures")
     figures.mkdir(parents=True, exist_ok=True)
+    data = out_dir / "data" if quick else ROOT / "data"  # quick runs never touch the full run's data
     summary = {}
     for path in notebook_paths():
         if only and path.stem not in only and path.stem[:2] not in only:
@@ -51,6 +54,7 @@ def run_notebooks(
         params = dict(QUICK_PARAMETERS.get(path.stem, {})) if quick else {}
         params.update((extra_parameters or {}).get(path.stem, {}))
         params["FIGURES_DIR"] = str(figures)
+        params["DATA_DIR"] = str(data)
         t0 = time.perf_counter()
         papermill.execute_notebook(
             str(path), str(out_dir / path.name), parameters=params, cwd=str(NOTEBOOKS), progress_bar=False, kernel_name="python3"

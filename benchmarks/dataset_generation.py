@@ -1,0 +1,74 @@
+"""Benchmark: the thesis's dataset (10,000 samples: 4 objects x 2,500 over 50 grasps each, 448² depth images)
+generated from scratch with 2 local workers. Prints one JSON line.
+Targets (issue 5): <= 15 min wall, <= 2 GB peak memory per worker, <= 2 GB on disk (<= 200 KB per sample).
+Usage: python benchmarks/dataset_generation.py [--samples-per-object N] [--workers W] [--folder DIR]
+"""
+import argparse
+import json
+import os
+import platform
+import shutil
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import psutil
+
+from ymlab.dataset import DatasetConfig, generate
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--samples-per-object", type=int, default=2500)
+    ap.add_argument("--grasps-per-object", type=int, default=50)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--folder", default=None, help="where to write (default: a temporary folder, removed after)")
+    args = ap.parse_args()
+    folder = Path(args.folder) if args.folder else Path(tempfile.mkdtemp(prefix="ymlab-bench-")) / "dataset"
+    if folder.exists():
+        shutil.rmtree(folder)
+    config = DatasetConfig(samples_per_object=args.samples_per_object, grasps_per_object=args.grasps_per_object)
+    peak = {"worker_rss": 0.0}
+    stop = threading.Event()
+
+    def watch():
+        me = psutil.Process()
+        while not stop.is_set():
+            for child in me.children(recursive=True):
+                try:
+                    peak["worker_rss"] = max(peak["worker_rss"], child.memory_info().rss)
+                except psutil.Error:
+                    pass
+            time.sleep(0.5)
+
+    threading.Thread(target=watch, daemon=True).start()
+    t0 = time.perf_counter()
+    index = generate(folder, config, workers=args.workers, progress=False)
+    wall = time.perf_counter() - t0
+    stop.set()
+    size = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+    print(
+        json.dumps(
+            {
+                "benchmark": "dataset_generation",
+                "samples": len(index),
+                "workers": args.workers,
+                "wall_seconds": round(wall, 1),
+                "seconds_per_sample_per_worker": round(wall * args.workers / len(index), 4),
+                "target_wall_seconds": 900,
+                "peak_worker_rss_mb": round(peak["worker_rss"] / 2**20, 1),
+                "target_worker_rss_mb": 2048,
+                "disk_mb": round(size / 2**20, 1),
+                "kb_per_sample": round(size / len(index) / 1024, 1),
+                "target_disk_mb": 2048,
+                "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_version()}",
+            }
+        )
+    )
+    if not args.folder:
+        shutil.rmtree(folder.parent)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,46 @@
+"""Chapter-5 statistics on predictions with known errors."""
+import numpy as np
+import pandas as pd
+import pytest
+
+from ymlab.analysis import error_quantiles, hypothesis_test, range_statistics, table_5_1, to_markdown, with_errors
+
+
+def make_predictions(rel_errors, E, split="validation", obj="lemon"):
+    return pd.DataFrame({"split": split, "object": obj, "grasp_id": 0, "sample": np.arange(len(E)), "E_true_pa": E, "E_pred_pa": E * (1 + rel_errors)})
+
+
+def test_quantiles_and_tables_on_known_errors():
+    n = 1000
+    E = np.linspace(2e4, 5e5, n, endpoint=False)
+    rel = np.linspace(0, 0.1, n, endpoint=False) * np.where(np.arange(n) % 2, 1, -1)  # |error| uniform on [0, 10) %
+    p = with_errors(pd.concat([make_predictions(rel, E), make_predictions(rel / 2, E, "train")]))
+    q = error_quantiles(p)
+    assert q.loc["validation", "95 %"] == pytest.approx(9.5, abs=0.02)
+    assert q.loc["train", "68 %"] == pytest.approx(3.4, abs=0.02)
+    t = table_5_1(p)
+    assert list(t.columns) == ["split", "level", "ymlab (%)", "thesis (%)"] and len(t) == 6
+    assert t.loc[(t.split == "validation") & (t.level == "95 %"), "thesis (%)"].item() == 3.017
+    stats = range_statistics(p, "mean")
+    overall = stats[(stats.split == "validation") & (stats["E range (Pa)"] == "overall")]
+    assert overall["error (%)"].item() == pytest.approx(np.abs(rel).mean() * 100)
+    assert overall["error (Pa)"].item() == pytest.approx(np.mean(np.abs(rel) * E))
+    assert stats.samples[stats["E range (Pa)"] != "overall"].sum() == 2 * n
+    md = to_markdown(t)
+    assert md.count("\n") == 7 and md.startswith("| split |")
+
+
+def test_hypothesis_test():
+    E = np.full(500, 1e5)
+    small = with_errors(make_predictions(np.random.default_rng(0).normal(0, 0.01, 500), E))
+    large = with_errors(make_predictions(np.random.default_rng(0).normal(0, 0.05, 500), E))
+    assert hypothesis_test(small)["holds"] and not hypothesis_test(large)["holds"]
+    r = hypothesis_test(small)
+    assert r["upper_confidence_limit_pct"] >= r["quantile_pct"]
+
+
+def test_bad_tables():
+    with pytest.raises(ValueError, match="lacks columns"):
+        with_errors(pd.DataFrame({"split": ["train"], "E_true_pa": [1.0]}))
+    with pytest.raises(ValueError):
+        with_errors(make_predictions(np.zeros(2), np.array([0.0, 1e5])))

@@ -1,0 +1,101 @@
+"""The Siamese regressor and its training: shapes, overfitting, resuming, determinism, predictions."""
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from ymlab.dataset import DatasetConfig, generate
+from ymlab.model import Normalizer, SiameseRegressor, loss_fn, predict_E
+from ymlab.simulation import CameraConfig, SqueezeConfig
+from ymlab.training import TrainConfig, load_model, preset, train
+
+TINY = DatasetConfig(
+    objects=("lemon", "orange"),
+    samples_per_object=12,
+    grasps_per_object=2,
+    squeeze=SqueezeConfig(camera=CameraConfig(width_px=64, height_px=64)),
+    seed=2,
+)
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("train") / "data"
+    generate(folder, TINY, workers=1, progress=False)
+    return folder
+
+
+@pytest.mark.parametrize("backbone,size", [("small", 64), ("resnet18", 64), ("resnet50", 64)])
+def test_shapes_and_dtypes(backbone, size):
+    m = SiameseRegressor(backbone, "thesis", size)
+    x = torch.randn(3, 1, size, size)
+    out = m(x, x, torch.randn(3, 3))
+    assert out.shape == (3,) and out.dtype == torch.float32
+    assert m.backbone_name == backbone
+    rows = m.layer_table()
+    assert rows[-1][1] == "(1,)"
+    with pytest.raises(ValueError):
+        SiameseRegressor("vgg", "thesis", size)
+
+
+def test_physics_head_predicts_E_from_F_and_g():
+    norm = Normalizer.fit([1.0, 2.0, 4.0], [0.052, 0.052, 0.052], [0.047, 0.047, 0.0471], [1e5, 2e5, 4e5], 0.05, 0.001)
+    m = SiameseRegressor("small", "physics", 32)
+    F, E = torch.tensor([2.0, 5.0]), torch.tensor([2e5, 3e5])
+    exact = (torch.log(F / E) - norm.log_g_mean) / norm.log_g_std
+    assert torch.allclose(predict_E(m, norm, exact, F), E, rtol=1e-5)
+    assert float(loss_fn(m, norm, exact, E, F)) < 1e-10
+
+
+def test_overfits_a_tiny_batch():
+    torch.manual_seed(0)
+    m = SiameseRegressor("small", "thesis", 32)
+    x0, x1, s = torch.randn(8, 1, 32, 32), torch.randn(8, 1, 32, 32), torch.randn(8, 3)
+    y = torch.randn(8)
+    opt = torch.optim.Adam(m.parameters(), lr=1e-3)
+    first = None
+    for step in range(300):
+        opt.zero_grad()
+        loss = torch.mean((m(x0, x1, s) - y) ** 2)
+        loss.backward()
+        opt.step()
+        first = first if first is not None else float(loss)
+    assert float(loss) < 1e-3 * first
+
+
+def test_resumed_run_ends_where_an_uninterrupted_run_ends(tiny_dataset, tmp_path):
+    cfg = preset("cpu", epochs=3, image_size=32)
+    full = train(tiny_dataset, cfg, tmp_path / "full", progress=False)
+    part = train(tiny_dataset, cfg, tmp_path / "part", progress=False, stop_after_epochs=1)
+    assert len(part.history) == 1
+    resumed = train(tiny_dataset, cfg, tmp_path / "part", progress=False)
+    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=False)["model"]
+    b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=False)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    pd.testing.assert_frame_equal(full.history.drop(columns="seconds"), resumed.history.drop(columns="seconds"))
+    pd.testing.assert_frame_equal(full.predictions, resumed.predictions)
+
+
+def test_deterministic_for_a_seed_and_writes_its_tables(tiny_dataset, tmp_path):
+    cfg = TrainConfig(backbone="small", head="thesis", image_size=32, epochs=2, preload=False)
+    a = train(tiny_dataset, cfg, tmp_path / "a", progress=False)
+    b = train(tiny_dataset, cfg, tmp_path / "b", progress=False)
+    pd.testing.assert_frame_equal(a.predictions, b.predictions)
+    p = pd.read_csv(tmp_path / "a" / "predictions.csv")
+    assert list(p.columns) == ["split", "object", "grasp_id", "sample", "E_true_pa", "E_pred_pa"]
+    assert set(p.split) == {"train", "validation"} and len(p) == TINY.n_samples
+    assert (p.split == "validation").sum() == round(0.2 * TINY.n_samples)
+    assert np.isfinite(p.E_pred_pa).all()
+    h = pd.read_csv(tmp_path / "a" / "loss_history.csv")
+    assert list(h.epoch) == [0, 1]
+    model, norm, cfg2 = load_model(tmp_path / "a")
+    assert cfg2 == cfg and isinstance(norm, Normalizer)
+
+
+def test_other_splits_and_errors(tiny_dataset, tmp_path):
+    r = train(tiny_dataset, preset("cpu", epochs=1, image_size=32, split="object", holdout_object="orange"), tmp_path / "obj", progress=False)
+    assert set(r.predictions[r.predictions.split == "validation"].object) == {"orange"}
+    with pytest.raises(ValueError):
+        preset("gpu-monster")
+    with pytest.raises(ValueError, match="another training configuration"):
+        train(tiny_dataset, preset("cpu", epochs=2, image_size=32, split="object", holdout_object="orange"), tmp_path / "obj", progress=False)

@@ -1,0 +1,103 @@
+"""The thesis's chapter 5 analysis of a predictions table (split, object, grasp id, sample, E true, E predicted).
+
+Error percentage = |E_pred − E_true| / E_true × 100. Table 5.1: the error percentage below which 68 %, 95 % and
+99.7 % of samples fall; Tables 5.2–5.3: standard deviation and mean of the absolute error (Pa) and of the error
+percentage on E ranges; the hypothesis of §1.6: the 95 % upper error bound lies below 5 %.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+LEVELS = (68.0, 95.0, 99.7)
+E_BINS_PA = ((2e4, 5e4), (5e4, 2e5), (2e5, 5e5))
+
+#: The thesis's numbers (Tables 5.1–5.3), for side-by-side tables.
+THESIS_TABLE_5_1 = {"train": (1.056, 2.993, 6.954), "validation": (1.035, 3.017, 8.591)}
+THESIS_TABLE_5_2 = {  # standard deviation of the error: Pa (%), per E range and overall
+    "train": {"2e4-5e4": (735, 2.399), "5e4-2e5": (1327, 1.127), "2e5-5e5": (2026, 0.638), "overall": (1845, 1.123)},
+    "validation": {"2e4-5e4": (647, 1.851), "5e4-2e5": (1211, 1.095), "2e5-5e5": (2073, 0.602), "overall": (1856, 1.011)},
+}
+THESIS_TABLE_5_3 = {  # mean of the error: Pa (%)
+    "train": {"2e4-5e4": (895, 2.683), "5e4-2e5": (1512, 1.282), "2e5-5e5": (2380, 0.704), "overall": (2024, 1.006)},
+    "validation": {"2e4-5e4": (839, 2.474), "5e4-2e5": (1474, 1.231), "2e5-5e5": (2456, 0.708), "overall": (2038, 0.987)},
+}
+
+
+def with_errors(predictions: pd.DataFrame) -> pd.DataFrame:
+    """The predictions with ``abs_error_pa`` and ``error_pct`` columns; checks the table's layout."""
+    need = {"split", "object", "E_true_pa", "E_pred_pa"}
+    missing = need - set(predictions.columns)
+    if missing:
+        raise ValueError(f"predictions table lacks columns {sorted(missing)}")
+    p = predictions.copy()
+    if not (np.isfinite(p.E_true_pa) & (p.E_true_pa > 0)).all():
+        raise ValueError("E_true_pa must be positive and finite")
+    p["abs_error_pa"] = (p.E_pred_pa - p.E_true_pa).abs()
+    p["error_pct"] = p.abs_error_pa / p.E_true_pa * 100
+    return p
+
+
+def error_quantiles(p: pd.DataFrame, levels=LEVELS, by=("split",)) -> pd.DataFrame:
+    """Table 5.1: the error percentage below which each level (%) of the samples fall, per group."""
+    rows = {}
+    for key, g in p.groupby(list(by)):
+        rows[key if len(by) > 1 else key[0]] = {f"{lv:g} %": float(np.percentile(g.error_pct, lv)) for lv in levels}
+    return pd.DataFrame(rows).T
+
+
+def table_5_1(p: pd.DataFrame) -> pd.DataFrame:
+    """Table 5.1 with the thesis's values beside ymlab's."""
+    ours = error_quantiles(p)
+    rows = []
+    for split in ("train", "validation"):
+        if split not in ours.index:
+            continue
+        for lv, thesis in zip(LEVELS, THESIS_TABLE_5_1[split]):
+            rows.append({"split": split, "level": f"{lv:g} %", "ymlab (%)": ours.loc[split, f"{lv:g} %"], "thesis (%)": thesis})
+    return pd.DataFrame(rows)
+
+
+def _bin_label(lo, hi):
+    return f"{lo:.0e}-{hi:.0e}".replace("+0", "").replace("e0", "e")
+
+
+def range_statistics(p: pd.DataFrame, stat: str = "mean", bins=E_BINS_PA) -> pd.DataFrame:
+    """Tables 5.2 (``stat='std'``) and 5.3 (``'mean'``): absolute error (Pa) and error (%) per E range and overall."""
+    rows = []
+    for split, g in p.groupby("split"):
+        groups = [(_bin_label(lo, hi), g[(g.E_true_pa >= lo) & (g.E_true_pa < hi)]) for lo, hi in bins] + [("overall", g)]
+        for label, sub in groups:
+            f = getattr(sub[["abs_error_pa", "error_pct"]], stat)()
+            rows.append({"split": split, "E range (Pa)": label, "error (Pa)": float(f.abs_error_pa), "error (%)": float(f.error_pct), "samples": len(sub)})
+    return pd.DataFrame(rows)
+
+
+def range_statistics_with_thesis(p: pd.DataFrame, stat: str) -> pd.DataFrame:
+    thesis = THESIS_TABLE_5_2 if stat == "std" else THESIS_TABLE_5_3
+    t = range_statistics(p, stat)
+    t["thesis (Pa)"] = [thesis.get(s, {}).get(r, (np.nan, np.nan))[0] for s, r in zip(t.split, t["E range (Pa)"])]
+    t["thesis (%)"] = [thesis.get(s, {}).get(r, (np.nan, np.nan))[1] for s, r in zip(t.split, t["E range (Pa)"])]
+    return t
+
+
+def hypothesis_test(p: pd.DataFrame, split: str = "validation", bound_pct: float = 5.0, level: float = 95.0, n_boot: int = 2000, seed: int = 0) -> dict:
+    """§1.6: is the 95 % upper error bound below 5 %? The quantile, with a one-sided 95 % bootstrap upper
+    confidence limit; the hypothesis holds when that limit is below ``bound_pct``."""
+    e = p.loc[p.split == split, "error_pct"].to_numpy()
+    if len(e) == 0:
+        raise ValueError(f"no {split} samples")
+    rng = np.random.default_rng(seed)
+    boots = np.percentile(rng.choice(e, size=(n_boot, len(e)), replace=True), level, axis=1)
+    q = float(np.percentile(e, level))
+    upper = float(np.percentile(boots, 95))
+    return {"split": split, "quantile_pct": q, "upper_confidence_limit_pct": upper, "bound_pct": bound_pct, "holds": bool(upper < bound_pct), "samples": int(len(e))}
+
+
+def to_markdown(df: pd.DataFrame, floatfmt: str = ".3f") -> str:
+    """A pipe table (no extra dependency)."""
+    cols = list(df.columns)
+    fmt = lambda v: (f"{v:{floatfmt}}" if isinstance(v, (float, np.floating)) else str(v))  # noqa: E731
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join(" --- " for _ in cols) + "|"]
+    lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join(lines)

@@ -1,0 +1,176 @@
+"""The thesis's Siamese regressor (§4.1.3, §4.2.3, Fig. 4.8–4.9), with a choice of backbone and head.
+
+Two depth images (initial, final) pass through one backbone with shared weights; the two feature vectors are
+concatenated with the force and the gripper distances, and fully connected layers regress the output.
+
+Inputs are normalised by :class:`Normalizer` (statistics of the training split):
+
+- depth d (m) → (d − r) / 0.01 with r the camera distance (0.05 m); pixels that see nothing → +3;
+- force F and squeeze δ = d_initial − d_final − 2·approach gap → standardised log F and log δ; the final
+  distance → standardised.
+
+Heads:
+
+- ``"thesis"``: the network outputs standardised E directly (MSE on it), as in the thesis.
+- ``"physics"``: in this simulation F = E · g(object, grasp, ν, squeeze) exactly, so the network outputs
+  standardised log g from images and distances and predicts log E = log F − log g. It has to recognise the
+  grasp, not learn a multiplication.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+BACKBONES = ("resnet50", "resnet18", "small")
+HEADS = ("thesis", "physics")
+BACKGROUND = 3.0
+
+
+@dataclass
+class Normalizer:
+    """Means and standard deviations of the network's scalar inputs and targets (training split)."""
+
+    camera_r_m: float
+    approach_gap_m: float
+    log_force_mean: float
+    log_force_std: float
+    log_squeeze_mean: float
+    log_squeeze_std: float
+    distance_mean_m: float
+    distance_std_m: float
+    E_mean_pa: float
+    E_std_pa: float
+    log_g_mean: float
+    log_g_std: float
+
+    @classmethod
+    def fit(cls, force_n, distance_initial_m, distance_final_m, E_pa, camera_r_m: float, approach_gap_m: float) -> "Normalizer":
+        F, d0, d1, E = (np.asarray(x, float) for x in (force_n, distance_initial_m, distance_final_m, E_pa))
+        s = np.maximum(d0 - d1 - 2 * approach_gap_m, 1e-6)
+        logg = np.log(F / E)
+        sd = lambda x: float(max(np.std(x), 1e-12))  # noqa: E731
+        return cls(camera_r_m, approach_gap_m, float(np.log(F).mean()), sd(np.log(F)), float(np.log(s).mean()), sd(np.log(s)),
+                   float(d1.mean()), sd(d1), float(E.mean()), sd(E), float(logg.mean()), sd(logg))
+
+    def images(self, depth: torch.Tensor) -> torch.Tensor:
+        return torch.where(depth > 0, (depth - self.camera_r_m) / 0.01, torch.full_like(depth, BACKGROUND))
+
+    def scalars(self, force_n, distance_initial_m, distance_final_m) -> torch.Tensor:
+        s = torch.clamp(distance_initial_m - distance_final_m - 2 * self.approach_gap_m, min=1e-6)
+        return torch.stack(
+            [
+                (torch.log(force_n) - self.log_force_mean) / self.log_force_std,
+                (torch.log(s) - self.log_squeeze_mean) / self.log_squeeze_std,
+                (distance_final_m - self.distance_mean_m) / self.distance_std_m,
+            ],
+            dim=1,
+        )
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class SmallCNN(nn.Module):
+    """Four stride-2 convolutions (16–128 channels) with batch norm, then a linear layer to ``features``."""
+
+    def __init__(self, image_size: int, features: int = 256):
+        super().__init__()
+        layers, c = [], 1
+        for out in (16, 32, 64, 128):
+            layers += [nn.Conv2d(c, out, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(out), nn.ReLU(inplace=True)]
+            c = out
+        self.conv = nn.Sequential(*layers)
+        side = image_size
+        for _ in range(4):
+            side = (side + 1) // 2
+        self.fc = nn.Sequential(nn.Flatten(), nn.Linear(128 * side * side, features), nn.ReLU(inplace=True))
+        self.out_features = features
+
+    def forward(self, x):
+        return self.fc(self.conv(x))
+
+
+def make_backbone(name: str, image_size: int) -> nn.Module:
+    """A feature extractor for one-channel depth images; torchvision ResNets are built with ``weights=None``."""
+    if name == "small":
+        return SmallCNN(image_size)
+    if name not in BACKBONES:
+        raise ValueError(f"unknown backbone {name!r}; choose one of {BACKBONES}")
+    import torchvision
+
+    net = getattr(torchvision.models, name)(weights=None)
+    net.conv1 = nn.Conv2d(1, 64, kernel_size=7, stride=2, padding=3, bias=False)  # one depth channel
+    net.out_features = net.fc.in_features
+    net.fc = nn.Identity()
+    return net
+
+
+class SiameseRegressor(nn.Module):
+    """Shared backbone on (initial, final) depth images ⊕ [log F, log δ, d_final] → FC layers → one output."""
+
+    def __init__(self, backbone: str = "resnet50", head: str = "thesis", image_size: int = 448, hidden: int = 256):
+        super().__init__()
+        if head not in HEADS:
+            raise ValueError(f"unknown head {head!r}; choose one of {HEADS}")
+        self.backbone_name, self.head, self.image_size = backbone, head, image_size
+        self.backbone = make_backbone(backbone, image_size)
+        n = self.backbone.out_features
+        self.regressor = nn.Sequential(
+            nn.Linear(2 * n + 3, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, hidden // 2), nn.ReLU(inplace=True), nn.Linear(hidden // 2, 1)
+        )
+
+    def forward(self, depth_initial, depth_final, scalars):
+        """Normalised images (B, 1, H, W) and scalars (B, 3) → the head's normalised output (B,)."""
+        b = depth_initial.shape[0]
+        feats = self.backbone(torch.cat([depth_initial, depth_final], dim=0))
+        z = torch.cat([feats[:b], feats[b:], scalars], dim=1)
+        return self.regressor(z)[:, 0]
+
+    def layer_table(self) -> list[tuple[str, str, int]]:
+        """(name, output shape for one sample, parameters) of the main blocks, for Fig. 4.9."""
+        rows = []
+        x = torch.zeros(1, 1, self.image_size, self.image_size)
+        was = self.training
+        self.eval()
+        with torch.no_grad():
+            if self.backbone_name == "small":
+                for i, layer in enumerate(self.backbone.conv):
+                    x = layer(x)
+                    if isinstance(layer, nn.ReLU):
+                        rows.append((f"conv block {len(rows) + 1}", str(tuple(x.shape[1:])), 0))
+                x = self.backbone.fc(x)
+                rows.append(("features (per image)", str(tuple(x.shape[1:])), sum(p.numel() for p in self.backbone.parameters())))
+            else:
+                net = self.backbone
+                x = net.maxpool(net.relu(net.bn1(net.conv1(x))))
+                rows.append(("stem: conv 7x7/2, max pool", str(tuple(x.shape[1:])), 0))
+                for k in range(1, 5):
+                    x = getattr(net, f"layer{k}")(x)
+                    rows.append((f"residual stage {k}", str(tuple(x.shape[1:])), sum(p.numel() for p in getattr(net, f"layer{k}").parameters())))
+                x = torch.flatten(net.avgpool(x), 1)
+                rows.append(("global average pool (per image)", str(tuple(x.shape[1:])), sum(p.numel() for p in net.parameters())))
+        rows.append(("concatenate: 2 x features + [log F, log squeeze, distance]", f"({2 * self.backbone.out_features + 3},)", 0))
+        for layer in self.regressor:
+            if isinstance(layer, nn.Linear):
+                rows.append(("fully connected", f"({layer.out_features},)", sum(p.numel() for p in layer.parameters())))
+        self.train(was)
+        return rows
+
+
+def predict_E(model: SiameseRegressor, norm: Normalizer, output: torch.Tensor, force_n: torch.Tensor) -> torch.Tensor:
+    """E (Pa) from the network's output: the thesis head de-standardises E; the physics head uses E = F / g."""
+    if model.head == "thesis":
+        return output * norm.E_std_pa + norm.E_mean_pa
+    log_g = output * norm.log_g_std + norm.log_g_mean
+    return torch.exp(torch.log(force_n) - log_g)
+
+
+def loss_fn(model: SiameseRegressor, norm: Normalizer, output, E_pa, force_n) -> torch.Tensor:
+    """MSE of the head's target: standardised E (thesis) or standardised log g (physics: the error of log E)."""
+    if model.head == "thesis":
+        return torch.mean((output - (E_pa - norm.E_mean_pa) / norm.E_std_pa) ** 2)
+    target = (torch.log(force_n / E_pa) - norm.log_g_mean) / norm.log_g_std
+    return torch.mean((output - target) ** 2)

@@ -1,0 +1,245 @@
+"""Training the Siamese regressor (thesis §4.2.3, Table 4.2) and evaluating it.
+
+Defaults follow Table 4.2: batch 32, Adam, learning rate 1e-3, MSE, an 80/20 random split with a fixed seed.
+Every epoch writes a checkpoint (atomically) from which an interrupted run resumes and ends where an
+uninterrupted one ends; the model that is best on validation is kept; the loss history goes to CSV and the
+predictions of the best model to a table (split, object, grasp id, sample, E true, E predicted) that the
+results notebook reads. CUDA is used when present.
+
+Presets:
+
+- ``thesis``: ResNet50 at 448 × 448 with the thesis's head (E regressed directly), images read lazily from the
+  shards; faithful, and meant for a GPU.
+- ``cpu``: a small CNN on 64 × 64 images held in memory, with the physics-informed head (log E = log F − log g);
+  trains on the 10,000-sample dataset on a 2-core CPU in minutes.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .dataset import SqueezeDataset, load_index, split_indices
+from .model import Normalizer, SiameseRegressor, loss_fn, predict_E
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings (Table 4.2 defaults). ``epochs`` counts passes over the training split."""
+
+    backbone: str = "resnet50"
+    head: str = "thesis"
+    image_size: int = 448
+    batch_size: int = 32
+    lr: float = 1e-3
+    lr_schedule: str = "constant"  # or "cosine"
+    weight_decay: float = 0.0
+    epochs: int = 362
+    split: str = "sample"  # "sample" (thesis), "grasp" or "object"
+    val_fraction: float = 0.2
+    holdout_object: str | None = None
+    preload: bool = False  # hold all (resized) images in memory
+    num_workers: int = 0
+    device: str = "auto"
+    seed: int = 0
+
+    def replace(self, **changes) -> "TrainConfig":
+        return dataclasses.replace(self, **changes)
+
+
+PRESETS = {
+    "thesis": TrainConfig(),
+    "cpu": TrainConfig(backbone="small", head="physics", image_size=64, epochs=40, lr=2e-3, lr_schedule="cosine", preload=True),
+}
+
+
+def preset(name: str, **changes) -> TrainConfig:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    return PRESETS[name].replace(**changes)
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def _resize(depth: torch.Tensor, size: int) -> torch.Tensor:
+    """Area-average (B, 1, H, W) depth to size², keeping 'nothing seen' (0) where most of a cell sees nothing."""
+    if depth.shape[-1] == size:
+        return depth
+    seen = (depth > 0).float()
+    num = torch.nn.functional.interpolate(depth, size=(size, size), mode="area")
+    cov = torch.nn.functional.interpolate(seen, size=(size, size), mode="area")
+    return torch.where(cov > 0.5, num / cov.clamp(min=1e-6), torch.zeros_like(num))
+
+
+class _Batches:
+    """Batches of (images, scalars, E, F) for given rows, from memory (preload) or lazily from the shards."""
+
+    def __init__(self, folder: Path, index, rows: np.ndarray, config: TrainConfig, norm: Normalizer):
+        self.rows, self.config, self.norm = rows, config, norm
+        self.F = torch.tensor(index.force_n.to_numpy()[rows], dtype=torch.float32)
+        self.E = torch.tensor(index.E_pa.to_numpy()[rows], dtype=torch.float32)
+        self.scalars = norm.scalars(
+            self.F, torch.tensor(index.distance_initial_m.to_numpy()[rows], dtype=torch.float32),
+            torch.tensor(index.distance_final_m.to_numpy()[rows], dtype=torch.float32),
+        )
+        self.dataset = SqueezeDataset(folder, rows=rows)
+        self.images = self._preload(folder, index, rows) if config.preload else None
+
+    def _preload(self, folder, index, rows):
+        import h5py
+
+        size = self.config.image_size
+        out = torch.zeros((2, len(rows), 1, size, size), dtype=torch.float16)
+        res = self.dataset.depth_resolution_m
+        sub = index.iloc[rows].reset_index(drop=True)
+        for shard, g in sub.groupby("shard"):
+            with h5py.File(folder / "shards" / shard, "r") as f:
+                for j, name in enumerate(("depth_initial", "depth_final")):
+                    block = torch.from_numpy(f[name][()].astype(np.float32) * res)[:, None]
+                    rows_in_shard = torch.as_tensor(g.row.to_numpy().copy())
+                    out[j, torch.as_tensor(g.index.to_numpy().copy())] = self.norm.images(_resize(block[rows_in_shard], size)).half()
+        return out
+
+    def __len__(self):
+        return len(self.rows)
+
+    def batches(self, order: np.ndarray, batch_size: int):
+        for start in range(0, len(order), batch_size):
+            idx = order[start : start + batch_size]
+            if self.images is not None:
+                d0, d1 = self.images[0, idx].float(), self.images[1, idx].float()
+            else:
+                items = [self.dataset[int(i)] for i in idx]
+                d0 = self.norm.images(_resize(torch.stack([it["depth_initial"] for it in items]), self.config.image_size))
+                d1 = self.norm.images(_resize(torch.stack([it["depth_final"] for it in items]), self.config.image_size))
+            t = torch.as_tensor(idx)
+            yield d0, d1, self.scalars[t], self.E[t], self.F[t], idx
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` produced: histories, predictions, the best epoch and where things were written."""
+
+    history: object  # pandas DataFrame: epoch, train_loss, val_loss, val_p95_pct, seconds
+    batch_losses: object  # pandas DataFrame: step, epoch, loss
+    predictions: object  # pandas DataFrame
+    best_epoch: int
+    seconds: float
+    out_dir: Path
+
+
+def _atomic_save(obj, path: Path):
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _evaluate(model, norm, data: _Batches, device, batch_size=256):
+    model.eval()
+    preds, losses = np.zeros(len(data)), []
+    with torch.no_grad():
+        for d0, d1, s, E, F, idx in data.batches(np.arange(len(data)), batch_size):
+            out = model(d0.to(device), d1.to(device), s.to(device)).cpu()
+            losses.append(float(loss_fn(model, norm, out, E, F)) * len(idx))
+            preds[idx] = predict_E(model, norm, out, F).numpy()
+    return preds, sum(losses) / max(len(data), 1)
+
+
+def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, progress: bool = True, stop_after_epochs: int | None = None) -> TrainResult:
+    """Train on a dataset folder; resumes from ``out_dir/checkpoint.pt`` when it exists.
+
+    ``stop_after_epochs`` ends the run early after that many epochs in this call (to test resuming).
+    """
+    import pandas as pd
+    from tqdm.auto import tqdm
+
+    folder, out = Path(dataset_dir), Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    torch.manual_seed(config.seed)
+    device = _device(config.device)
+    index = load_index(folder)
+    meta = json.loads((folder / "dataset.json").read_text())["config"]
+    tr, va = split_indices(index, config.split, config.val_fraction, config.seed, config.holdout_object)
+    norm = Normalizer.fit(index.force_n[tr], index.distance_initial_m[tr], index.distance_final_m[tr], index.E_pa[tr],
+                          meta["squeeze"]["camera"]["r_m"], meta["squeeze"]["approach_gap_m"])
+    train_data = _Batches(folder, index, tr, config, norm)
+    val_data = _Batches(folder, index, va, config, norm)
+    model = SiameseRegressor(config.backbone, config.head, config.image_size).to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs) if config.lr_schedule == "cosine" else None
+    history, batch_losses, best, start = [], [], (np.inf, -1), 0
+    ckpt = out / "checkpoint.pt"
+    if ckpt.exists():
+        state = torch.load(ckpt, map_location=device, weights_only=False)
+        if state["config"] != asdict(config):
+            raise ValueError(f"{ckpt}: checkpoint of another training configuration; choose another folder")
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        if sched is not None:
+            sched.load_state_dict(state["scheduler"])
+        history, batch_losses, best, start = state["history"], state["batch_losses"], tuple(state["best"]), state["epoch"]
+    (out / "config.json").write_text(json.dumps({"train": asdict(config), "normalizer": norm.to_dict()}, indent=2))
+    bar = tqdm(range(start, config.epochs), disable=not progress, desc=f"train {config.backbone}/{config.head}", initial=start, total=config.epochs)
+    done_here = 0
+    for epoch in bar:
+        te = time.perf_counter()
+        model.train()
+        order = torch.randperm(len(tr), generator=torch.Generator().manual_seed(config.seed * 100003 + epoch)).numpy()
+        ep_losses = []
+        for d0, d1, s, E, F, _ in train_data.batches(order, config.batch_size):
+            opt.zero_grad()
+            out_ = model(d0.to(device), d1.to(device), s.to(device))
+            loss = loss_fn(model, norm, out_.cpu() if device.type == "cpu" else out_, E.to(device), F.to(device))
+            loss.backward()
+            opt.step()
+            ep_losses.append(loss.item())
+            batch_losses.append((len(batch_losses), epoch, ep_losses[-1]))
+        if sched is not None:
+            sched.step()
+        val_pred, val_loss = _evaluate(model, norm, val_data, device)
+        p95 = float(np.percentile(np.abs(val_pred / val_data.E.numpy() - 1) * 100, 95)) if len(va) else float("nan")
+        history.append((epoch, float(np.mean(ep_losses)), val_loss, p95, time.perf_counter() - te))
+        bar.set_postfix(train=f"{history[-1][1]:.3g}", val=f"{val_loss:.3g}", p95=f"{p95:.2f}%")
+        if val_loss < best[0]:
+            best = (val_loss, epoch)
+            _atomic_save(model.state_dict(), out / "best.pt")
+        _atomic_save({"model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict() if sched else None,
+                      "epoch": epoch + 1, "history": history, "batch_losses": batch_losses, "best": best, "config": asdict(config)}, ckpt)
+        done_here += 1
+        if stop_after_epochs is not None and done_here >= stop_after_epochs and epoch + 1 < config.epochs:
+            break
+    hist = pd.DataFrame(history, columns=["epoch", "train_loss", "val_loss", "val_p95_pct", "seconds"])
+    batches = pd.DataFrame(batch_losses, columns=["step", "epoch", "loss"])
+    hist.to_csv(out / "loss_history.csv", index=False)
+    batches.to_csv(out / "batch_losses.csv", index=False)
+    model.load_state_dict(torch.load(out / "best.pt", map_location=device))
+    tables = []
+    for split_name, data, rows in (("train", train_data, tr), ("validation", val_data, va)):
+        pred, _ = _evaluate(model, norm, data, device)
+        tables.append(pd.DataFrame({"split": split_name, "object": index.object.to_numpy()[rows], "grasp_id": index.grasp_id.to_numpy()[rows],
+                                    "sample": index["sample"].to_numpy()[rows], "E_true_pa": index.E_pa.to_numpy()[rows], "E_pred_pa": pred}))
+    predictions = pd.concat(tables, ignore_index=True)
+    predictions.to_csv(out / "predictions.csv", index=False, float_format="%.9g")
+    return TrainResult(hist, batches, predictions, int(best[1]), time.perf_counter() - t0, out)
+
+
+def load_model(out_dir: str | Path, device: str = "cpu"):
+    """(model, normaliser, config) of a finished training run (its best model)."""
+    out = Path(out_dir)
+    meta = json.loads((out / "config.json").read_text())
+    cfg = TrainConfig(**meta["train"])
+    model = SiameseRegressor(cfg.backbone, cfg.head, cfg.image_size)
+    model.load_state_dict(torch.load(out / "best.pt", map_location=device))
+    model.eval()
+    return model, Normalizer(**meta["normalizer"]), cfg
