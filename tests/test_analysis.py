@@ -26,6 +26,8 @@ def test_quantiles_and_tables_on_known_errors():
     assert overall["error (%)"].item() == pytest.approx(np.abs(rel).mean() * 100)
     assert overall["error (Pa)"].item() == pytest.approx(np.mean(np.abs(rel) * E))
     assert stats.samples[stats["E range (Pa)"] != "overall"].sum() == 2 * n
+    per_object = range_statistics(pd.concat([p, p.assign(object="orange", error_pct=p.error_pct * 2)]), "mean", by=("split", "object"))
+    assert set(per_object.object) == {"lemon", "orange"} and len(per_object) == 2 * 2 * 4
     md = to_markdown(t)
     assert md.count("\n") == 7 and md.startswith("| split |")
 

@@ -106,3 +106,18 @@ def test_rendered_squeeze_shows_contact(lemon_setup, rendering):
     both = (r.depth_initial_m > 0) & (r.depth_final_m > 0)
     change = np.abs(r.depth_final_m - r.depth_initial_m)[both]
     assert change.max() > 1e-3  # the pad moved and the surface around it is pressed in
+
+
+def test_scene_has_no_gravity(headless):
+    import sapien
+
+    assert np.allclose(sapien.physx.get_scene_config().gravity, 0.0)
+    # without contact the fingers hold their targets: nothing pulls them
+    q = np.array([0.03, 0.02], np.float32)
+    headless.gripper.set_qpos(q)
+    headless.gripper.set_qvel(np.zeros(2, np.float32))
+    for j, target in zip(headless.joints, q):
+        j.set_drive_target(float(target))
+    for _ in range(200):
+        headless.scene.step()
+    assert np.allclose(headless.gripper.get_qpos(), q, atol=1e-6)

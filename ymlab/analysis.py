@@ -62,14 +62,16 @@ def _bin_label(lo, hi):
     return f"{lo:.0e}-{hi:.0e}".replace("+0", "").replace("e0", "e")
 
 
-def range_statistics(p: pd.DataFrame, stat: str = "mean", bins=E_BINS_PA) -> pd.DataFrame:
-    """Tables 5.2 (``stat='std'``) and 5.3 (``'mean'``): absolute error (Pa) and error (%) per E range and overall."""
+def range_statistics(p: pd.DataFrame, stat: str = "mean", bins=E_BINS_PA, by=("split",)) -> pd.DataFrame:
+    """Tables 5.2 (``stat='std'``) and 5.3 (``'mean'``): absolute error (Pa) and error (%) per E range and overall,
+    per group of ``by`` (the split; add ``"object"`` for the errors by shape)."""
     rows = []
-    for split, g in p.groupby("split"):
+    for key, g in p.groupby(list(by)):
+        key = key if isinstance(key, tuple) else (key,)
         groups = [(_bin_label(lo, hi), g[(g.E_true_pa >= lo) & (g.E_true_pa < hi)]) for lo, hi in bins] + [("overall", g)]
         for label, sub in groups:
             f = getattr(sub[["abs_error_pa", "error_pct"]], stat)()
-            rows.append({"split": split, "E range (Pa)": label, "error (Pa)": float(f.abs_error_pa), "error (%)": float(f.error_pct), "samples": len(sub)})
+            rows.append({**dict(zip(by, key)), "E range (Pa)": label, "error (Pa)": float(f.abs_error_pa), "error (%)": float(f.error_pct), "samples": len(sub)})
     return pd.DataFrame(rows)
 
 

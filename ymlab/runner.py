@@ -23,6 +23,12 @@ QUICK_PARAMETERS: dict[str, dict] = {
 }
 
 
+def _parameters_source(path: Path) -> str:
+    """The source of a notebook's cell tagged ``parameters``."""
+    cells = json.loads(path.read_text())["cells"]
+    return "".join("".join(c["source"]) for c in cells if "parameters" in c.get("metadata", {}).get("tags", []))
+
+
 def notebook_paths() -> list[Path]:
     """The numbered notebooks, in order."""
     return sorted(p for p in NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
@@ -54,7 +60,8 @@ def run_notebooks(
         params = dict(QUICK_PARAMETERS.get(path.stem, {})) if quick else {}
         params.update((extra_parameters or {}).get(path.stem, {}))
         params["FIGURES_DIR"] = str(figures)
-        params["DATA_DIR"] = str(data)
+        if "DATA_DIR" in _parameters_source(path):
+            params["DATA_DIR"] = str(data)
         t0 = time.perf_counter()
         papermill.execute_notebook(
             str(path), str(out_dir / path.name), parameters=params, cwd=str(NOTEBOOKS), progress_bar=False, kernel_name="python3"
