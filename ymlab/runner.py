@@ -71,7 +71,9 @@ def run_notebooks(
         results = json.loads(result_file.read_text()) if result_file.exists() else {}
         summary[path.stem] = {"seconds": round(seconds, 1), "results": results}
         print(f"{path.name}: {seconds:.1f} s", flush=True)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    summary_file = out_dir / "summary.json"
+    previous = json.loads(summary_file.read_text()) if summary_file.exists() else {}
+    summary_file.write_text(json.dumps({**previous, **summary}, indent=2))  # a partial rerun keeps the other entries
     return summary
 
 
