@@ -27,7 +27,7 @@ def main():
     args = ap.parse_args()
     mesh = tetrahedralize(make_object("lemon"))
     times = []
-    for k in range(args.repeats):
+    for _ in range(args.repeats):
         t = time.perf_counter()
         r = squeeze(mesh, [0, 0, 0], [0, 1, 0], [0, 0, 1], 0.004, Material(1e5, 0.3), friction=0.7, n_steps=20)
         times.append(time.perf_counter() - t)

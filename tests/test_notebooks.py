@@ -1,5 +1,4 @@
 """Execute every numbered notebook with small parameters (papermill) and check what each one recorded."""
-import json
 import math
 
 import nbformat

@@ -54,7 +54,7 @@ def test_overfits_a_tiny_batch():
     y = torch.randn(8)
     opt = torch.optim.Adam(m.parameters(), lr=1e-3)
     first = None
-    for step in range(300):
+    for _ in range(300):
         opt.zero_grad()
         loss = torch.mean((m(x0, x1, s) - y) ** 2)
         loss.backward()

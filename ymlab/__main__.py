@@ -101,7 +101,6 @@ def _cmd_generate(args):
     import dataclasses
 
     from .dataset import DatasetConfig, generate
-    from .simulation import CameraConfig, SqueezeConfig
 
     base = DatasetConfig()
     squeeze = dataclasses.replace(

@@ -23,7 +23,7 @@ import json
 import os
 import re
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -312,7 +312,6 @@ def generate(
     ``scheduler`` address to connect one. ``max_shards`` stops after that many new shards (for tests of
     resuming).
     """
-    import pandas as pd
     from tqdm.auto import tqdm
 
     folder = Path(folder)

@@ -184,7 +184,7 @@ class AntipodalSampler:
         """Whether the gripper's boxes at this pose overlap the object."""
         b = np.cross(c, a)
         local = (self.points - center) @ np.stack([c, a, b]).T
-        for name, bc, half in self.gripper.boxes(width, self.config.contact_clearance_m):
+        for _, bc, half in self.gripper.boxes(width, self.config.contact_clearance_m):
             if (np.abs(local - bc) <= half).all(axis=1).any():
                 return True
         centres = np.array([center + bc @ np.stack([c, a, b]) for _, bc, _ in self.gripper.boxes(width)])

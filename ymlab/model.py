@@ -137,7 +137,7 @@ class SiameseRegressor(nn.Module):
         self.eval()
         with torch.no_grad():
             if self.backbone_name == "small":
-                for i, layer in enumerate(self.backbone.conv):
+                for layer in self.backbone.conv:
                     x = layer(x)
                     if isinstance(layer, nn.ReLU):
                         rows.append((f"conv block {len(rows) + 1}", str(tuple(x.shape[1:])), 0))
