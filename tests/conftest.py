@@ -13,3 +13,21 @@ def lemon_mesh():
 def cube_mesh():
     """A 2 cm cube, 4 x 4 x 4 hexahedra split into 384 tetrahedra."""
     return box_tet_mesh((0.02, 0.02, 0.02), (4, 4, 4))
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory):
+    """24 squeeze samples on two objects with 64² images (for training tests)."""
+    from ymlab.dataset import DatasetConfig, generate
+    from ymlab.simulation import CameraConfig, SqueezeConfig
+
+    config = DatasetConfig(
+        objects=("lemon", "orange"),
+        samples_per_object=12,
+        grasps_per_object=2,
+        squeeze=SqueezeConfig(camera=CameraConfig(width_px=64, height_px=64)),
+        seed=2,
+    )
+    folder = tmp_path_factory.mktemp("train") / "data"
+    generate(folder, config, workers=1, progress=False)
+    return folder

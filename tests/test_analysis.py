@@ -46,3 +46,15 @@ def test_bad_tables():
         with_errors(pd.DataFrame({"split": ["train"], "E_true_pa": [1.0]}))
     with pytest.raises(ValueError):
         with_errors(make_predictions(np.zeros(2), np.array([0.0, 1e5])))
+
+
+def test_model_based_baseline_is_exact_without_noise():
+    from ymlab.analysis import model_based_predictions
+
+    E = np.array([3e4, 2e5, 4.5e5])
+    g = np.array([3e-5, 2.5e-5, 3.5e-5])
+    index = pd.DataFrame({"sample": [0, 1, 2], "object": "lemon", "grasp_id": [0, 1, 0], "E_pa": E, "static_force_n": E * g})
+    exact = model_based_predictions(index.assign(force_n=E * g))
+    assert np.allclose(exact.E_pred_pa, E, rtol=1e-12)
+    noisy = with_errors(model_based_predictions(index.assign(force_n=E * g * 1.01)))
+    assert np.allclose(noisy.error_pct, 1.0)

@@ -4,26 +4,9 @@ import pandas as pd
 import pytest
 import torch
 
-from ymlab.dataset import DatasetConfig, generate
+from ymlab.dataset import load_index
 from ymlab.model import Normalizer, SiameseRegressor, loss_fn, predict_E
-from ymlab.simulation import CameraConfig, SqueezeConfig
 from ymlab.training import TrainConfig, load_model, preset, train
-
-TINY = DatasetConfig(
-    objects=("lemon", "orange"),
-    samples_per_object=12,
-    grasps_per_object=2,
-    squeeze=SqueezeConfig(camera=CameraConfig(width_px=64, height_px=64)),
-    seed=2,
-)
-
-
-@pytest.fixture(scope="module")
-def tiny_dataset(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("train") / "data"
-    generate(folder, TINY, workers=1, progress=False)
-    return folder
-
 
 @pytest.mark.parametrize("backbone,size", [("small", 64), ("resnet18", 64), ("resnet50", 64)])
 def test_shapes_and_dtypes(backbone, size):
@@ -83,8 +66,9 @@ def test_deterministic_for_a_seed_and_writes_its_tables(tiny_dataset, tmp_path):
     pd.testing.assert_frame_equal(a.predictions, b.predictions)
     p = pd.read_csv(tmp_path / "a" / "predictions.csv")
     assert list(p.columns) == ["split", "object", "grasp_id", "sample", "E_true_pa", "E_pred_pa"]
-    assert set(p.split) == {"train", "validation"} and len(p) == TINY.n_samples
-    assert (p.split == "validation").sum() == round(0.2 * TINY.n_samples)
+    n = len(load_index(tiny_dataset))
+    assert set(p.split) == {"train", "validation"} and len(p) == n
+    assert (p.split == "validation").sum() == round(0.2 * n)
     assert np.isfinite(p.E_pred_pa).all()
     h = pd.read_csv(tmp_path / "a" / "loss_history.csv")
     assert list(h.epoch) == [0, 1]

@@ -133,6 +133,18 @@ def _cmd_train(args):
                       "seconds": round(r.seconds, 1)}))
 
 
+def _cmd_estimate(args):
+    from .estimate import estimate
+
+    force = args.force
+    try:
+        force = float(force)
+    except ValueError:
+        pass
+    r = estimate(args.model, args.depth_initial, args.depth_final, force, args.distance, args.distance_initial, rate_hz=args.rate)
+    print(json.dumps(r))
+
+
 def _cmd_notebooks(args):
     from .runner import run_notebooks
 
@@ -224,6 +236,16 @@ def main(argv=None):
     p.add_argument("--seed", type=int)
     p.add_argument("--out", help="training folder (default data/training/<preset>_<split>)")
     p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("estimate", help="estimate E from your own measurements with a trained model")
+    p.add_argument("--model", required=True, help="training folder (data/training/<preset>_<split>)")
+    p.add_argument("--depth-initial", required=True, help="16-bit PNG (mm) or .npy (m)")
+    p.add_argument("--depth-final", required=True, help="16-bit PNG (mm) or .npy (m)")
+    p.add_argument("--force", required=True, help="N, or a CSV trace (time, pad forces)")
+    p.add_argument("--distance", type=float, required=True, help="final distance between the pads (m)")
+    p.add_argument("--distance-initial", type=float, required=True, help="initial distance between the pads (m)")
+    p.add_argument("--rate", type=float, help="sampling rate of a force CSV without a time column (Hz)")
+    p.set_defaults(func=_cmd_estimate)
 
     p = sub.add_parser("notebooks", help="run the numbered notebooks in order with papermill")
     p.add_argument("--quick", action="store_true", help="small parameters (also: QUICK=1)")

@@ -103,3 +103,15 @@ def to_markdown(df: pd.DataFrame, floatfmt: str = ".3f") -> str:
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join(" --- " for _ in cols) + "|"]
     lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in df.itertuples(index=False)]
     return "\n".join(lines)
+
+
+def model_based_predictions(index: pd.DataFrame) -> pd.DataFrame:
+    """The model-based estimate (Frank et al. 2014, thesis §2.3) for every sample of a dataset index.
+
+    With the object's mesh and the grasp known, one FEM solve at E = 1 Pa gives the force per pascal g(δ) at
+    the measured squeeze, and E = F / g(δ) with F the same noisy, filtered force the network sees
+    (``static_force_n / E_pa`` is that g at the sample's final squeeze). Returns a predictions table.
+    """
+    g = index.static_force_n / index.E_pa
+    return pd.DataFrame({"split": "all", "object": index.object, "grasp_id": index.grasp_id, "sample": index["sample"],
+                         "E_true_pa": index.E_pa, "E_pred_pa": index.force_n / g})

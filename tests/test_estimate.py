@@ -1,0 +1,71 @@
+"""Estimating E from measurements: the same answer as the training run's predictions, and clear errors."""
+import h5py
+import numpy as np
+import pandas as pd
+import pytest
+from PIL import Image
+
+from ymlab.dataset import load_index
+from ymlab.estimate import estimate
+from ymlab.training import preset, train
+
+
+@pytest.fixture(scope="module")
+def trained(tiny_dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("model") / "cpu"
+    train(tiny_dataset, preset("cpu", epochs=1, image_size=32), out, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def measurement(tiny_dataset, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("meas")
+    row = load_index(tiny_dataset).iloc[5]
+    with h5py.File(tiny_dataset / "shards" / row.shard) as f:
+        d0 = f["depth_initial"][int(row.row)] * 1e-5
+        d1 = f["depth_final"][int(row.row)] * 1e-5
+    np.save(folder / "d0.npy", d0)
+    np.save(folder / "d1.npy", d1)
+    for name, d in (("d0.png", d0), ("d1.png", d1)):
+        Image.fromarray(np.round(d * 1000).astype(np.uint16)).save(folder / name)
+    t = np.arange(600) / 1000.0
+    rng = np.random.default_rng(0)
+    trace = pd.DataFrame({"time_s": t, "pad0_n": row.force_n + 0.02 * rng.standard_normal(600), "pad1_n": row.force_n + 0.02 * rng.standard_normal(600)})
+    trace.to_csv(folder / "force.csv", index=False)
+    return folder, row
+
+
+def test_estimate_matches_the_model_on_a_dataset_sample(trained, measurement):
+    folder, row = measurement
+    pred = pd.read_csv(trained / "predictions.csv").set_index("sample").loc[int(row["sample"]), "E_pred_pa"]
+    r = estimate(trained, folder / "d0.npy", folder / "d1.npy", row.force_n, row.distance_final_m, row.distance_initial_m)
+    assert r["E_pa"] == pytest.approx(pred, rel=1e-5)
+    from_png = estimate(trained, folder / "d0.png", folder / "d1.png", row.force_n, row.distance_final_m, row.distance_initial_m)
+    assert np.isfinite(from_png["E_pa"]) and from_png["E_pa"] > 0  # 1 mm steps of a PNG are coarser than the dataset's
+    from_trace = estimate(trained, folder / "d0.npy", folder / "d1.npy", folder / "force.csv", row.distance_final_m, row.distance_initial_m)
+    assert from_trace["force_n"] == pytest.approx(row.force_n, rel=5e-3)
+
+
+def test_estimate_errors_name_the_input(trained, measurement, tmp_path):
+    folder, row = measurement
+    args = dict(depth_initial=folder / "d0.npy", depth_final=folder / "d1.npy", force=row.force_n,
+                distance_final_m=row.distance_final_m, distance_initial_m=row.distance_initial_m)
+
+    def fails(match, exc=ValueError, **change):
+        with pytest.raises(exc, match=match):
+            estimate(trained, **{**args, **change})
+
+    fails("depth_initial", FileNotFoundError, depth_initial=tmp_path / "nothing.npy")
+    np.save(tmp_path / "mm.npy", np.load(folder / "d0.npy") * 1000)
+    fails("depth_initial.*wrong unit", depth_initial=tmp_path / "mm.npy")
+    bad = np.load(folder / "d1.npy")
+    bad[3, 3] = np.nan
+    np.save(tmp_path / "nan.npy", bad)
+    fails("depth_final.*NaN", depth_final=tmp_path / "nan.npy")
+    np.save(tmp_path / "small.npy", np.load(folder / "d1.npy")[:20])
+    fails("depth_final.*shape", depth_final=tmp_path / "small.npy")
+    fails("force", force=-1.0)
+    fails("distance", distance_final_m=row.distance_initial_m + 0.001)
+    fails("distance_initial", distance_initial_m=5.0)
+    with pytest.raises(FileNotFoundError, match="model"):
+        estimate(tmp_path, **args)

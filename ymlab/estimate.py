@@ -1,0 +1,124 @@
+"""Estimating E from your own measurements with a trained model.
+
+Inputs: the initial and final depth images (a 16-bit PNG in millimetres, a ``.npy`` in metres, or an array in
+metres; 0 where nothing is seen), the squeeze force (a number in N, or a CSV trace of one or two pads' normal
+forces, then filtered as in the simulation), and the distances between the pads at the initial and the final
+state (m). Everything is checked first; an error names the input it is about.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .forces import ForceFilter, extract_force
+
+PLAUSIBLE_DEPTH_M = (0.005, 2.0)
+PLAUSIBLE_FORCE_N = (1e-4, 1e3)
+PLAUSIBLE_DISTANCE_M = (1e-3, 0.5)
+
+
+def read_depth(source, name: str = "depth") -> np.ndarray:
+    """Depth (H, W) float32 in m from a 16-bit PNG (mm), a .npy (m) or an array (m)."""
+    if isinstance(source, (str, Path)):
+        path = Path(source)
+        if not path.is_file():
+            raise FileNotFoundError(f"{name}: no such file {path}")
+        if path.suffix.lower() == ".png":
+            from PIL import Image
+
+            with Image.open(path) as im:
+                if im.mode not in ("I;16", "I;16B", "I;16L", "I"):
+                    raise ValueError(f"{name}: {path} is a {im.mode} PNG; a depth PNG must be 16-bit, in millimetres")
+                d = np.asarray(im, dtype=np.float64) / 1000.0
+        elif path.suffix.lower() == ".npy":
+            d = np.load(path).astype(np.float64)
+        else:
+            raise ValueError(f"{name}: {path} must be a 16-bit .png (mm) or a .npy (m)")
+    else:
+        d = np.asarray(source, dtype=np.float64)
+    if d.ndim == 3 and d.shape[-1] == 1:
+        d = d[..., 0]
+    if d.ndim != 2 or min(d.shape) < 8:
+        raise ValueError(f"{name}: expected a 2-D depth image, got shape {d.shape}")
+    if not np.isfinite(d).all():
+        raise ValueError(f"{name}: contains NaN or infinite values (use 0 for pixels that see nothing)")
+    seen = d[d > 0]
+    if seen.size == 0:
+        raise ValueError(f"{name}: sees nothing (all zero)")
+    lo, hi = PLAUSIBLE_DEPTH_M
+    if seen.min() < lo or seen.max() > hi:
+        raise ValueError(f"{name}: depths {seen.min():.4g}–{seen.max():.4g} m lie outside the plausible {lo}–{hi} m; wrong unit?")
+    return d.astype(np.float32)
+
+
+def read_force(source, rate_hz: float | None = None, filt: ForceFilter = ForceFilter(), name: str = "force") -> float:
+    """The squeeze force (N): a number, or a CSV trace (columns: optional time in s, then one or two pads' N)."""
+    if isinstance(source, (int, float, np.floating)) and not isinstance(source, bool):
+        f = float(source)
+    else:
+        path = Path(source)
+        if not path.is_file():
+            try:
+                f = float(str(source))
+            except ValueError:
+                raise FileNotFoundError(f"{name}: no such file {path}") from None
+        else:
+            try:
+                table = np.genfromtxt(path, delimiter=",", names=True)
+                cols = list(table.dtype.names or [])
+                data = np.column_stack([table[c] for c in cols]) if cols else None
+            except Exception as exc:
+                raise ValueError(f"{name}: {path} is not a readable CSV ({exc})") from exc
+            if data is None or data.ndim != 2 or len(data) < 10:
+                raise ValueError(f"{name}: {path} needs a header row and at least 10 rows")
+            if not np.isfinite(data).all():
+                raise ValueError(f"{name}: {path} contains NaN or empty cells")
+            if cols[0].lower().startswith("t"):
+                t, data = data[:, 0], data[:, 1:]
+                rate_hz = 1.0 / float(np.median(np.diff(t)))
+            if rate_hz is None:
+                raise ValueError(f"{name}: {path} has no time column; give the sampling rate (rate_hz / --rate)")
+            if data.shape[1] not in (1, 2):
+                raise ValueError(f"{name}: {path} must hold one or two force columns, found {data.shape[1]}")
+            f = extract_force(data, rate_hz, filt).force_n
+    lo, hi = PLAUSIBLE_FORCE_N
+    if not (np.isfinite(f) and lo <= f <= hi):
+        raise ValueError(f"{name}: {f} N lies outside the plausible {lo}–{hi} N")
+    return f
+
+
+def _check_distance(d, name):
+    lo, hi = PLAUSIBLE_DISTANCE_M
+    d = float(d)
+    if not (np.isfinite(d) and lo <= d <= hi):
+        raise ValueError(f"{name}: {d} m lies outside the plausible {lo}–{hi} m between the pads")
+    return d
+
+
+def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: float, distance_initial_m: float, rate_hz: float | None = None) -> dict:
+    """E (Pa) from one squeeze with the best model of a training folder (``data/training/<preset>_<split>``)."""
+    import torch
+
+    from .model import predict_E
+    from .training import _resize, load_model
+
+    model_dir = Path(model_dir)
+    if not (model_dir / "best.pt").is_file() or not (model_dir / "config.json").is_file():
+        raise FileNotFoundError(f"model: {model_dir} holds no trained model (best.pt and config.json)")
+    d0 = read_depth(depth_initial, "depth_initial")
+    d1 = read_depth(depth_final, "depth_final")
+    if d0.shape != d1.shape:
+        raise ValueError(f"depth_final: shape {d1.shape} differs from depth_initial's {d0.shape}")
+    F = read_force(force, rate_hz)
+    dist1 = _check_distance(distance_final_m, "distance")
+    dist0 = _check_distance(distance_initial_m, "distance_initial")
+    if dist1 >= dist0:
+        raise ValueError(f"distance: the final distance {dist1} m must be smaller than the initial {dist0} m")
+    model, norm, cfg = load_model(model_dir)
+    imgs = [norm.images(_resize(torch.from_numpy(d)[None, None], cfg.image_size)) for d in (d0, d1)]
+    Ft = torch.tensor([F], dtype=torch.float32)
+    scal = norm.scalars(Ft, torch.tensor([dist0], dtype=torch.float32), torch.tensor([dist1], dtype=torch.float32))
+    with torch.no_grad():
+        out = model(imgs[0], imgs[1], scal)
+    return {"E_pa": float(predict_E(model, norm, out, Ft)[0]), "nu": None, "force_n": F, "model": str(model_dir)}
