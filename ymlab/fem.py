@@ -12,8 +12,10 @@ displacement over the step is zero) while |f_t| ≤ μ f_n, and slips with f_t =
 direction s otherwise; ``friction=math.inf`` gives bonded pads. The object is otherwise free (gravity 0):
 rigid motions that no active constraint blocks are removed by constraints that carry no force.
 
-The stiffness is condensed onto the nodes that may touch a pad (a Schur complement computed with one sparse
-factorisation), so that the contact iterations and all load steps of the linear model reuse one factorisation.
+For the linear model the stiffness is condensed onto the nodes that come into contact, as they come, using
+columns of the flexibility of a statically determinate (3-2-1) support from one sparse factorisation: the contact
+iterations and all load steps reuse it. The Neo-Hookean model condenses its tangent onto a band of candidate
+nodes at every Newton iteration.
 
 Physics worth knowing (and tested): with gravity 0, displacement control and an energy proportional to E,
 the displacement field does not depend on E and every force is proportional to E; within a fixed contact set
