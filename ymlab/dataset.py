@@ -318,9 +318,10 @@ def generate(
     _prepare(folder, config)
     tasks = plan(config)
     todo = _pending(folder, config, tasks)
+    done_samples = config.n_samples - sum(len(t.samples) for t in todo)
+    remaining = len(todo)
     if max_shards is not None:
         todo = todo[:max_shards]
-    done_samples = config.n_samples - sum(len(t.samples) for t in _pending(folder, config, tasks))
     bar = tqdm(total=config.n_samples, initial=done_samples, unit="sample", disable=not progress, desc=f"dataset {folder.name}", smoothing=0.1)
     config_json = config.to_json()
     try:
@@ -351,7 +352,7 @@ def generate(
                         bar.update(fut.result()["samples"])
     finally:
         bar.close()
-    if _pending(folder, config, tasks):
+    if len(todo) < remaining:
         return None  # stopped early (max_shards): no index yet
     return write_index(folder, config)
 
