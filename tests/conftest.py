@@ -31,3 +31,18 @@ def tiny_dataset(tmp_path_factory):
     folder = tmp_path_factory.mktemp("train") / "data"
     generate(folder, config, workers=1, progress=False)
     return folder
+
+
+@pytest.fixture(scope="session")
+def tiny_nu_dataset(tmp_path_factory):
+    """12 samples on the lemon with ν drawn on [0.2, 0.45] (4 FEM solves per grasp) and 64² images."""
+    from ymlab.dataset import DatasetConfig, generate
+    from ymlab.simulation import CameraConfig, SqueezeConfig
+
+    config = DatasetConfig(
+        objects=("lemon",), samples_per_object=12, grasps_per_object=2, nu_range=(0.2, 0.45), nu_grid_points=4,
+        squeeze=SqueezeConfig(camera=CameraConfig(width_px=64, height_px=64)), seed=3,
+    )
+    folder = tmp_path_factory.mktemp("nu") / "data"
+    generate(folder, config, workers=1, progress=False)
+    return folder

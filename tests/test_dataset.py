@@ -146,3 +146,43 @@ def test_plan_and_config_errors():
     with pytest.raises(ValueError):
         DatasetConfig(gravity_m_s2=9.81)
     assert DatasetConfig.from_json(SMALL.to_json()) == SMALL
+
+
+def test_nu_dataset_draws_nu_without_changing_E(tiny_nu_dataset):
+    import json
+
+    from ymlab.dataset import fem_force_per_pa, sample_parameters
+
+    index = load_index(tiny_nu_dataset)
+    config = DatasetConfig.from_json(json.dumps(json.loads((tiny_nu_dataset / "dataset.json").read_text())["config"]))
+    assert config.nu_range == (0.2, 0.45)
+    assert ((index.nu >= 0.2) & (index.nu < 0.45)).all() and index.nu.std() > 0.03
+    fixed = config.replace(nu_range=None)
+    for i in range(len(index)):
+        E, seed, nu = sample_parameters(config, i)
+        assert (E, seed) == sample_parameters(fixed, i)[:2] and nu == index.nu[i]
+    # g at the grid's end point ν = 0.45 is a direct solve; the samples' g at their own ν lie between those of 0.2 and 0.45
+    g_lo, g_hi = fem_force_per_pa(tiny_nu_dataset, index, 0.2), fem_force_per_pa(tiny_nu_dataset, index, 0.45)
+    g = index.static_force_n / index.E_pa
+    assert (g_lo < g).all() and (g < g_hi).all()
+    assert SqueezeDataset(tiny_nu_dataset)[0]["nu"] == pytest.approx(index.nu[0])
+
+
+def test_family_dataset_and_config_checks(tmp_path):
+    config = DatasetConfig(objects=("ellipsoid-1", "tube-2"), samples_per_object=2, grasps_per_object=1, grasp_mu=0.1,
+                           squeeze=SqueezeConfig(camera=CameraConfig(width_px=32, height_px=32)))
+    index = generate(tmp_path / "fam", config, workers=1, progress=False)
+    assert list(index.object) == ["ellipsoid-1", "ellipsoid-1", "tube-2", "tube-2"]
+    ds = SqueezeDataset(tmp_path / "fam")
+    assert [ds[i]["object"] for i in range(4)] == [0, 0, 1, 1]
+    assert '"grasp_mu": 0.1' in config.to_json() and "grasp_mu" not in DatasetConfig().to_json()  # old datasets keep their hash
+    tr, va = split_indices(index, "object", holdout_object=("tube-2",))
+    assert set(index.object[va]) == {"tube-2"} and set(index.object[tr]) == {"ellipsoid-1"}
+    with pytest.raises(ValueError, match="nothing to train"):
+        split_indices(index, "object", holdout_object=("tube-2", "ellipsoid-1"))
+    with pytest.raises(ValueError, match="family members"):
+        DatasetConfig(objects=("lemon", "pear"))
+    with pytest.raises(ValueError, match="nu_range"):
+        DatasetConfig(nu_range=(0.3, 0.55))
+    with pytest.raises(ValueError, match="repeat"):
+        DatasetConfig(objects=("lemon", "lemon"))

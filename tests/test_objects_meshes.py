@@ -100,3 +100,32 @@ def test_tetrahedralize_lemon_quality_and_cache(tmp_path):
     files[0].write_bytes(b"garbage")
     with pytest.raises(ValueError, match="not a ymlab tetrahedral mesh"):
         tetrahedralize(surf, cache_dir=tmp_path)
+
+
+def test_shape_family_members_are_reproducible_closed_and_graspable():
+    from ymlab.objects import FAMILY_KINDS, family_names, family_parameters, is_object_name
+
+    names = family_names(3)
+    assert len(names) == 3 * len(FAMILY_KINDS) and all(is_object_name(n) for n in names)
+    for n in names:
+        a, b = make_object(n), make_object(n)
+        assert np.array_equal(a.vertices, b.vertices)
+        assert a.is_watertight and a.volume > 0
+        ext = np.sort(a.extents)
+        assert ext[1] <= 0.07 + 1e-9 and ext[0] >= 0.015  # the two shorter axes fit the 8.5 cm opening
+    assert family_parameters("tube-1") != family_parameters("tube-2")
+    for bad in ("tube", "cube-3", "tube-x", "banana-1"):
+        assert not is_object_name(bad)
+        with pytest.raises(ValueError, match="unknown object"):
+            make_object(bad)
+
+
+def test_superquadric_surface_satisfies_its_equation():
+    from ymlab.objects import superquadric
+
+    a, b, c, e1, e2 = 0.04, 0.03, 0.02, 0.5, 0.7
+    v = np.abs(superquadric(a, b, c, e1, e2).vertices)
+    f = ((v[:, 0] / a) ** (2 / e2) + (v[:, 1] / b) ** (2 / e2)) ** (e2 / e1) + (v[:, 2] / c) ** (2 / e1)
+    assert np.allclose(f, 1.0, atol=1e-9)
+    ell = superquadric(a, b, c)
+    assert ell.volume == pytest.approx(4 / 3 * np.pi * a * b * c, rel=0.01)  # the polyhedron under-fills by < 1 %

@@ -121,3 +121,30 @@ def test_scene_has_no_gravity(headless):
     for _ in range(200):
         headless.scene.step()
     assert np.allclose(headless.gripper.get_qpos(), q, atol=1e-6)
+
+
+def test_nu_interpolated_response_matches_direct_solves(lemon_mesh):
+    from ymlab.grasps import GraspSamplerConfig, sample_grasps
+    from ymlab.objects import make_object
+    from ymlab.simulation import Grasp, SimObject, grasp_response, nu_grid, nu_response
+
+    grid = nu_grid((0.2, 0.45), 8)
+    assert grid[0] == pytest.approx(0.2) and grid[-1] == pytest.approx(0.45) and np.all(np.diff(grid) > 0)
+    obj = SimObject("lemon", lemon_mesh)
+    grasp = Grasp.from_set(sample_grasps(make_object("lemon"), "lemon", GraspSamplerConfig(n_grasps=1, seed=4)), 0)
+    cfg = SqueezeConfig()
+    interp = nu_response(obj, grasp, (0.2, 0.45), 8, cfg, cache_dir=None)
+    at_grid = interp.at(float(grid[3]))
+    direct_grid = grasp_response(obj, grasp, float(grid[3]), cfg, cache_dir=None)
+    assert np.allclose(at_grid.force_per_pa, direct_grid.force_per_pa, rtol=1e-12, atol=0)
+    for nu in (0.27, 0.41):
+        direct = grasp_response(obj, grasp, nu, cfg, cache_dir=None)
+        r = interp.at(nu)
+        assert np.abs(r.force_per_pa[1:] / direct.force_per_pa[1:] - 1).max() < 3e-3
+        assert np.abs(r.surface_displacement_m - direct.surface_displacement_m).max() < 0.02 * np.abs(direct.surface_displacement_m).max()
+    lo, hi = (grasp_response(obj, grasp, v, cfg, cache_dir=None).force_per_pa[-1].mean() for v in (0.2, 0.45))
+    assert 1.1 < hi / lo < 1.4  # a less compressible object pushes back harder: ν matters to F by tens of per cent
+    with pytest.raises(ValueError, match="outside"):
+        interp.at(0.1)
+    with pytest.raises(ValueError):
+        nu_grid((0.3, 0.6), 4)

@@ -65,7 +65,7 @@ def test_deterministic_for_a_seed_and_writes_its_tables(tiny_dataset, tmp_path):
     b = train(tiny_dataset, cfg, tmp_path / "b", progress=False)
     pd.testing.assert_frame_equal(a.predictions, b.predictions)
     p = pd.read_csv(tmp_path / "a" / "predictions.csv")
-    assert list(p.columns) == ["split", "object", "grasp_id", "sample", "E_true_pa", "E_pred_pa"]
+    assert list(p.columns) == ["split", "object", "grasp_id", "sample", "E_true_pa", "E_pred_pa", "nu_true"]
     n = len(load_index(tiny_dataset))
     assert set(p.split) == {"train", "validation"} and len(p) == n
     assert (p.split == "validation").sum() == round(0.2 * n)
@@ -83,3 +83,39 @@ def test_other_splits_and_errors(tiny_dataset, tmp_path):
         preset("gpu-monster")
     with pytest.raises(ValueError, match="another training configuration"):
         train(tiny_dataset, preset("cpu", epochs=2, image_size=32, split="object", holdout_object="orange"), tmp_path / "obj", progress=False)
+
+
+def test_nu_model_and_test_time_noise(tiny_nu_dataset, tmp_path):
+    from ymlab.sensors import SensorNoise
+    from ymlab.training import evaluate
+
+    r = train(tiny_nu_dataset, preset("cpu", epochs=2, image_size=32, predict_nu=True), tmp_path / "nu", progress=False)
+    p = r.predictions
+    assert {"nu_true", "nu_pred"} <= set(p.columns) and np.isfinite(p.nu_pred).all()
+    as_recorded = evaluate(tmp_path / "nu", tiny_nu_dataset)
+    same_sigma = evaluate(tmp_path / "nu", tiny_nu_dataset, noise=SensorNoise(force_sigma_n=0.02))  # the dataset's σ: nothing added
+    np.testing.assert_allclose(as_recorded.E_pred_pa, same_sigma.E_pred_pa, rtol=1e-6)
+    train_rows = p[p.split == "train"].sort_values("sample")
+    np.testing.assert_allclose(as_recorded.set_index("sample").loc[train_rows["sample"], "E_pred_pa"], train_rows.E_pred_pa, rtol=1e-5)
+    noisy_F = evaluate(tmp_path / "nu", tiny_nu_dataset, noise=SensorNoise(force_sigma_n=2.0))
+    noisy_d = evaluate(tmp_path / "nu", tiny_nu_dataset, noise=SensorNoise(depth_sigma_m=5e-4, depth_quantum_m=1e-4))
+    assert not np.allclose(noisy_F.E_pred_pa, as_recorded.E_pred_pa, rtol=1e-4)
+    assert not np.allclose(noisy_d.nu_pred, as_recorded.nu_pred, rtol=1e-6)
+    again = evaluate(tmp_path / "nu", tiny_nu_dataset, noise=SensorNoise(depth_sigma_m=5e-4, depth_quantum_m=1e-4))
+    pd.testing.assert_frame_equal(noisy_d, again)  # seeded
+    with pytest.raises(ValueError, match="less noisy"):
+        evaluate(tmp_path / "nu", tiny_nu_dataset, noise=SensorNoise(force_sigma_n=0.001))
+
+
+def test_training_with_sensor_noise_is_seeded_and_differs(tiny_dataset, tmp_path):
+    cfg = preset("cpu", epochs=1, image_size=32, depth_noise_m=3e-4, depth_quantum_m=1e-4, force_noise_n=0.5)
+    a = train(tiny_dataset, cfg, tmp_path / "a", progress=False)
+    b = train(tiny_dataset, cfg, tmp_path / "b", progress=False)
+    clean = train(tiny_dataset, preset("cpu", epochs=1, image_size=32), tmp_path / "c", progress=False)
+    pd.testing.assert_frame_equal(a.predictions, b.predictions)
+    assert not np.allclose(a.predictions.E_pred_pa, clean.predictions.E_pred_pa, rtol=1e-4)
+    with pytest.raises(ValueError, match="needs the true"):
+        m = SiameseRegressor("small", "physics", 32, predict_nu=True)
+        out = m(torch.zeros(2, 1, 32, 32), torch.zeros(2, 1, 32, 32), torch.zeros(2, 3))
+        norm = Normalizer.fit([1.0, 2.0], [0.05, 0.05], [0.045, 0.045], [1e5, 2e5], 0.05, 0.001)
+        loss_fn(m, norm, out, torch.tensor([1e5, 2e5]), torch.tensor([1.0, 2.0]))

@@ -112,7 +112,7 @@ def _cmd_generate(args):
     config = DatasetConfig(
         objects=tuple(args.objects), samples_per_object=args.samples_per_object, grasps_per_object=args.grasps_per_object,
         E_range_pa=(args.E_min, args.E_max), E_distribution=args.E_distribution, nu=args.nu, squeeze=squeeze,
-        store_traces=args.traces, seed=args.seed,
+        nu_range=tuple(args.nu_range) if args.nu_range else None, grasp_mu=args.grasp_mu, store_traces=args.traces, seed=args.seed,
     )
     index = generate(args.out, config, workers=args.workers, scheduler=args.scheduler, max_shards=args.max_shards)
     if index is None:
@@ -125,7 +125,12 @@ def _cmd_train(args):
     from .training import preset, train
 
     changes = {k: v for k, v in {"epochs": args.epochs, "image_size": args.image_size, "split": args.split, "holdout_object": args.holdout_object,
-                                 "device": args.device, "seed": args.seed}.items() if v is not None}
+                                 "device": args.device, "seed": args.seed, "force_noise_n": args.force_noise, "depth_noise_m": args.depth_noise,
+                                 "depth_quantum_m": args.depth_quantum}.items() if v is not None}
+    if args.holdout_object and "," in args.holdout_object:
+        changes["holdout_object"] = tuple(args.holdout_object.split(","))
+    if args.predict_nu:
+        changes["predict_nu"] = True
     config = preset(args.preset, **changes)
     out = args.out or f"data/training/{args.preset}_{config.split}"
     r = train(args.dataset, config, out)
@@ -208,13 +213,16 @@ def main(argv=None):
 
     p = sub.add_parser("generate", help="generate (or resume) a dataset of squeeze samples")
     p.add_argument("out", help="dataset folder")
-    p.add_argument("--objects", nargs="+", default=["banana", "lemon", "orange", "rectangle"])
+    p.add_argument("--objects", nargs="+", default=["banana", "lemon", "orange", "rectangle"],
+                   help="the thesis's objects and/or family members '<kind>-<seed>' (kind: ellipsoid, superquadric, tube)")
     p.add_argument("--samples-per-object", type=int, default=2500)
     p.add_argument("--grasps-per-object", type=int, default=50)
     p.add_argument("--E-min", type=float, default=2e4, help="Pa")
     p.add_argument("--E-max", type=float, default=5e5, help="Pa")
     p.add_argument("--E-distribution", default="uniform", choices=["uniform", "loguniform"])
     p.add_argument("--nu", type=float, default=0.3)
+    p.add_argument("--nu-range", type=float, nargs=2, metavar=("LOW", "HIGH"), help="draw ν uniformly per sample instead")
+    p.add_argument("--grasp-mu", type=float, default=0.01, help="grasp sampler friction coefficient (thesis 0.01)")
     p.add_argument("--squeeze", type=float, default=0.003, help="m")
     p.add_argument("--noise", type=float, default=0.02, help="force-sensor noise sigma (N)")
     p.add_argument("--image-size", type=int, default=448, help="depth image side (pixels)")
@@ -231,7 +239,11 @@ def main(argv=None):
     p.add_argument("--epochs", type=int)
     p.add_argument("--image-size", type=int)
     p.add_argument("--split", choices=["sample", "grasp", "object"])
-    p.add_argument("--holdout-object")
+    p.add_argument("--holdout-object", help="object(s) to hold out for --split object (comma-separated)")
+    p.add_argument("--predict-nu", action="store_true", help="predict Poisson's ratio too")
+    p.add_argument("--force-noise", type=float, help="training-time force noise sigma (N), at least the dataset's")
+    p.add_argument("--depth-noise", type=float, help="training-time depth noise sigma (m)")
+    p.add_argument("--depth-quantum", type=float, help="training-time depth step (m)")
     p.add_argument("--device", help="cpu, cuda, or auto (default)")
     p.add_argument("--seed", type=int)
     p.add_argument("--out", help="training folder (default data/training/<preset>_<split>)")

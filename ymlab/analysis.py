@@ -105,13 +105,19 @@ def to_markdown(df: pd.DataFrame, floatfmt: str = ".3f") -> str:
     return "\n".join(lines)
 
 
-def model_based_predictions(index: pd.DataFrame) -> pd.DataFrame:
+def model_based_predictions(index: pd.DataFrame, force_n=None, g_per_pa=None) -> pd.DataFrame:
     """The model-based estimate (Frank et al. 2014, thesis §2.3) for every sample of a dataset index.
 
     With the object's mesh and the grasp known, one FEM solve at E = 1 Pa gives the force per pascal g(δ) at
     the measured squeeze, and E = F / g(δ) with F the same noisy, filtered force the network sees
-    (``static_force_n / E_pa`` is that g at the sample's final squeeze). Returns a predictions table.
+    (``static_force_n / E_pa`` is that g at the sample's final squeeze, at the sample's true ν). Returns a
+    predictions table. ``force_n`` replaces the recorded forces (e.g. with more sensor noise); ``g_per_pa``
+    replaces g, e.g. by the FEM's at an assumed ν where the true one is unknown
+    (:func:`ymlab.dataset.fem_force_per_pa`).
     """
-    g = index.static_force_n / index.E_pa
+    F = index.force_n.to_numpy() if force_n is None else np.asarray(force_n, float)
+    g = (index.static_force_n / index.E_pa).to_numpy() if g_per_pa is None else np.asarray(g_per_pa, float)
+    if F.shape != (len(index),) or g.shape != (len(index),):
+        raise ValueError("force_n and g_per_pa need one value per row of the index")
     return pd.DataFrame({"split": "all", "object": index.object, "grasp_id": index.grasp_id, "sample": index["sample"],
-                         "E_true_pa": index.E_pa, "E_pred_pa": index.force_n / g})
+                         "E_true_pa": index.E_pa, "E_pred_pa": F / g, "nu_true": index.nu})

@@ -21,7 +21,6 @@ import dataclasses
 import hashlib
 import json
 import os
-import re
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -30,7 +29,7 @@ import numpy as np
 
 from .forces import ForceFilter
 from .gripper import GripperGeometry, PadGeometry
-from .objects import OBJECT_NAMES
+from .objects import OBJECT_NAMES, is_object_name
 from .simulation import CameraConfig, SqueezeConfig
 
 FORMAT = "ymlab-dataset-1"
@@ -48,6 +47,9 @@ class DatasetConfig:
     E_range_pa: tuple = (2e4, 5e5)  # uniform on [low, high)
     E_distribution: str = "uniform"  # or "loguniform"
     nu: float = 0.3
+    nu_range: tuple | None = None  # draw ν uniformly on [low, high) per sample instead (thesis §6.2)
+    nu_grid_points: int = 8  # FEM solves per grasp on that range, interpolated (simulation.NuInterpolatedResponse)
+    grasp_mu: float = 0.01  # the grasp sampler's friction coefficient (thesis: 0.01, which admits symmetry lines only)
     density_kg_m3: float = 1000.0  # recorded for completeness: a quasi-static squeeze at gravity 0 does not see it
     gravity_m_s2: float = 0.0
     squeeze: SqueezeConfig = SqueezeConfig()
@@ -56,8 +58,19 @@ class DatasetConfig:
     seed: int = 0
 
     def __post_init__(self):
-        if not self.objects or any(o not in OBJECT_NAMES for o in self.objects):
-            raise ValueError(f"objects must be among {OBJECT_NAMES}, got {self.objects}")
+        if not self.objects or any(not is_object_name(o) for o in self.objects):
+            bad = [o for o in self.objects if not is_object_name(o)]
+            raise ValueError(f"objects must be among {OBJECT_NAMES} or family members '<kind>-<seed>', got {bad or 'none'}")
+        if len(set(self.objects)) != len(self.objects):
+            raise ValueError("objects must not repeat")
+        if self.nu_range is not None:
+            lo, hi = self.nu_range
+            if not -1 < lo < hi < 0.5:
+                raise ValueError(f"nu_range must satisfy -1 < low < high < 0.5, got {self.nu_range}")
+            if self.nu_grid_points < 2:
+                raise ValueError("nu_grid_points must be at least 2")
+        elif not -1 < self.nu < 0.5:
+            raise ValueError(f"Poisson's ratio must lie in (-1, 0.5), got {self.nu}")
         if self.samples_per_object < 1 or self.grasps_per_object < 1:
             raise ValueError("samples_per_object and grasps_per_object must be positive")
         lo, hi = self.E_range_pa
@@ -73,7 +86,13 @@ class DatasetConfig:
         return len(self.objects) * self.samples_per_object
 
     def to_json(self) -> str:
-        return json.dumps(asdict(self), sort_keys=True)
+        """JSON of the configuration; options added after format 1 are left out at their defaults, so datasets
+        made before they existed keep their hash."""
+        d = asdict(self)
+        for k, default in _LATER_OPTIONS.items():
+            if d[k] == default:
+                del d[k]
+        return json.dumps(d, sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> "DatasetConfig":
@@ -87,19 +106,27 @@ class DatasetConfig:
         d["squeeze"] = SqueezeConfig(**sq)
         d["objects"] = tuple(d["objects"])
         d["E_range_pa"] = tuple(d["E_range_pa"])
+        if d.get("nu_range") is not None:
+            d["nu_range"] = tuple(d["nu_range"])
         return cls(**d)
 
     def replace(self, **changes) -> "DatasetConfig":
         return dataclasses.replace(self, **changes)
 
 
-def sample_parameters(config: DatasetConfig, i: int) -> tuple[float, int]:
-    """(E in Pa, noise seed) of sample ``i``, from ``default_rng([seed, i])`` alone."""
+_LATER_OPTIONS = {"nu_range": None, "nu_grid_points": 8, "grasp_mu": 0.01}
+
+
+def sample_parameters(config: DatasetConfig, i: int) -> tuple[float, int, float]:
+    """(E in Pa, noise seed, ν) of sample ``i``, from ``default_rng([seed, i])`` alone (ν drawn last, so that
+    E and the noise do not depend on whether ν is drawn)."""
     rng = np.random.default_rng([config.seed, i])
     lo, hi = config.E_range_pa
     u = rng.random()
     E = lo + u * (hi - lo) if config.E_distribution == "uniform" else float(np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))))
-    return float(E), int(rng.integers(2**31))
+    noise_seed = int(rng.integers(2**31))
+    nu = config.nu if config.nu_range is None else float(config.nu_range[0] + rng.random() * (config.nu_range[1] - config.nu_range[0]))
+    return float(E), noise_seed, nu
 
 
 @dataclass(frozen=True)
@@ -166,7 +193,7 @@ def run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
 def _run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
     import h5py
 
-    from .simulation import Grasp, grasp_response
+    from .simulation import Grasp, grasp_response, nu_response
 
     folder = Path(folder)
     config = DatasetConfig.from_json(config_json)
@@ -174,14 +201,19 @@ def _run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
     state = _worker_state(folder, config)
     sim, obj = state["sim"], state["objects"][task.object_name]
     grasp = Grasp.from_set(state["grasps"][task.object_name], task.grasp_id)
-    response = grasp_response(obj, grasp, config.nu, config.squeeze, cache_dir=None)
+    if config.nu_range is None:
+        response = grasp_response(obj, grasp, config.nu, config.squeeze, cache_dir=None)
+        response_at = lambda nu: response  # noqa: E731
+    else:
+        response = nu_response(obj, grasp, config.nu_range, config.nu_grid_points, config.squeeze, cache_dir=None)
+        response_at = response.at
     rows = {k: [] for k in SCALARS}
     pads, depth0, depth1, traces = [], [], [], []
     res = config.depth_resolution_m
     for i in task.samples:
-        E, noise_seed = sample_parameters(config, i)
-        r = sim.run(obj, grasp, E, config.nu, response=response, seed=noise_seed)
-        for k, v in (("sample", i), ("E_pa", E), ("nu", config.nu), ("force_n", r.force_n), ("static_force_n", r.static_force_n),
+        E, noise_seed, nu = sample_parameters(config, i)
+        r = sim.run(obj, grasp, E, nu, response=response_at(nu), seed=noise_seed)
+        for k, v in (("sample", i), ("E_pa", E), ("nu", nu), ("force_n", r.force_n), ("static_force_n", r.static_force_n),
                      ("distance_initial_m", r.distance_initial_m), ("distance_final_m", r.distance_final_m), ("squeeze_final_m", r.squeeze_final_m)):
             rows[k].append(v)
         window = int(round(config.squeeze.force_filter.window_s / config.squeeze.timestep_s))
@@ -212,8 +244,6 @@ def _run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
 
 
 # --------------------------------------------------------------------------------------------- driver
-_SHARD_NAME = re.compile(r"^(?P<obj>[a-z]+)_g(?P<g>\d{3})\.h5$")
-
 
 def _check_shard(path: Path, config: DatasetConfig, task: ShardTask) -> None:
     """Raise ValueError naming ``path`` unless it is a complete shard of this dataset for ``task``."""
@@ -236,12 +266,8 @@ def _check_shard(path: Path, config: DatasetConfig, task: ShardTask) -> None:
         raise ValueError(f"{path}: corrupt or truncated shard ({exc}); move it away to regenerate it") from exc
 
 
-def _prepare(folder: Path, config: DatasetConfig) -> None:
-    """Write dataset.json, the meshes and the grasps (or check the ones already there)."""
-    from .grasps import GraspSamplerConfig, load_grasps, sample_grasps, save_grasps
-    from .meshes import TetMesh, object_mesh
-    from .objects import make_object
-
+def _prepare(folder: Path, config: DatasetConfig, workers: int = 1) -> None:
+    """Write dataset.json, the meshes and the grasps (or check the ones already there), on ``workers`` processes."""
     folder.mkdir(parents=True, exist_ok=True)
     meta = folder / "dataset.json"
     if meta.exists():
@@ -261,21 +287,39 @@ def _prepare(folder: Path, config: DatasetConfig) -> None:
         os.replace(tmp, meta)
     for sub in ("meshes", "grasps", "shards"):
         (folder / sub).mkdir(exist_ok=True)
-    for o, name in enumerate(config.objects):
-        mpath = folder / "meshes" / f"{name}.npz"
-        if not mpath.exists():
-            mesh = object_mesh(name)
-            tmp = mpath.with_name(f".{name}.tmp.npz")
-            mesh.save(tmp)
-            os.replace(tmp, mpath)
-        else:
-            TetMesh.load(mpath)
-        gpath = folder / "grasps" / f"{name}.h5"
-        if not gpath.exists():
-            g = sample_grasps(make_object(name), name, GraspSamplerConfig(n_grasps=config.grasps_per_object, seed=config.seed * 1000 + o), config.squeeze.gripper)
-            save_grasps(g, gpath)
-        elif len(load_grasps(gpath)) != config.grasps_per_object:
-            raise ValueError(f"{gpath}: holds a different number of grasps than the configuration asks for")
+    args = [(str(folder), config.to_json(), o, name) for o, name in enumerate(config.objects)]
+    if workers > 1 and len(args) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
+            list(ex.map(_prepare_object, *zip(*args)))
+    else:
+        for a in args:
+            _prepare_object(*a)
+
+
+def _prepare_object(folder: str, config_json: str, o: int, name: str) -> None:
+    """The mesh and the grasps of object ``o`` of the dataset (made, or checked when they exist)."""
+    from .grasps import GraspSamplerConfig, load_grasps, sample_grasps, save_grasps
+    from .meshes import TetMesh, object_mesh
+    from .objects import make_object
+
+    folder, config = Path(folder), DatasetConfig.from_json(config_json)
+    mpath = folder / "meshes" / f"{name}.npz"
+    if not mpath.exists():
+        mesh = object_mesh(name)
+        tmp = mpath.with_name(f".{name}.tmp{os.getpid()}.npz")
+        mesh.save(tmp)
+        os.replace(tmp, mpath)
+    else:
+        TetMesh.load(mpath)
+    gpath = folder / "grasps" / f"{name}.h5"
+    if not gpath.exists():
+        sampler = GraspSamplerConfig(n_grasps=config.grasps_per_object, mu=config.grasp_mu, seed=config.seed * 1000 + o)
+        save_grasps(sample_grasps(make_object(name), name, sampler, config.squeeze.gripper), gpath)
+    elif len(load_grasps(gpath)) != config.grasps_per_object:
+        raise ValueError(f"{gpath}: holds a different number of grasps than the configuration asks for")
 
 
 def _pending(folder: Path, config: DatasetConfig, tasks: list[ShardTask]) -> list[ShardTask]:
@@ -315,7 +359,8 @@ def generate(
     from tqdm.auto import tqdm
 
     folder = Path(folder)
-    _prepare(folder, config)
+    n_local = workers or os.cpu_count() or 1
+    _prepare(folder, config, 1 if (client is not None or scheduler is not None) else n_local)
     tasks = plan(config)
     todo = _pending(folder, config, tasks)
     done_samples = config.n_samples - sum(len(t.samples) for t in todo)
@@ -338,7 +383,7 @@ def generate(
                 if own:
                     client.close()
         elif todo:
-            n = workers or os.cpu_count() or 1
+            n = n_local
             if n == 1:
                 for t in todo:
                     bar.update(run_shard(str(folder), config_json, t)["samples"])
@@ -403,10 +448,32 @@ def dataset_checksum(folder: str | Path) -> str:
     return h.hexdigest()
 
 
+def fem_force_per_pa(folder: str | Path, index, nu: float) -> np.ndarray:
+    """g: the FEM's mean pad force per pascal of E (N/Pa) at each row's final squeeze, for Poisson's ratio ``nu``,
+    from the dataset's own meshes and grasps (one FEM solve per grasp, cached): what a model-based estimator
+    that assumes ``nu`` divides the force by."""
+    from .grasps import load_grasps
+    from .meshes import TetMesh
+    from .simulation import Grasp, SimObject, grasp_response
+
+    folder = Path(folder)
+    config = DatasetConfig.from_json(json.dumps(json.loads((folder / "dataset.json").read_text())["config"]))
+    g = np.full(len(index), np.nan)
+    for name, rows in index.groupby("object").groups.items():
+        obj = SimObject(name, TetMesh.load(folder / "meshes" / f"{name}.npz"))
+        grasps = load_grasps(folder / "grasps" / f"{name}.h5")
+        sub = index.loc[rows]
+        for gid, r in sub.groupby("grasp_id").groups.items():
+            resp = grasp_response(obj, Grasp.from_set(grasps, int(gid)), nu, config.squeeze)
+            pos = index.index.get_indexer(r)
+            g[pos] = resp.force_n(1.0, index.squeeze_final_m.to_numpy()[pos]).mean(axis=1)
+    return g
+
+
 # --------------------------------------------------------------------------------------------- loading
-def split_indices(index, by: str = "sample", val_fraction: float = 0.2, seed: int = 0, holdout_object: str | None = None):
+def split_indices(index, by: str = "sample", val_fraction: float = 0.2, seed: int = 0, holdout_object=None):
     """(train rows, validation rows) of an index table: a random split of samples (the thesis's), of grasps
-    (validation grasps never seen in training), or of objects (``holdout_object`` held out)."""
+    (validation grasps never seen in training), or of objects (``holdout_object``, a name or several, held out)."""
     rng = np.random.default_rng(seed)
     n = len(index)
     if by == "sample":
@@ -420,9 +487,13 @@ def split_indices(index, by: str = "sample", val_fraction: float = 0.2, seed: in
         is_val = keys.isin(val).to_numpy()
         return np.flatnonzero(~is_val), np.flatnonzero(is_val)
     if by == "object":
-        if holdout_object not in set(index.object):
-            raise ValueError(f"holdout_object must be one of {sorted(set(index.object))}, got {holdout_object!r}")
-        is_val = (index.object == holdout_object).to_numpy()
+        held = [holdout_object] if isinstance(holdout_object, str) else list(holdout_object or [])
+        present = set(index.object)
+        if not held or any(h not in present for h in held):
+            raise ValueError(f"holdout_object must name objects among {sorted(present)}, got {holdout_object!r}")
+        is_val = index.object.isin(held).to_numpy()
+        if is_val.all():
+            raise ValueError("holding out every object leaves nothing to train on")
         return np.flatnonzero(~is_val), np.flatnonzero(is_val)
     raise ValueError(f"split by 'sample', 'grasp' or 'object', not {by!r}")
 
@@ -431,8 +502,8 @@ class SqueezeDataset:
     """A ``torch.utils.data.Dataset`` over a dataset folder, reading images lazily from the HDF5 shards.
 
     Item: dict with ``depth_initial``, ``depth_final`` (1, H, W) float32 in m (0: nothing seen), ``force_n``,
-    ``distance_initial_m``, ``distance_final_m``, ``E_pa`` (float32 scalars), ``object`` (index into
-    :data:`ymlab.objects.OBJECT_NAMES`), ``grasp_id`` and ``sample``.
+    ``distance_initial_m``, ``distance_final_m``, ``E_pa``, ``nu`` (float32 scalars), ``object`` (index into the
+    dataset's objects, :attr:`objects`), ``grasp_id`` and ``sample``.
     """
 
     def __init__(self, folder: str | Path, rows=None, transform=None):
@@ -444,6 +515,7 @@ class SqueezeDataset:
         self._pid = None
         meta = json.loads((self.folder / "dataset.json").read_text())
         self.depth_resolution_m = float(meta["config"]["depth_resolution_m"])
+        self.objects = tuple(meta["config"]["objects"])
 
     def __len__(self):
         return len(self.rows)
@@ -471,7 +543,8 @@ class SqueezeDataset:
             "distance_initial_m": torch.tensor(r["distance_initial_m"], dtype=torch.float32),
             "distance_final_m": torch.tensor(r["distance_final_m"], dtype=torch.float32),
             "E_pa": torch.tensor(r["E_pa"], dtype=torch.float32),
-            "object": OBJECT_NAMES.index(r["object"]),
+            "nu": torch.tensor(r["nu"], dtype=torch.float32),
+            "object": self.objects.index(r["object"]),
             "grasp_id": int(r["grasp_id"]),
             "sample": int(r["sample"]),
         }

@@ -97,10 +97,11 @@ def _check_distance(d, name):
 
 
 def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: float, distance_initial_m: float, rate_hz: float | None = None) -> dict:
-    """E (Pa) from one squeeze with the best model of a training folder (``data/training/<preset>_<split>``)."""
+    """E (Pa) from one squeeze with the best model of a training folder (``data/training/<preset>_<split>``);
+    ν too where the model predicts it (else ``"nu": None``)."""
     import torch
 
-    from .model import predict_E
+    from .model import predict_E, predict_nu
     from .training import _resize, load_model
 
     model_dir = Path(model_dir)
@@ -121,4 +122,5 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
     scal = norm.scalars(Ft, torch.tensor([dist0], dtype=torch.float32), torch.tensor([dist1], dtype=torch.float32))
     with torch.no_grad():
         out = model(imgs[0], imgs[1], scal)
-    return {"E_pa": float(predict_E(model, norm, out, Ft)[0]), "nu": None, "force_n": F, "model": str(model_dir)}
+    nu = predict_nu(norm, out)
+    return {"E_pa": float(predict_E(model, norm, out, Ft)[0]), "nu": None if nu is None else float(nu[0]), "force_n": F, "model": str(model_dir)}

@@ -15,6 +15,9 @@ Heads:
 - ``"physics"``: in this simulation F = E · g(object, grasp, ν, squeeze) exactly, so the network outputs
   standardised log g from images and distances and predicts log E = log F − log g. It has to recognise the
   grasp, not learn a multiplication.
+
+With ``predict_nu`` the network has a second output, standardised ν (thesis §6.2), trained with the same
+weight in the loss.
 """
 from __future__ import annotations
 
@@ -45,15 +48,18 @@ class Normalizer:
     E_std_pa: float
     log_g_mean: float
     log_g_std: float
+    nu_mean: float = 0.3
+    nu_std: float = 1.0
 
     @classmethod
-    def fit(cls, force_n, distance_initial_m, distance_final_m, E_pa, camera_r_m: float, approach_gap_m: float) -> "Normalizer":
+    def fit(cls, force_n, distance_initial_m, distance_final_m, E_pa, camera_r_m: float, approach_gap_m: float, nu=None) -> "Normalizer":
         F, d0, d1, E = (np.asarray(x, float) for x in (force_n, distance_initial_m, distance_final_m, E_pa))
+        nu = np.full(1, 0.3) if nu is None else np.asarray(nu, float)
         s = np.maximum(d0 - d1 - 2 * approach_gap_m, 1e-6)
         logg = np.log(F / E)
         sd = lambda x: float(max(np.std(x), 1e-12))  # noqa: E731
         return cls(camera_r_m, approach_gap_m, float(np.log(F).mean()), sd(np.log(F)), float(np.log(s).mean()), sd(np.log(s)),
-                   float(d1.mean()), sd(d1), float(E.mean()), sd(E), float(logg.mean()), sd(logg))
+                   float(d1.mean()), sd(d1), float(E.mean()), sd(E), float(logg.mean()), sd(logg), float(nu.mean()), max(sd(nu), 1e-3))
 
     def images(self, depth: torch.Tensor) -> torch.Tensor:
         return torch.where(depth > 0, (depth - self.camera_r_m) / 0.01, torch.full_like(depth, BACKGROUND))
@@ -111,23 +117,25 @@ def make_backbone(name: str, image_size: int) -> nn.Module:
 class SiameseRegressor(nn.Module):
     """Shared backbone on (initial, final) depth images ⊕ [log F, log δ, d_final] → FC layers → one output."""
 
-    def __init__(self, backbone: str = "resnet50", head: str = "thesis", image_size: int = 448, hidden: int = 256):
+    def __init__(self, backbone: str = "resnet50", head: str = "thesis", image_size: int = 448, hidden: int = 256, predict_nu: bool = False):
         super().__init__()
         if head not in HEADS:
             raise ValueError(f"unknown head {head!r}; choose one of {HEADS}")
-        self.backbone_name, self.head, self.image_size = backbone, head, image_size
+        self.backbone_name, self.head, self.image_size, self.predict_nu = backbone, head, image_size, predict_nu
         self.backbone = make_backbone(backbone, image_size)
         n = self.backbone.out_features
         self.regressor = nn.Sequential(
-            nn.Linear(2 * n + 3, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, hidden // 2), nn.ReLU(inplace=True), nn.Linear(hidden // 2, 1)
+            nn.Linear(2 * n + 3, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, hidden // 2), nn.ReLU(inplace=True), nn.Linear(hidden // 2, 2 if predict_nu else 1)
         )
 
     def forward(self, depth_initial, depth_final, scalars):
-        """Normalised images (B, 1, H, W) and scalars (B, 3) → the head's normalised output (B,)."""
+        """Normalised images (B, 1, H, W) and scalars (B, 3) → the head's normalised output (B,), or (B, 2) with
+        standardised ν second when the model predicts ν."""
         b = depth_initial.shape[0]
         feats = self.backbone(torch.cat([depth_initial, depth_final], dim=0))
         z = torch.cat([feats[:b], feats[b:], scalars], dim=1)
-        return self.regressor(z)[:, 0]
+        out = self.regressor(z)
+        return out if self.predict_nu else out[:, 0]
 
     def layer_table(self) -> list[tuple[str, str, int]]:
         """(name, output shape for one sample, parameters) of the main blocks, for Fig. 4.9."""
@@ -162,15 +170,29 @@ class SiameseRegressor(nn.Module):
 
 def predict_E(model: SiameseRegressor, norm: Normalizer, output: torch.Tensor, force_n: torch.Tensor) -> torch.Tensor:
     """E (Pa) from the network's output: the thesis head de-standardises E; the physics head uses E = F / g."""
+    output = output[:, 0] if output.ndim == 2 else output
     if model.head == "thesis":
         return output * norm.E_std_pa + norm.E_mean_pa
     log_g = output * norm.log_g_std + norm.log_g_mean
     return torch.exp(torch.log(force_n) - log_g)
 
 
-def loss_fn(model: SiameseRegressor, norm: Normalizer, output, E_pa, force_n) -> torch.Tensor:
-    """MSE of the head's target: standardised E (thesis) or standardised log g (physics: the error of log E)."""
+def loss_fn(model: SiameseRegressor, norm: Normalizer, output, E_pa, force_n, nu=None) -> torch.Tensor:
+    """MSE of the head's target: standardised E (thesis) or standardised log g (physics: the error of log E);
+    plus the MSE of standardised ν when the model predicts it (``nu`` then required)."""
+    out_E = output[:, 0] if output.ndim == 2 else output
     if model.head == "thesis":
-        return torch.mean((output - (E_pa - norm.E_mean_pa) / norm.E_std_pa) ** 2)
-    target = (torch.log(force_n / E_pa) - norm.log_g_mean) / norm.log_g_std
-    return torch.mean((output - target) ** 2)
+        loss = torch.mean((out_E - (E_pa - norm.E_mean_pa) / norm.E_std_pa) ** 2)
+    else:
+        target = (torch.log(force_n / E_pa) - norm.log_g_mean) / norm.log_g_std
+        loss = torch.mean((out_E - target) ** 2)
+    if output.ndim == 2:
+        if nu is None:
+            raise ValueError("a model that predicts ν needs the true ν for its loss")
+        loss = loss + torch.mean((output[:, 1] - (nu - norm.nu_mean) / norm.nu_std) ** 2)
+    return loss
+
+
+def predict_nu(norm: Normalizer, output: torch.Tensor) -> torch.Tensor | None:
+    """ν from the second output of a model that predicts it (None otherwise)."""
+    return output[:, 1] * norm.nu_std + norm.nu_mean if output.ndim == 2 else None

@@ -1,10 +1,11 @@
-"""The thesis's four synthetic objects (Fig. 3.3), built procedurally, and loading of a user's own mesh.
+"""The thesis's four synthetic objects (Fig. 3.3), a procedural family of shapes, and loading of a user's own mesh.
 
 All lengths are in metres. Every object is a closed, watertight, outward-oriented triangle mesh
 centred at the origin; sizes are fixed per shape, as in the thesis (section 3.3.2).
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -69,29 +70,36 @@ def lemon() -> trimesh.Trimesh:
     return _revolution(lambda s: R * g(s) / peak, a)
 
 
-def banana(n_rings: int = 64, n_around: int = 40) -> trimesh.Trimesh:
-    """Curved, tapered banana: 18 cm along its centre arc, 3.5 cm thick in the middle.
-
-    The centre line is a circular arc of radius 0.15 m spanning 1.2 rad in the x-z plane; the
-    cross-section is a circle of radius r(s) = 0.0175 (1 - s^2)^0.4 for arc parameter s in (-1, 1).
-    """
-    arc_r, span, R = 0.15, 1.2, 0.0175
+def _bent_tube(arc_length_m: float, span_rad: float, radius_m: float, taper: float, flatness: float = 1.0,
+               n_rings: int = 64, n_around: int = 40) -> trimesh.Trimesh:
+    """A tube along a circular arc of length ``arc_length_m`` bent by ``span_rad`` in the x-z plane, with cross
+    sections of radii r(s) = ``radius_m`` (1 − s²)^``taper`` (normal direction) and ``flatness`` · r(s)
+    (binormal) for arc parameter s in (−1, 1); closed at both tips, centred on its bounding box."""
     s = -np.cos(np.linspace(0, np.pi, n_rings + 2))
+    span = max(span_rad, 1e-6)
+    arc_r = arc_length_m / span
     theta = s * span / 2
     centre = np.stack([arc_r * np.sin(theta), np.zeros_like(theta), arc_r * (1 - np.cos(theta))], -1)
     tangent = np.stack([np.cos(theta), np.zeros_like(theta), np.sin(theta)], -1)
     normal = np.stack([-np.sin(theta), np.zeros_like(theta), np.cos(theta)], -1)
     binormal = np.cross(tangent, normal)
-    radius = R * np.clip(1 - s**2, 0, None) ** 0.4
+    radius = radius_m * np.clip(1 - s**2, 0, None) ** taper
     phi = np.linspace(0, 2 * np.pi, n_around, endpoint=False)
-    rings = (
-        centre[1:-1, None, :]
-        + radius[1:-1, None, None]
-        * (np.cos(phi)[None, :, None] * normal[1:-1, None, :] + np.sin(phi)[None, :, None] * binormal[1:-1, None, :])
+    rings = centre[1:-1, None, :] + radius[1:-1, None, None] * (
+        np.cos(phi)[None, :, None] * normal[1:-1, None, :] + flatness * np.sin(phi)[None, :, None] * binormal[1:-1, None, :]
     )
     mesh = _closed_grid_mesh(rings, centre[0], centre[-1])
     mesh.apply_translation(-mesh.bounds.mean(axis=0))
     return mesh
+
+
+def banana() -> trimesh.Trimesh:
+    """Curved, tapered banana: 18 cm along its centre arc, 3.5 cm thick in the middle.
+
+    The centre line is a circular arc of radius 0.15 m spanning 1.2 rad in the x-z plane; the
+    cross-section is a circle of radius r(s) = 0.0175 (1 - s^2)^0.4 for arc parameter s in (-1, 1).
+    """
+    return _bent_tube(0.15 * 1.2, 1.2, 0.0175, 0.4)
 
 
 def rectangle() -> trimesh.Trimesh:
@@ -101,12 +109,94 @@ def rectangle() -> trimesh.Trimesh:
 
 _BUILDERS = {"banana": banana, "lemon": lemon, "orange": orange, "rectangle": rectangle}
 
+# --------------------------------------------------------------------------------------------- shape family
+#: Kinds of the procedural shape family; a family member is named ``"<kind>-<seed>"``, e.g. ``"tube-7"``.
+FAMILY_KINDS = ("ellipsoid", "superquadric", "tube")
+_FAMILY_NAME = re.compile(r"^(?P<kind>[a-z]+)-(?P<seed>\d{1,6})$")
+
+#: Ranges (m, or dimensionless) the family's parameters are drawn from, uniformly. Every member fits the
+#: gripper: at most 7 cm across its two shorter axes (the fingers open to 8.5 cm less 1 cm of approach).
+FAMILY_RANGES = {
+    "ellipsoid": {"a_m": (0.025, 0.05), "b_m": (0.015, 0.035), "c_m": (0.015, 0.035)},
+    "superquadric": {"a_m": (0.025, 0.045), "b_m": (0.015, 0.035), "c_m": (0.015, 0.03), "e1": (0.3, 1.0), "e2": (0.3, 1.0)},
+    "tube": {"arc_length_m": (0.08, 0.18), "span_rad": (0.0, 1.5), "radius_m": (0.012, 0.025), "taper": (0.2, 0.6), "flatness": (0.7, 1.0)},
+}
+
+
+def family_name(kind: str, seed: int) -> str:
+    """The name of the family member of ``kind`` drawn with ``seed``."""
+    if kind not in FAMILY_KINDS:
+        raise ValueError(f"unknown shape kind {kind!r}; choose one of {FAMILY_KINDS}")
+    if not 0 <= int(seed) < 10**6:
+        raise ValueError(f"family seeds run from 0 to 999999, got {seed}")
+    return f"{kind}-{int(seed)}"
+
+
+def family_names(n_per_kind: int, first_seed: int = 0, kinds=FAMILY_KINDS) -> list[str]:
+    """``n_per_kind`` members of each kind, seeds ``first_seed`` … (kinds interleaved)."""
+    return [family_name(k, first_seed + i) for i in range(n_per_kind) for k in kinds]
+
+
+def family_parameters(name: str) -> dict:
+    """The kind and the parameters of a family member, drawn from ``default_rng([kind index, seed])``."""
+    m = _FAMILY_NAME.match(name)
+    if not m or m["kind"] not in FAMILY_KINDS:
+        raise ValueError(f"{name!r} is not a family name ('<kind>-<seed>' with kind one of {FAMILY_KINDS})")
+    kind, seed = m["kind"], int(m["seed"])
+    rng = np.random.default_rng([FAMILY_KINDS.index(kind), seed])
+    return {"kind": kind, **{k: float(lo + (hi - lo) * rng.random()) for k, (lo, hi) in FAMILY_RANGES[kind].items()}}
+
+
+def _star_shaped(radius_of_direction, subdivisions: int = 4) -> trimesh.Trimesh:
+    """A closed surface r(u)·u over the unit directions u of an icosphere (a star-shaped body about the origin)."""
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    u = sphere.vertices / np.linalg.norm(sphere.vertices, axis=1, keepdims=True)
+    return trimesh.Trimesh(u * radius_of_direction(u)[:, None], sphere.faces, process=True)
+
+
+def superquadric(a_m: float, b_m: float, c_m: float, e1: float = 1.0, e2: float = 1.0) -> trimesh.Trimesh:
+    """The superellipsoid ((|x/a|^(2/e2) + |y/b|^(2/e2))^(e2/e1) + |z/c|^(2/e1) = 1 (m); e1 = e2 = 1 is the ellipsoid,
+    small exponents approach a box with rounded edges. Its inside function f is homogeneous of degree 2/e1, so
+    the surface along a unit direction u lies at r = f(u)^(−e1/2)."""
+    def radius(u):
+        x, y, z = np.abs(u).T
+        f = ((x / a_m) ** (2 / e2) + (y / b_m) ** (2 / e2)) ** (e2 / e1) + (z / c_m) ** (2 / e1)
+        return f ** (-e1 / 2)
+
+    return _star_shaped(radius)
+
+
+def family_shape(name: str) -> trimesh.Trimesh:
+    """The closed surface (m) of a family member: an ellipsoid, a superquadric or a bent, tapered tube."""
+    p = family_parameters(name)
+    kind = p.pop("kind")
+    if kind == "ellipsoid":
+        return superquadric(p["a_m"], p["b_m"], p["c_m"])
+    if kind == "superquadric":
+        return superquadric(**p)
+    return _bent_tube(**p)
+
+
+def is_object_name(name: str) -> bool:
+    """Whether ``name`` names one of the thesis's objects or a family member."""
+    if name in _BUILDERS:
+        return True
+    try:
+        family_parameters(name)
+        return True
+    except ValueError:
+        return False
+
 
 def make_object(name: str) -> trimesh.Trimesh:
-    """One of the four synthetic objects by name, in metres, centred at the origin."""
-    if name not in _BUILDERS:
-        raise ValueError(f"unknown object {name!r}; choose one of {', '.join(OBJECT_NAMES)} or load a file")
-    mesh = _BUILDERS[name]()
+    """A synthetic object by name (one of the four, or a family member ``"<kind>-<seed>"``), in metres, centred."""
+    if name in _BUILDERS:
+        mesh = _BUILDERS[name]()
+    elif is_object_name(name):
+        mesh = family_shape(name)
+    else:
+        raise ValueError(f"unknown object {name!r}; choose one of {', '.join(OBJECT_NAMES)}, a family member "
+                         f"'<kind>-<seed>' (kind: {', '.join(FAMILY_KINDS)}) or load a file")
     assert mesh.is_watertight and mesh.is_winding_consistent
     return mesh
 

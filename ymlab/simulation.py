@@ -91,6 +91,12 @@ class SqueezeConfig:
         if self.timestep_s <= 0 or self.hold_s < self.force_filter.window_s:
             raise ValueError("timestep must be positive and the hold at least as long as the averaging window")
 
+    def phase_steps(self) -> tuple[int, int, int, int]:
+        """Physics steps of the four phases: close to the approach gap, settle, squeeze, hold."""
+        dt = self.timestep_s
+        return (max(1, int(np.ceil(self.pregrasp_gap_m / self.close_speed_m_s / dt))), int(np.ceil(self.settle_s / dt)),
+                int(np.ceil((self.approach_gap_m + self.squeeze_m / 2) / self.squeeze_speed_m_s / dt)), int(np.ceil(self.hold_s / dt)))
+
 
 @dataclass(frozen=True)
 class Grasp:
@@ -208,6 +214,63 @@ def grasp_response(obj: SimObject, grasp: Grasp, nu: float = 0.3, config: Squeez
         path.parent.mkdir(parents=True, exist_ok=True)
         resp.save(path)
     return resp
+
+
+def nu_grid(nu_range: tuple, points: int) -> np.ndarray:
+    """Chebyshev–Lobatto points on [ν_low, ν_high]: the Poisson's ratios at which :class:`NuInterpolatedResponse`
+    solves the FEM (clustered at the ends, where a polynomial interpolant's error would otherwise peak)."""
+    lo, hi = nu_range
+    if not -1 < lo < hi < 0.5:
+        raise ValueError(f"the ν range must satisfy -1 < low < high < 0.5, got {nu_range}")
+    if points < 2:
+        raise ValueError("a ν grid needs at least 2 points")
+    return lo + (hi - lo) * (1 - np.cos(np.linspace(0, np.pi, points))) / 2
+
+
+class NuInterpolatedResponse:
+    """A grasp's response at any ν in a range, from FEM solves at the points of :func:`nu_grid`.
+
+    For fixed geometry the FEM's forces and displacements are smooth in ν away from ν = 1/2 (the stiffness is
+    λ(ν)·K_λ + μ(ν)·K_μ with λ, μ rational in ν), so a cubic spline through the grid points interpolates them;
+    with the default six points on [0.2, 0.45] it matches a direct solve to about 1e-4 (tests). The squeeze
+    grid is the same at every ν (the FEM steps the gap uniformly), so the interpolation is pointwise.
+    """
+
+    def __init__(self, responses: list[GraspResponse], nus):
+        from scipy.interpolate import CubicSpline
+
+        self.nus = np.asarray(nus, float)
+        if len(responses) != len(self.nus) or len(self.nus) < 2:
+            raise ValueError("need one response per grid point, at least 2")
+        first = responses[0]
+        for r in responses[1:]:
+            if not np.allclose(r.squeeze_m, first.squeeze_m, rtol=0, atol=1e-12) or not np.array_equal(r.surface_nodes, first.surface_nodes):
+                raise ValueError("responses at different ν must share the squeeze steps and the surface nodes")
+        kind = "natural" if len(self.nus) > 2 else None
+        spline = (lambda y: CubicSpline(self.nus, y, axis=0, bc_type=kind)) if kind else None
+        forces = np.stack([r.force_per_pa for r in responses])
+        disp = np.stack([r.surface_displacement_m for r in responses])
+        if spline is None:  # two points: linear
+            from scipy.interpolate import interp1d
+
+            spline = lambda y: interp1d(self.nus, y, axis=0)  # noqa: E731
+        self._force, self._disp = spline(forces), spline(disp)
+        self.first = first
+        self.seconds = float(sum(r.seconds for r in responses))
+
+    def at(self, nu: float) -> GraspResponse:
+        """The interpolated response at ``nu`` (within the grid's range)."""
+        if not self.nus[0] - 1e-12 <= nu <= self.nus[-1] + 1e-12:
+            raise ValueError(f"ν = {nu} lies outside the interpolation range [{self.nus[0]}, {self.nus[-1]}]")
+        f = self.first
+        return GraspResponse(f.squeeze_m, np.asarray(self._force(nu)), f.surface_nodes, np.asarray(self._disp(nu)), f.contact_offsets_m, 0.0)
+
+
+def nu_response(obj: SimObject, grasp: Grasp, nu_range: tuple, points: int = 6, config: SqueezeConfig = SqueezeConfig(),
+                cache_dir=RESPONSE_CACHE) -> NuInterpolatedResponse:
+    """FEM solves at the :func:`nu_grid` points of ``nu_range`` for one grasp, as an interpolating response."""
+    nus = nu_grid(nu_range, points)
+    return NuInterpolatedResponse([grasp_response(obj, grasp, float(v), config, cache_dir) for v in nus], nus)
 
 
 # --------------------------------------------------------------------------------------------- results
@@ -404,10 +467,7 @@ class SqueezeSimulator:
         dt = cfg.timestep_s
         q_initial = q_contact + cfg.approach_gap_m
         q_final = q_contact - cfg.squeeze_m / 2
-        n_close = max(1, int(np.ceil(cfg.pregrasp_gap_m / cfg.close_speed_m_s / dt)))
-        n_settle = int(np.ceil(cfg.settle_s / dt))
-        n_squeeze = int(np.ceil((cfg.approach_gap_m + cfg.squeeze_m / 2) / cfg.squeeze_speed_m_s / dt))
-        n_hold = int(np.ceil(cfg.hold_s / dt))
+        n_close, n_settle, n_squeeze, n_hold = cfg.phase_steps()
         targets = np.concatenate(
             [
                 q_open + np.linspace(0, 1, n_close)[:, None] * (q_initial - q_open),

@@ -12,6 +12,10 @@ Presets:
   shards; faithful, and meant for a GPU.
 - ``cpu``: a small CNN on 64 × 64 images held in memory, with the physics-informed head (log E = log F − log g);
   trains on the 10,000-sample dataset on a 2-core CPU in minutes.
+
+Sensor noise (:mod:`ymlab.sensors`) can be added at training time (``force_noise_n``, ``depth_noise_m``,
+``depth_quantum_m``: one fixed realisation per sample, the same in every epoch) and at test time
+(:func:`evaluate` with a :class:`~ymlab.sensors.SensorNoise`). ``predict_nu`` adds ν as a second output.
 """
 from __future__ import annotations
 
@@ -25,8 +29,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .dataset import SqueezeDataset, load_index, split_indices
-from .model import Normalizer, SiameseRegressor, loss_fn, predict_E
+from .dataset import DatasetConfig, SqueezeDataset, load_index, split_indices
+from .model import Normalizer, SiameseRegressor, loss_fn, predict_E, predict_nu
+from .sensors import SensorNoise, force_noise_normals, noisy_depth, noisy_forces, squeeze_noise_gain
 
 
 @dataclass(frozen=True)
@@ -43,7 +48,11 @@ class TrainConfig:
     epochs: int = 362
     split: str = "sample"  # "sample" (thesis), "grasp" or "object"
     val_fraction: float = 0.2
-    holdout_object: str | None = None
+    holdout_object: str | tuple | None = None  # one object's name or several (split "object")
+    predict_nu: bool = False
+    force_noise_n: float | None = None  # training-time force noise σ (N); None: the dataset's
+    depth_noise_m: float = 0.0  # training-time depth noise σ (m)
+    depth_quantum_m: float = 0.0  # training-time depth step (m)
     preload: bool = False  # hold all (resized) images in memory
     num_workers: int = 0
     device: str = "auto"
@@ -51,6 +60,10 @@ class TrainConfig:
 
     def replace(self, **changes) -> "TrainConfig":
         return dataclasses.replace(self, **changes)
+
+    @property
+    def noise(self) -> SensorNoise:
+        return SensorNoise(self.force_noise_n, self.depth_noise_m, self.depth_quantum_m, self.seed)
 
 
 PRESETS = {
@@ -81,13 +94,33 @@ def _resize(depth: torch.Tensor, size: int) -> torch.Tensor:
     return torch.where(cov > 0.5, num / cov.clamp(min=1e-6), torch.zeros_like(num))
 
 
-class _Batches:
-    """Batches of (images, scalars, E, F) for given rows, from memory (preload) or lazily from the shards."""
+def _noisy_depth_block(block_m: np.ndarray, samples, noise: SensorNoise | None) -> np.ndarray:
+    """Depth images (N, H, W) of the given samples with the noise of ``noise``: sample i's from rng([seed, 11, i])."""
+    if noise is None or not noise.touches_depth:
+        return block_m
+    return np.stack([noisy_depth(d, noise.depth_sigma_m, noise.depth_quantum_m, np.random.default_rng([noise.seed, 11, int(i)]))
+                     for d, i in zip(block_m, samples)])
 
-    def __init__(self, folder: Path, index, rows: np.ndarray, config: TrainConfig, norm: Normalizer):
-        self.rows, self.config, self.norm = rows, config, norm
-        self.F = torch.tensor(index.force_n.to_numpy()[rows], dtype=torch.float32)
+
+class _Batches:
+    """Batches of (images, scalars, E, F, ν) for given rows, from memory (preload) or lazily from the shards;
+    with ``noise``, forces and images carry that sensor noise (sample i's from seeds [noise.seed, ·, i])."""
+
+    def __init__(self, folder: Path, index, rows: np.ndarray, config: TrainConfig, norm: Normalizer, noise: SensorNoise | None = None):
+        self.rows, self.config, self.norm, self.noise = rows, config, norm, noise
+        F = index.force_n.to_numpy()[rows]
+        samples = index["sample"].to_numpy()[rows]
+        if noise is not None and noise.force_sigma_n is not None:
+            dcfg = DatasetConfig.from_json(json.dumps(json.loads((folder / "dataset.json").read_text())["config"]))
+            gain = squeeze_noise_gain(dcfg.squeeze)
+            z = force_noise_normals(samples, noise.seed)
+            F = noisy_forces(F, dcfg.squeeze.force_noise_n, noise.force_sigma_n, gain, z)
+            if (F <= 0).any():
+                F = np.maximum(F, 1e-6)  # a force sensor reads a squeeze as pushing, however noisy
+        self.F = torch.tensor(F, dtype=torch.float32)
         self.E = torch.tensor(index.E_pa.to_numpy()[rows], dtype=torch.float32)
+        self.nu = torch.tensor(index.nu.to_numpy()[rows], dtype=torch.float32)
+        self.samples = samples
         self.scalars = norm.scalars(
             self.F, torch.tensor(index.distance_initial_m.to_numpy()[rows], dtype=torch.float32),
             torch.tensor(index.distance_final_m.to_numpy()[rows], dtype=torch.float32),
@@ -105,9 +138,9 @@ class _Batches:
         for shard, g in sub.groupby("shard"):
             with h5py.File(folder / "shards" / shard, "r") as f:
                 for j, name in enumerate(("depth_initial", "depth_final")):
-                    block = torch.from_numpy(f[name][()].astype(np.float32) * res)[:, None]
-                    rows_in_shard = torch.as_tensor(g.row.to_numpy().copy())
-                    out[j, torch.as_tensor(g.index.to_numpy().copy())] = self.norm.images(_resize(block[rows_in_shard], size)).half()
+                    block = f[name][()][g.row.to_numpy()].astype(np.float32) * res
+                    block = _noisy_depth_block(block, g["sample"].to_numpy() * 2 + j, self.noise)
+                    out[j, torch.as_tensor(g.index.to_numpy().copy())] = self.norm.images(_resize(torch.from_numpy(block)[:, None], size)).half()
         return out
 
     def __len__(self):
@@ -120,10 +153,14 @@ class _Batches:
                 d0, d1 = self.images[0, idx].float(), self.images[1, idx].float()
             else:
                 items = [self.dataset[int(i)] for i in idx]
-                d0 = self.norm.images(_resize(torch.stack([it["depth_initial"] for it in items]), self.config.image_size))
-                d1 = self.norm.images(_resize(torch.stack([it["depth_final"] for it in items]), self.config.image_size))
+                imgs = []
+                for j, key in enumerate(("depth_initial", "depth_final")):
+                    block = np.stack([it[key][0].numpy() for it in items])
+                    block = _noisy_depth_block(block, self.samples[idx] * 2 + j, self.noise)
+                    imgs.append(self.norm.images(_resize(torch.from_numpy(block)[:, None], self.config.image_size)))
+                d0, d1 = imgs
             t = torch.as_tensor(idx)
-            yield d0, d1, self.scalars[t], self.E[t], self.F[t], idx
+            yield d0, d1, self.scalars[t], self.E[t], self.F[t], self.nu[t], idx
 
 
 @dataclass
@@ -145,14 +182,28 @@ def _atomic_save(obj, path: Path):
 
 
 def _evaluate(model, norm, data: _Batches, device, batch_size=256):
+    """(E predictions (Pa), ν predictions or None, mean loss) over all rows of ``data``."""
     model.eval()
-    preds, losses = np.zeros(len(data)), []
+    preds, nus, losses = np.zeros(len(data)), np.full(len(data), np.nan), []
     with torch.no_grad():
-        for d0, d1, s, E, F, idx in data.batches(np.arange(len(data)), batch_size):
+        for d0, d1, s, E, F, nu, idx in data.batches(np.arange(len(data)), batch_size):
             out = model(d0.to(device), d1.to(device), s.to(device)).cpu()
-            losses.append(float(loss_fn(model, norm, out, E, F)) * len(idx))
+            losses.append(float(loss_fn(model, norm, out, E, F, nu)) * len(idx))
             preds[idx] = predict_E(model, norm, out, F).numpy()
-    return preds, sum(losses) / max(len(data), 1)
+            if model.predict_nu:
+                nus[idx] = predict_nu(norm, out).numpy()
+    return preds, (nus if model.predict_nu else None), sum(losses) / max(len(data), 1)
+
+
+def _predictions_table(split_name: str, index, rows, E_pred, nu_pred) -> "pd.DataFrame":
+    import pandas as pd
+
+    t = pd.DataFrame({"split": split_name, "object": index.object.to_numpy()[rows], "grasp_id": index.grasp_id.to_numpy()[rows],
+                      "sample": index["sample"].to_numpy()[rows], "E_true_pa": index.E_pa.to_numpy()[rows], "E_pred_pa": E_pred,
+                      "nu_true": index.nu.to_numpy()[rows]})
+    if nu_pred is not None:
+        t["nu_pred"] = nu_pred
+    return t
 
 
 def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, progress: bool = True, stop_after_epochs: int | None = None) -> TrainResult:
@@ -171,11 +222,14 @@ def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, pro
     index = load_index(folder)
     meta = json.loads((folder / "dataset.json").read_text())["config"]
     tr, va = split_indices(index, config.split, config.val_fraction, config.seed, config.holdout_object)
+    if len(tr) == 0:
+        raise ValueError("the split leaves no training samples")
     norm = Normalizer.fit(index.force_n[tr], index.distance_initial_m[tr], index.distance_final_m[tr], index.E_pa[tr],
-                          meta["squeeze"]["camera"]["r_m"], meta["squeeze"]["approach_gap_m"])
-    train_data = _Batches(folder, index, tr, config, norm)
-    val_data = _Batches(folder, index, va, config, norm)
-    model = SiameseRegressor(config.backbone, config.head, config.image_size).to(device)
+                          meta["squeeze"]["camera"]["r_m"], meta["squeeze"]["approach_gap_m"], index.nu[tr])
+    noise = config.noise if (config.force_noise_n is not None or config.noise.touches_depth) else None
+    train_data = _Batches(folder, index, tr, config, norm, noise)
+    val_data = _Batches(folder, index, va, config, norm, noise)
+    model = SiameseRegressor(config.backbone, config.head, config.image_size, predict_nu=config.predict_nu).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs) if config.lr_schedule == "cosine" else None
     history, batch_losses, best, start = [], [], (np.inf, -1), 0
@@ -197,17 +251,17 @@ def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, pro
         model.train()
         order = torch.randperm(len(tr), generator=torch.Generator().manual_seed(config.seed * 100003 + epoch)).numpy()
         ep_losses = []
-        for d0, d1, s, E, F, _ in train_data.batches(order, config.batch_size):
+        for d0, d1, s, E, F, nu, _ in train_data.batches(order, config.batch_size):
             opt.zero_grad()
             out_ = model(d0.to(device), d1.to(device), s.to(device))
-            loss = loss_fn(model, norm, out_.cpu() if device.type == "cpu" else out_, E.to(device), F.to(device))
+            loss = loss_fn(model, norm, out_, E.to(device), F.to(device), nu.to(device))
             loss.backward()
             opt.step()
             ep_losses.append(loss.item())
             batch_losses.append((len(batch_losses), epoch, ep_losses[-1]))
         if sched is not None:
             sched.step()
-        val_pred, val_loss = _evaluate(model, norm, val_data, device)
+        val_pred, _, val_loss = _evaluate(model, norm, val_data, device)
         p95 = float(np.percentile(np.abs(val_pred / val_data.E.numpy() - 1) * 100, 95)) if len(va) else float("nan")
         history.append((epoch, float(np.mean(ep_losses)), val_loss, p95, time.perf_counter() - te))
         bar.set_postfix(train=f"{history[-1][1]:.3g}", val=f"{val_loss:.3g}", p95=f"{p95:.2f}%")
@@ -226,9 +280,8 @@ def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, pro
     model.load_state_dict(torch.load(out / "best.pt", map_location=device))
     tables = []
     for split_name, data, rows in (("train", train_data, tr), ("validation", val_data, va)):
-        pred, _ = _evaluate(model, norm, data, device)
-        tables.append(pd.DataFrame({"split": split_name, "object": index.object.to_numpy()[rows], "grasp_id": index.grasp_id.to_numpy()[rows],
-                                    "sample": index["sample"].to_numpy()[rows], "E_true_pa": index.E_pa.to_numpy()[rows], "E_pred_pa": pred}))
+        pred, nus, _ = _evaluate(model, norm, data, device)
+        tables.append(_predictions_table(split_name, index, rows, pred, nus))
     predictions = pd.concat(tables, ignore_index=True)
     predictions.to_csv(out / "predictions.csv", index=False, float_format="%.9g")
     return TrainResult(hist, batches, predictions, int(best[1]), time.perf_counter() - t0, out)
@@ -238,8 +291,29 @@ def load_model(out_dir: str | Path, device: str = "cpu"):
     """(model, normaliser, config) of a finished training run (its best model)."""
     out = Path(out_dir)
     meta = json.loads((out / "config.json").read_text())
-    cfg = TrainConfig(**meta["train"])
-    model = SiameseRegressor(cfg.backbone, cfg.head, cfg.image_size)
+    train_cfg = meta["train"]
+    if isinstance(train_cfg.get("holdout_object"), list):
+        train_cfg["holdout_object"] = tuple(train_cfg["holdout_object"])
+    cfg = TrainConfig(**train_cfg)
+    model = SiameseRegressor(cfg.backbone, cfg.head, cfg.image_size, predict_nu=cfg.predict_nu)
     model.load_state_dict(torch.load(out / "best.pt", map_location=device))
     model.eval()
     return model, Normalizer(**meta["normalizer"]), cfg
+
+
+def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: SensorNoise | None = None, split_name: str = "test",
+             device: str = "auto"):
+    """Predictions (a table like ``predictions.csv``) of a finished run's best model on any dataset's rows
+    (default: all), with sensor ``noise`` added at test time (None: the measurements as recorded)."""
+    model, norm, cfg = load_model(run_dir, "cpu")
+    folder = Path(dataset_dir)
+    index = load_index(folder)
+    meta = json.loads((folder / "dataset.json").read_text())["config"]
+    if abs(meta["squeeze"]["camera"]["r_m"] - norm.camera_r_m) > 1e-12 or abs(meta["squeeze"]["approach_gap_m"] - norm.approach_gap_m) > 1e-12:
+        raise ValueError(f"{folder}: camera distance or approach gap differ from those the model in {run_dir} was trained with")
+    rows = np.arange(len(index)) if rows is None else np.asarray(rows)
+    dev = _device(device)
+    model.to(dev)
+    data = _Batches(folder, index, rows, cfg, norm, noise)
+    pred, nus, _ = _evaluate(model, norm, data, dev)
+    return _predictions_table(split_name, index, rows, pred, nus)
