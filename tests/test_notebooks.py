@@ -108,3 +108,30 @@ def test_07_results(quick_run):
         assert ranges == [(s, e) for s in ("train", "validation") for e in ("2e4-5e4", "5e4-2e5", "2e5-5e5", "overall")]
         assert all(math.isfinite(row["error (%)"]) or row["samples"] < 2 for row in r[name])
     assert set(r["hypothesis"]) >= {"quantile_pct", "upper_confidence_limit_pct", "holds"}
+
+
+def test_08_beyond(quick_run):
+    r = quick_run[0]["08_beyond"]["results"]
+    p = QUICK_PARAMETERS["08_beyond"]
+    levels = ("68 % (%)", "95 % (%)", "99.7 % (%)")
+    names = [row["experiment"] for row in r["splits"]]
+    assert names == ["random split (thesis)", "by grasp"] + [f"leave out {o}" for o in ("banana", "lemon", "orange", "rectangle")]
+    for row in r["splits"] + r["shapes"] + r["nu"]["E_table"]:
+        q = [row[k] for k in levels]
+        assert all(math.isfinite(v) and v >= 0 for v in q) and q == sorted(q), row["experiment"]
+    assert all(row["model-based 95 % (%)"] < 1.0 for row in r["splits"])  # the model-based estimator sees only the sensor noise
+    assert r["splits"][0]["thesis 95 % (%)"] == 3.017
+    assert len(r["shapes"]) == 6 and set(r["family_unseen_by_kind"]) <= {"ellipsoid", "superquadric", "tube"}
+    known, assumed = r["nu"]["E_table"][1]["95 % (%)"], r["nu"]["E_table"][2]["95 % (%)"]
+    assert known < 1.0 and assumed > known  # assuming ν = 0.3 costs accuracy when ν varies
+    assert 0 < r["nu"]["lemon_max_shape_change_mm"] < 1.0  # ν changes the shape by less than a millimetre
+    f = r["force_noise"]
+    assert [row["force noise σ (N)"] for row in f] == p["FORCE_NOISE_N"]
+    assert f[-1]["model-based 95 % (%)"] > f[0]["model-based 95 % (%)"]
+    d = r["depth_noise"]
+    assert len(d) == len(p["DEPTH_NOISE_M"]) + 1 and len({row["model-based 95 % (%)"] for row in d}) == 1
+    for row in r["estimate_demo"]:
+        assert row["E from .npy (Pa)"] == pytest.approx(row["E in the run's predictions (Pa)"], rel=1e-4)
+        assert math.isfinite(row["E from PNG in mm, CLI (Pa)"])
+    assert r["estimate_demo"][1]["ν estimated"] is not None
+    assert all(math.isfinite(row["95 % of errors below (%)"]) for row in r["summary"])

@@ -46,6 +46,26 @@ def error_quantiles(p: pd.DataFrame, levels=LEVELS, by=("split",)) -> pd.DataFra
     return pd.DataFrame(rows).T
 
 
+def quantiles(values, levels=LEVELS) -> dict:
+    """{"68 %": q68, "95 %": q95, "99.7 %": q99.7} of a sample of errors (the levels of Table 5.1)."""
+    v = np.asarray(values, float)
+    if v.size == 0 or not np.isfinite(v).all():
+        raise ValueError("need finite errors to take quantiles of")
+    return {f"{lv:g} %": float(np.percentile(v, lv)) for lv in levels}
+
+
+def quantile_table(named: dict, thesis: dict | None = None) -> pd.DataFrame:
+    """Table 5.1-style rows, one per experiment: ``named`` maps a label to a predictions table (its
+    ``error_pct`` taken, see :func:`with_errors`); ``thesis`` maps labels to the thesis's (q68, q95, q99.7)."""
+    rows = []
+    for label, p in named.items():
+        row = {"experiment": label, "samples": len(p), **{f"{k} (%)": v for k, v in quantiles(p.error_pct).items()}}
+        for lv, t in zip(LEVELS, (thesis or {}).get(label, (np.nan,) * len(LEVELS))):
+            row[f"thesis {lv:g} % (%)"] = t
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def table_5_1(p: pd.DataFrame) -> pd.DataFrame:
     """Table 5.1 with the thesis's values beside ymlab's."""
     ours = error_quantiles(p)

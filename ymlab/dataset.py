@@ -448,6 +448,25 @@ def dataset_checksum(folder: str | Path) -> str:
     return h.hexdigest()
 
 
+def load_config(folder: str | Path) -> DatasetConfig:
+    """The :class:`DatasetConfig` a dataset folder was made with."""
+    path = Path(folder) / "dataset.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: not a ymlab dataset folder")
+    return DatasetConfig.from_json(json.dumps(json.loads(path.read_text())["config"]))
+
+
+def forces_at_noise(folder: str | Path, index, sigma_n: float, seed: int = 0) -> np.ndarray:
+    """The index's extracted forces (N) as a force sensor of white noise σ = ``sigma_n`` (N per sample, at least the
+    dataset's) would have given them: :func:`ymlab.sensors.noisy_forces`, sample i's normal from [seed, 7, i]."""
+    from .sensors import force_noise_normals, noisy_forces, squeeze_noise_gain
+
+    config = load_config(folder)
+    z = force_noise_normals(index["sample"].to_numpy(), seed)
+    F = noisy_forces(index.force_n.to_numpy(), config.squeeze.force_noise_n, sigma_n, squeeze_noise_gain(config.squeeze), z)
+    return np.maximum(F, 1e-6)  # a force sensor reads a squeeze as pushing, however noisy
+
+
 def fem_force_per_pa(folder: str | Path, index, nu: float) -> np.ndarray:
     """g: the FEM's mean pad force per pascal of E (N/Pa) at each row's final squeeze, for Poisson's ratio ``nu``,
     from the dataset's own meshes and grasps (one FEM solve per grasp, cached): what a model-based estimator
@@ -457,7 +476,7 @@ def fem_force_per_pa(folder: str | Path, index, nu: float) -> np.ndarray:
     from .simulation import Grasp, SimObject, grasp_response
 
     folder = Path(folder)
-    config = DatasetConfig.from_json(json.dumps(json.loads((folder / "dataset.json").read_text())["config"]))
+    config = load_config(folder)
     g = np.full(len(index), np.nan)
     for name, rows in index.groupby("object").groups.items():
         obj = SimObject(name, TetMesh.load(folder / "meshes" / f"{name}.npz"))

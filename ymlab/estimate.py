@@ -52,6 +52,19 @@ def read_depth(source, name: str = "depth") -> np.ndarray:
     return d.astype(np.float32)
 
 
+def save_depth_png(depth_m: np.ndarray, path) -> Path:
+    """Write a depth image (m; 0 where nothing is seen) as a 16-bit PNG in millimetres, the format of many
+    consumer depth cameras and of :func:`read_depth` (rounds to 1 mm)."""
+    from PIL import Image
+
+    d = np.asarray(depth_m, float)
+    if d.ndim != 2 or not np.isfinite(d).all() or (d < 0).any() or d.max() * 1000 > 65535:
+        raise ValueError("a depth image must be a finite, non-negative 2-D array under 65.5 m")
+    path = Path(path)
+    Image.fromarray(np.round(d * 1000).astype(np.uint16)).save(path)
+    return path
+
+
 def read_force(source, rate_hz: float | None = None, filt: ForceFilter = ForceFilter(), name: str = "force") -> float:
     """The squeeze force (N): a number, or a CSV trace (columns: optional time in s, then one or two pads' N)."""
     if isinstance(source, (int, float, np.floating)) and not isinstance(source, bool):

@@ -20,6 +20,11 @@ QUICK_PARAMETERS: dict[str, dict] = {
     "03_grasp_sampling": {"N_GRASPS": 6},
     "05_dataset": {"SAMPLES_PER_OBJECT": 4, "GRASPS_PER_OBJECT": 2, "IMAGE_SIZE": 96, "WORKERS": 1},
     "06_training": {"EPOCHS": 2, "IMAGE_SIZE": 32},
+    "08_beyond": {  # EPOCHS and IMAGE_SIZE as in 06, whose run 08 reuses
+        "EPOCHS": 2, "IMAGE_SIZE": 32, "LOO_EPOCHS": 1, "FAMILY_PER_KIND": 2, "FAMILY_HELDOUT_PER_KIND": 1, "FAMILY_GRASPS": 1,
+        "FAMILY_SAMPLES_PER_OBJECT": 3, "NU_GRASPS": 1, "NU_SAMPLES_PER_OBJECT": 3, "NU_GRID_POINTS": 3, "FORCE_NOISE_N": [0.02, 1.0],
+        "DEPTH_NOISE_M": [0.0, 5e-4], "WORKERS": 1,
+    },
 }
 
 

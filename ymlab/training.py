@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .dataset import DatasetConfig, SqueezeDataset, load_index, split_indices
+from .dataset import SqueezeDataset, forces_at_noise, load_index, split_indices
 from .model import Normalizer, SiameseRegressor, loss_fn, predict_E, predict_nu
-from .sensors import SensorNoise, force_noise_normals, noisy_depth, noisy_forces, squeeze_noise_gain
+from .sensors import SensorNoise, noisy_depth
 
 
 @dataclass(frozen=True)
@@ -108,15 +108,10 @@ class _Batches:
 
     def __init__(self, folder: Path, index, rows: np.ndarray, config: TrainConfig, norm: Normalizer, noise: SensorNoise | None = None):
         self.rows, self.config, self.norm, self.noise = rows, config, norm, noise
-        F = index.force_n.to_numpy()[rows]
         samples = index["sample"].to_numpy()[rows]
+        F = index.force_n.to_numpy()[rows]
         if noise is not None and noise.force_sigma_n is not None:
-            dcfg = DatasetConfig.from_json(json.dumps(json.loads((folder / "dataset.json").read_text())["config"]))
-            gain = squeeze_noise_gain(dcfg.squeeze)
-            z = force_noise_normals(samples, noise.seed)
-            F = noisy_forces(F, dcfg.squeeze.force_noise_n, noise.force_sigma_n, gain, z)
-            if (F <= 0).any():
-                F = np.maximum(F, 1e-6)  # a force sensor reads a squeeze as pushing, however noisy
+            F = forces_at_noise(folder, index.iloc[rows], noise.force_sigma_n, noise.seed)
         self.F = torch.tensor(F, dtype=torch.float32)
         self.E = torch.tensor(index.E_pa.to_numpy()[rows], dtype=torch.float32)
         self.nu = torch.tensor(index.nu.to_numpy()[rows], dtype=torch.float32)
