@@ -147,3 +147,13 @@ def test_bad_grasp_files(tmp_path):
         f["width_m"] = np.zeros(7)
     with pytest.raises(ValueError, match="wrong.h5.*width_m"):
         load_grasps(wrong)
+
+
+def test_max_width_limits_the_grasps():
+    from ymlab.grasps import GraspSamplerConfig, sample_grasps
+    from ymlab.objects import make_object
+
+    g = sample_grasps(make_object("rectangle"), "rectangle", GraspSamplerConfig(n_grasps=10, seed=3, max_width_m=0.06))
+    assert g.width_m.max() <= 0.06 and g.width_m.min() > 0.025  # the 3 and 5 cm sides, never the 8 cm one
+    with pytest.raises(ValueError, match="found only"):
+        sample_grasps(make_object("orange"), "orange", GraspSamplerConfig(n_grasps=2, seed=3, max_width_m=0.05, max_p1=300))

@@ -299,6 +299,12 @@ def _prepare(folder: Path, config: DatasetConfig, workers: int = 1) -> None:
             _prepare_object(*a)
 
 
+def max_grasp_width_m(squeeze: SqueezeConfig) -> float:
+    """The widest grasp a squeeze can start from: each pad must stop ``approach_gap_m`` short of its contact
+    with the fingers at most fully open, less 1 mm per side for contacts off the grasp's centre."""
+    return squeeze.gripper.max_opening_m - 2 * squeeze.approach_gap_m - 0.002
+
+
 def _prepare_object(folder: str, config_json: str, o: int, name: str) -> None:
     """The mesh and the grasps of object ``o`` of the dataset (made, or checked when they exist)."""
     from .grasps import GraspSamplerConfig, load_grasps, sample_grasps, save_grasps
@@ -316,7 +322,8 @@ def _prepare_object(folder: str, config_json: str, o: int, name: str) -> None:
         TetMesh.load(mpath)
     gpath = folder / "grasps" / f"{name}.h5"
     if not gpath.exists():
-        sampler = GraspSamplerConfig(n_grasps=config.grasps_per_object, mu=config.grasp_mu, seed=config.seed * 1000 + o)
+        sampler = GraspSamplerConfig(n_grasps=config.grasps_per_object, mu=config.grasp_mu, seed=config.seed * 1000 + o,
+                                     max_width_m=max_grasp_width_m(config.squeeze))
         save_grasps(sample_grasps(make_object(name), name, sampler, config.squeeze.gripper), gpath)
     elif len(load_grasps(gpath)) != config.grasps_per_object:
         raise ValueError(f"{gpath}: holds a different number of grasps than the configuration asks for")

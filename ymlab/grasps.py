@@ -44,6 +44,7 @@ class GraspSamplerConfig:
     max_p1: int = 5000  # P1 draws before giving up
     contact_clearance_m: float = 5e-4  # how far the surface may reach into a pad at its contact face
     point_spacing_m: float = 1e-3  # spacing of the surface points used for collision checks
+    max_width_m: float | None = None  # widest grasp accepted (None: the gripper's maximum opening)
     seed: int = 0
 
     def __post_init__(self):
@@ -246,7 +247,7 @@ class AntipodalSampler:
                 self.stats["chord_leaves"] += 1
                 continue
             width = float(np.linalg.norm(p2 - p1))
-            if not g.min_opening_m <= width <= g.max_opening_m:
+            if not g.min_opening_m <= width <= (g.max_opening_m if cfg.max_width_m is None else min(cfg.max_width_m, g.max_opening_m)):
                 self.stats["width"] += 1
                 continue
             center = 0.5 * (p1 + p2)
