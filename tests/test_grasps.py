@@ -155,5 +155,16 @@ def test_max_width_limits_the_grasps():
 
     g = sample_grasps(make_object("rectangle"), "rectangle", GraspSamplerConfig(n_grasps=10, seed=3, max_width_m=0.06))
     assert g.width_m.max() <= 0.06 and g.width_m.min() > 0.025  # the 3 and 5 cm sides, never the 8 cm one
-    with pytest.raises(ValueError, match="found only"):
+    with pytest.raises(RuntimeError, match="found only 0 of 2.*widest grasp 0.05 m"):  # the orange is 7 cm across
         sample_grasps(make_object("orange"), "orange", GraspSamplerConfig(n_grasps=2, seed=3, max_width_m=0.05, max_p1=300))
+
+
+def test_command_line_takes_family_members(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "ymlab", "grasps", "ellipsoid-2", "-n", "3", "--mu", "0.1", "--out", str(tmp_path / "e.h5")],
+                         capture_output=True, text=True, check=True)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    assert r["object"] == "ellipsoid-2" and r["grasps"] == 3 and (tmp_path / "e.h5").exists()

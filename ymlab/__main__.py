@@ -17,16 +17,16 @@ def _cmd_objects(args):
 
 
 def _load_surface(spec: str, scale: float):
-    from .objects import OBJECT_NAMES, load_object, make_object
+    from .objects import is_object_name, load_object, make_object
 
-    return make_object(spec) if spec in OBJECT_NAMES else load_object(spec, scale=scale)
+    return make_object(spec) if is_object_name(spec) else load_object(spec, scale=scale)
 
 
 def _mesh(args):
     from .meshes import object_mesh, tetrahedralize
-    from .objects import OBJECT_NAMES
+    from .objects import is_object_name
 
-    if args.object in OBJECT_NAMES:
+    if is_object_name(args.object):
         return object_mesh(args.object, edge_length_r=args.edge_length_r)
     return tetrahedralize(_load_surface(args.object, args.scale), edge_length_r=args.edge_length_r)
 
@@ -88,9 +88,10 @@ def _cmd_simulate(args):
 
 def _cmd_grasps(args):
     from .grasps import GraspSamplerConfig, sample_grasps, save_grasps
+    from .objects import is_object_name
 
     surface = _load_surface(args.object, args.scale)
-    name = args.object if args.object in __import__("ymlab").OBJECT_NAMES else Path(args.object).stem
+    name = args.object if is_object_name(args.object) else Path(args.object).stem
     g = sample_grasps(surface, name, GraspSamplerConfig(n_grasps=args.n, mu=args.mu, seed=args.seed))
     out = Path(args.out or f"data/grasps/{name}.h5")
     save_grasps(g, out)
@@ -167,7 +168,7 @@ def main(argv=None):
     p.set_defaults(func=_cmd_objects)
 
     def object_args(p):
-        p.add_argument("object", help="banana, lemon, orange, rectangle, or a mesh file (.obj/.stl)")
+        p.add_argument("object", help="banana, lemon, orange, rectangle, a family member (e.g. tube-7), or a mesh file (.obj/.stl)")
         p.add_argument("--scale", type=float, default=1.0, help="multiply a file's coordinates to get metres")
         p.add_argument("--edge-length-r", type=float, default=None, help="fTetWild edge length / bbox diagonal")
 
@@ -190,7 +191,7 @@ def main(argv=None):
     p.set_defaults(func=_cmd_squeeze)
 
     p = sub.add_parser("grasps", help="sample antipodal grasps on an object and write them to HDF5")
-    p.add_argument("object", help="banana, lemon, orange, rectangle, or a mesh file")
+    p.add_argument("object", help="banana, lemon, orange, rectangle, a family member (e.g. tube-7), or a mesh file")
     p.add_argument("--scale", type=float, default=1.0)
     p.add_argument("-n", type=int, default=50, help="number of grasps")
     p.add_argument("--mu", type=float, default=0.01, help="the sampler's friction coefficient")

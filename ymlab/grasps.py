@@ -202,7 +202,8 @@ class AntipodalSampler:
             if self.stats["p1"] >= cfg.max_p1:
                 raise RuntimeError(
                     f"{object_name}: found only {len(rows)} of {cfg.n_grasps} antipodal, collision-free grasps after "
-                    f"{cfg.max_p1} contact points (opening {self.gripper.max_opening_m} m); tries: {self.stats}"
+                    f"{cfg.max_p1} contact points (opening {self.gripper.max_opening_m} m"
+                    + (f", widest grasp {cfg.max_width_m} m" if cfg.max_width_m is not None else "") + f"); tries: {self.stats}"
                 )
             self.stats["p1"] += 1
             f = rng.choice(len(face_p), p=face_p)
