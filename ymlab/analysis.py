@@ -141,3 +141,16 @@ def model_based_predictions(index: pd.DataFrame, force_n=None, g_per_pa=None) ->
         raise ValueError("force_n and g_per_pa need one value per row of the index")
     return pd.DataFrame({"split": "all", "object": index.object, "grasp_id": index.grasp_id, "sample": index["sample"],
                          "E_true_pa": index.E_pa, "E_pred_pa": F / g, "nu_true": index.nu})
+
+
+def mean_g_predictions(index: pd.DataFrame, train_rows, rows) -> pd.DataFrame:
+    """A baseline that knows the object but nothing of the grasp: E = F / ḡ, with ḡ the mean measured force per
+    pascal (F / E) of the training samples of the same object, or of all training samples for an object never
+    trained on. What a learned estimator must beat to have learned anything about the contact."""
+    g = (index.force_n / index.E_pa).to_numpy()
+    train_rows, rows = np.asarray(train_rows), np.asarray(rows)
+    per_object = pd.Series(g[train_rows]).groupby(index.object.to_numpy()[train_rows]).mean()
+    sub = index.iloc[rows]
+    g_bar = sub.object.map(per_object).fillna(float(g[train_rows].mean())).to_numpy()
+    return pd.DataFrame({"split": "validation", "object": sub.object.to_numpy(), "grasp_id": sub.grasp_id.to_numpy(), "sample": sub["sample"].to_numpy(),
+                         "E_true_pa": sub.E_pa.to_numpy(), "E_pred_pa": sub.force_n.to_numpy() / g_bar})
