@@ -58,3 +58,26 @@ def test_model_based_baseline_is_exact_without_noise():
     assert np.allclose(exact.E_pred_pa, E, rtol=1e-12)
     noisy = with_errors(model_based_predictions(index.assign(force_n=E * g * 1.01)))
     assert np.allclose(noisy.error_pct, 1.0)
+    g_wrong = g * 1.2  # e.g. the FEM at an assumed ν instead of the true one
+    assumed = with_errors(model_based_predictions(index.assign(force_n=E * g), force_n=E * g * 1.2, g_per_pa=g_wrong))
+    assert np.allclose(assumed.error_pct, 0.0, atol=1e-10)
+    with pytest.raises(ValueError, match="one value per row"):
+        model_based_predictions(index.assign(force_n=E * g), g_per_pa=g[:2])
+
+
+def test_mean_g_baseline_and_quantile_rows():
+    from ymlab.analysis import mean_g_predictions, quantile_table, quantiles
+
+    g = np.array([1.0, 3.0, 2.0, 2.0, 5.0, 5.0]) * 1e-5
+    index = pd.DataFrame({"sample": range(6), "object": ["lemon"] * 4 + ["orange"] * 2, "grasp_id": [0, 1, 2, 3, 0, 1], "E_pa": 1e5})
+    index["force_n"] = index.E_pa * g
+    p = mean_g_predictions(index, train_rows=[0, 1, 4], rows=[2, 3, 5])
+    assert np.allclose(p.E_pred_pa, [1e5, 1e5, 1e5])  # lemon: mean of 1 and 3 is 2; orange: 5
+    unseen = mean_g_predictions(index, train_rows=[0, 1], rows=[4])
+    assert unseen.E_pred_pa.item() == pytest.approx(2.5e5)  # an object never trained on gets the overall mean g
+    q = quantiles(np.arange(1001) / 10)
+    assert q == {"68 %": pytest.approx(68.0), "95 %": pytest.approx(95.0), "99.7 %": pytest.approx(99.7)}
+    t = quantile_table({"a": with_errors(p), "b": with_errors(unseen)}, thesis={"a": (1.0, 2.0, 3.0)})
+    assert list(t.experiment) == ["a", "b"] and t["thesis 95 % (%)"].iloc[0] == 2.0 and np.isnan(t["thesis 95 % (%)"].iloc[1])
+    with pytest.raises(ValueError):
+        quantiles([])

@@ -140,7 +140,7 @@ def model_based_predictions(index: pd.DataFrame, force_n=None, g_per_pa=None) ->
     if F.shape != (len(index),) or g.shape != (len(index),):
         raise ValueError("force_n and g_per_pa need one value per row of the index")
     return pd.DataFrame({"split": "all", "object": index.object, "grasp_id": index.grasp_id, "sample": index["sample"],
-                         "E_true_pa": index.E_pa, "E_pred_pa": F / g, "nu_true": index.nu})
+                         "E_true_pa": index.E_pa, "E_pred_pa": F / g, "nu_true": index["nu"] if "nu" in index else np.nan})
 
 
 def mean_g_predictions(index: pd.DataFrame, train_rows, rows) -> pd.DataFrame:
