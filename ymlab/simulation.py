@@ -231,8 +231,10 @@ class NuInterpolatedResponse:
     """A grasp's response at any ν in a range, from FEM solves at the points of :func:`nu_grid`.
 
     For fixed geometry the FEM's forces and displacements are smooth in ν away from ν = 1/2 (the stiffness is
-    λ(ν)·K_λ + μ(ν)·K_μ with λ, μ rational in ν), so a cubic spline through the grid points interpolates them;
-    with the default six points on [0.2, 0.45] it matches a direct solve to about 1e-4 (tests). The squeeze
+    λ(ν)·K_λ + μ(ν)·K_μ with λ, μ rational in ν) except where the contact set changes, so a cubic spline through
+    the grid points interpolates them; with eight points on [0.2, 0.45] it matches direct solves to 0.4 % in
+    force and 0.12 mm in displacement (``benchmarks/nu_response.py``, 20 grasps), the error coming from contact
+    nodes that switch between grid points. The squeeze
     grid is the same at every ν (the FEM steps the gap uniformly), so the interpolation is pointwise.
     """
 
