@@ -239,7 +239,7 @@ class NuInterpolatedResponse:
     """
 
     def __init__(self, responses: list[GraspResponse], nus):
-        from scipy.interpolate import CubicSpline
+        from scipy.interpolate import CubicSpline, interp1d
 
         self.nus = np.asarray(nus, float)
         if len(responses) != len(self.nus) or len(self.nus) < 2:
@@ -248,13 +248,11 @@ class NuInterpolatedResponse:
         for r in responses[1:]:
             if not np.allclose(r.squeeze_m, first.squeeze_m, rtol=0, atol=1e-12) or not np.array_equal(r.surface_nodes, first.surface_nodes):
                 raise ValueError("responses at different ν must share the squeeze steps and the surface nodes")
-        kind = "natural" if len(self.nus) > 2 else None
-        spline = (lambda y: CubicSpline(self.nus, y, axis=0, bc_type=kind)) if kind else None
         forces = np.stack([r.force_per_pa for r in responses])
         disp = np.stack([r.surface_displacement_m for r in responses])
-        if spline is None:  # two points: linear
-            from scipy.interpolate import interp1d
-
+        if len(self.nus) > 2:
+            spline = lambda y: CubicSpline(self.nus, y, axis=0, bc_type="natural")  # noqa: E731
+        else:  # two points: linear
             spline = lambda y: interp1d(self.nus, y, axis=0)  # noqa: E731
         self._force, self._disp = spline(forces), spline(disp)
         self.first = first
