@@ -1,24 +1,49 @@
-"""Benchmark: quasi-static squeeze of the ~5k-tet lemon, 20 load steps, friction 0.7, on one core.
+"""Benchmark: quasi-static squeeze of the ~5k-tet lemon, 20 load steps, friction 0.7.
 
+Times the squeeze as ymlab runs it (BLAS pinned to ``$YMLAB_BLAS_THREADS`` = 1 thread), on an idle machine and
+while a second process keeps another core busy, and then with BLAS left at its default thread count
+(``YMLAB_BLAS_THREADS=default``) under the same load: the gap is why ymlab pins (ymlab.threads).
 Prints one JSON line. Target (issue 2): <= 0.5 s per squeeze, <= 1 GB peak memory.
 Usage: python benchmarks/fem_squeeze.py [--repeats N]
 """
+import argparse
+import contextlib
+import json
 import os
+import platform
+import resource
+import subprocess
+import sys
+import time
 
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[var] = "1"
+import numpy as np
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-import resource  # noqa: E402
-import time  # noqa: E402
+from ymlab.fem import Material, squeeze
+from ymlab.meshes import tetrahedralize
+from ymlab.objects import make_object
+from ymlab.threads import ENV, _controller
 
-import numpy as np  # noqa: E402
 
-from ymlab.fem import Material, squeeze  # noqa: E402
-from ymlab.meshes import tetrahedralize  # noqa: E402
-from ymlab.objects import make_object  # noqa: E402
+@contextlib.contextmanager
+def busy_core():
+    """A second process spinning on one core for the duration of the block."""
+    p = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    time.sleep(0.3)
+    try:
+        yield
+    finally:
+        p.kill()
+        p.wait()
+
+
+def timed(mesh, repeats, threads_env):
+    os.environ[ENV] = threads_env
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        r = squeeze(mesh, [0, 0, 0], [0, 1, 0], [0, 0, 1], 0.004, Material(1e5, 0.3), friction=0.7, n_steps=20)
+        times.append(time.perf_counter() - t)
+    return r, times
 
 
 def main():
@@ -26,11 +51,12 @@ def main():
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     mesh = tetrahedralize(make_object("lemon"))
-    times = []
-    for _ in range(args.repeats):
-        t = time.perf_counter()
-        r = squeeze(mesh, [0, 0, 0], [0, 1, 0], [0, 0, 1], 0.004, Material(1e5, 0.3), friction=0.7, n_steps=20)
-        times.append(time.perf_counter() - t)
+    default_threads = max(i["num_threads"] for i in _controller().info() if i["user_api"] == "blas")
+    r, times = timed(mesh, args.repeats, "1")
+    with busy_core():
+        r_loaded, loaded = timed(mesh, args.repeats, "1")
+        r_default, default = timed(mesh, args.repeats, "default")
+    assert abs(r_default.force_n / r.force_n - 1) < 1e-9 and r_loaded.force_n == r.force_n
     print(
         json.dumps(
             {
@@ -47,6 +73,10 @@ def main():
                 "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
                 "target_rss_mb": 1024,
                 "threads": 1,
+                "seconds_median_other_core_busy": round(float(np.median(loaded)), 4),
+                "default_blas_threads": default_threads,
+                "seconds_median_default_threads_other_core_busy": round(float(np.median(default)), 4),
+                "seconds_max_default_threads_other_core_busy": round(max(default), 4),
                 "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_version()}",
             }
         )

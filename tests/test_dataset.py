@@ -186,3 +186,29 @@ def test_family_dataset_and_config_checks(tmp_path):
         DatasetConfig(nu_range=(0.3, 0.55))
     with pytest.raises(ValueError, match="repeat"):
         DatasetConfig(objects=("lemon", "lemon"))
+
+
+def test_failed_shard_is_named_others_kept_and_rerun_redoes_it(reference, tmp_path):
+    """A shard that fails (here: a grasp moved 20 cm off the object, so its pads touch nothing) is named in
+    the error; every other shard is written; after the grasp file is put back, a rerun redoes only that shard
+    and gives the reference dataset."""
+    from ymlab.dataset import ShardError
+    from ymlab.grasps import load_grasps, save_grasps
+
+    _, checksum = reference
+    folder = tmp_path / "one_fails"
+    assert generate(folder, SMALL, workers=1, progress=False, max_shards=0) is None  # prepare meshes and grasps only
+    gpath = folder / "grasps" / "lemon.h5"
+    good = load_grasps(gpath)
+    bad = dataclasses.replace(good, center_m=good.center_m + np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.2]]))
+    save_grasps(bad, gpath)
+    with pytest.raises(ShardError, match=r"(?s)1 shard\(s\).*lemon_g001: ValueError: the pads never touch") as info:
+        generate(folder, SMALL, workers=1, progress=False)
+    assert set(info.value.failed) == {"lemon_g001"}
+    written = sorted(p.name for p in (folder / "shards").glob("*.h5"))
+    assert written == sorted(f"{t.name}.h5" for t in plan(SMALL) if t.name != "lemon_g001")
+    before = {p: p.stat().st_mtime_ns for p in (folder / "shards").glob("*.h5")}
+    save_grasps(good, gpath)
+    generate(folder, SMALL, workers=1, progress=False)
+    assert all(p.stat().st_mtime_ns == t for p, t in before.items())  # kept, not redone
+    assert dataset_checksum(folder) == checksum

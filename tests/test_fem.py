@@ -1,5 +1,6 @@
 """The FEM squeeze against closed forms and against itself."""
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -173,3 +174,60 @@ def test_bad_squeeze_input(lemon_mesh, kwargs, match):
 def test_bad_material(E, nu, model):
     with pytest.raises(ValueError):
         Material(E, nu, model)
+
+
+# ------------------------------------------------------------------ contact convergence (issue: notebook 08 stopped)
+REGRESSION = Path(__file__).parent / "data" / "nu_active_set"
+
+
+@pytest.fixture(scope="module")
+def cycling_case():
+    """The lemon mesh and grasp 10 of a fresh-clone run whose exact active set cycled at ν = nu_grid(...)[6]."""
+    from ymlab.grasps import load_grasps
+    from ymlab.meshes import TetMesh
+    from ymlab.simulation import Grasp, SimObject, nu_grid
+
+    obj = SimObject("lemon", TetMesh.load(REGRESSION / "lemon_mesh.npz"))
+    return obj, Grasp.from_set(load_grasps(REGRESSION / "lemon_grasps.h5"), 10), nu_grid((0.2, 0.45), 8)
+
+
+def test_cycling_contact_case_converges_on_the_cone(cycling_case):
+    from ymlab.simulation import SqueezeConfig, grasp_response
+
+    obj, grasp, nus = cycling_case
+    config = SqueezeConfig()
+    r = grasp_response(obj, grasp, float(nus[6]), config, cache_dir=None)
+    assert 0 < r.friction_band <= 1e-4
+    # smooth in ν: between its neighbours on the grid, and close to their straight-line interpolation
+    lo, hi = (grasp_response(obj, grasp, float(nus[k]), config, cache_dir=None) for k in (5, 7))
+    f, f_lo, f_hi = (x.force_per_pa[-1].mean() for x in (r, lo, hi))
+    assert f_lo < f < f_hi
+    w = (nus[6] - nus[5]) / (nus[7] - nus[5])
+    assert f == pytest.approx((1 - w) * f_lo + w * f_hi, rel=0.02)
+    assert lo.friction_band == 0 and hi.friction_band == 0  # the exact path, untouched where it converges
+
+
+def test_unconverged_contact_names_where(cycling_case, monkeypatch):
+    import ymlab.fem
+    from ymlab.fem import ContactConvergenceError
+    from ymlab.simulation import SqueezeConfig, grasp_response
+
+    monkeypatch.setattr(ymlab.fem, "FRICTION_BANDS", ())  # the exact iteration alone: it cycles here
+    obj, grasp, nus = cycling_case
+    with pytest.raises(ContactConvergenceError, match=r"200 iterations \(object lemon, grasp 10, load_step 6/20, nu 0.4376") as info:
+        grasp_response(obj, grasp, float(nus[6]), SqueezeConfig(), cache_dir=None)
+    assert info.value.iterations == 200 and "hint" in info.value.context
+
+
+def test_contact_stress_subset_converges(tmp_path):
+    """The quick subset of benchmarks/contact_stress.py: 3 meshes × 2 grasps × ν × friction 0.7 and 0."""
+    import json
+    import subprocess
+    import sys
+
+    bench = Path(__file__).parent.parent / "benchmarks" / "contact_stress.py"
+    out = subprocess.run([sys.executable, str(bench), "--quick", "--workers", "1", "--csv", str(tmp_path / "c.csv")],
+                         capture_output=True, text=True, timeout=600)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert out.returncode == 0 and result["failures"] == 0, result
+    assert result["meshes"] == 9 and result["cases"] == result["converged"] + result["no_equilibrium_frictionless"] >= 60

@@ -271,9 +271,12 @@ def main(argv=None):
         from .meshes import DEFAULT_EDGE_LENGTH_R
 
         args.edge_length_r = DEFAULT_EDGE_LENGTH_R
+    from .dataset import ShardError
+    from .fem import ContactConvergenceError
+
     try:
         args.func(args)
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, ContactConvergenceError, ShardError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0

@@ -168,7 +168,9 @@ def _worker_state(folder: Path, config: DatasetConfig):
     from .meshes import TetMesh
     from .simulation import SimObject, SqueezeSimulator
 
-    key = (str(folder), _config_hash(config))
+    files = [folder / sub / f"{n}{ext}" for n in config.objects for sub, ext in (("meshes", ".npz"), ("grasps", ".h5"))]
+    stamp = tuple((st.st_mtime_ns, st.st_size) for st in (p.stat() for p in files))  # a replaced file is reloaded
+    key = (str(folder), _config_hash(config), stamp)
     if _WORKER.get("key") != key:
         _WORKER.clear()
         _WORKER["key"] = key
@@ -184,9 +186,9 @@ def run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
     BLAS runs on one thread here: its results can differ in the last bits with the thread count, and the
     dataset must not depend on where it was made (a local process, the main process, a Dask worker).
     """
-    from threadpoolctl import threadpool_limits
+    from .threads import blas_threads
 
-    with threadpool_limits(1):
+    with blas_threads(1):  # always 1, whatever $YMLAB_BLAS_THREADS says: the data must not depend on it
         return _run_shard(folder, config_json, task)
 
 
@@ -348,6 +350,17 @@ def _pending(folder: Path, config: DatasetConfig, tasks: list[ShardTask]) -> lis
     return todo
 
 
+class ShardError(RuntimeError):
+    """Some shards of a dataset failed; ``failed`` maps each shard's name to its error. The other shards
+    were written, so rerunning ``generate`` redoes only the failed ones."""
+
+    def __init__(self, folder, failed: dict):
+        self.folder, self.failed = Path(folder), dict(failed)
+        lines = "\n".join(f"  {name}: {err}" for name, err in sorted(self.failed.items()))
+        super().__init__(f"{len(self.failed)} shard(s) of {self.folder} failed; the others are written and kept, "
+                         f"and a rerun of generate redoes only these:\n{lines}")
+
+
 def generate(
     folder: str | Path,
     config: DatasetConfig = DatasetConfig(),
@@ -376,6 +389,15 @@ def generate(
         todo = todo[:max_shards]
     bar = tqdm(total=config.n_samples, initial=done_samples, unit="sample", disable=not progress, desc=f"dataset {folder.name}", smoothing=0.1)
     config_json = config.to_json()
+    failed: dict[str, str] = {}  # shard name -> the error, for every shard that failed; the others still finish
+
+    def collect(task, get_summary):
+        try:
+            bar.update(get_summary()["samples"])
+        except Exception as exc:  # noqa: BLE001 - reported below with the shard's name
+            failed[task.name] = f"{type(exc).__name__}: {exc}"
+            bar.write(f"shard {task.name} failed: {failed[task.name]}")
+
     try:
         if todo and (client is not None or scheduler is not None):
             from distributed import Client, as_completed
@@ -384,8 +406,9 @@ def generate(
             client = client or Client(scheduler)
             try:
                 futures = client.map(run_shard, [str(folder.resolve())] * len(todo), [config_json] * len(todo), todo, pure=False)
+                task_of = {f.key: t for f, t in zip(futures, todo)}
                 for fut in as_completed(futures):
-                    bar.update(fut.result()["samples"])
+                    collect(task_of[fut.key], fut.result)
             finally:
                 if own:
                     client.close()
@@ -393,17 +416,19 @@ def generate(
             n = n_local
             if n == 1:
                 for t in todo:
-                    bar.update(run_shard(str(folder), config_json, t)["samples"])
+                    collect(t, lambda t=t: run_shard(str(folder), config_json, t))
             else:
                 import multiprocessing as mp
                 from concurrent.futures import ProcessPoolExecutor, as_completed
 
                 with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn")) as ex:
-                    futures = [ex.submit(run_shard, str(folder), config_json, t) for t in todo]
+                    futures = {ex.submit(run_shard, str(folder), config_json, t): t for t in todo}
                     for fut in as_completed(futures):
-                        bar.update(fut.result()["samples"])
+                        collect(futures[fut], fut.result)
     finally:
         bar.close()
+    if failed:
+        raise ShardError(folder, failed)
     if len(todo) < remaining:
         return None  # stopped early (max_shards): no index yet
     return write_index(folder, config)

@@ -35,6 +35,7 @@ import scipy.sparse.linalg as spla
 
 from .gripper import PadGeometry, grasp_frame
 from .meshes import TetMesh
+from .threads import limited_blas
 
 _TRACE = None
 MODELS = ("linear", "neohookean")
@@ -172,6 +173,7 @@ class SqueezeStep:
     sticking: list
     rigid_reaction: float = 0.0
     iterations: int = 0
+    friction_band: float = 0.0  # stick/slip switching band the contact solve needed (0: exact; see _ContactSet.solve)
 
 
 @dataclass
@@ -211,6 +213,26 @@ class FEMSqueezeResult:
 
 
 # --------------------------------------------------------------------------------------------- contact
+FRICTION_BANDS = (1e-8, 1e-6, 1e-4)
+"""Relative stick/slip switching bands tried, in order, when the exact active-set iteration cycles."""
+
+
+class ContactConvergenceError(RuntimeError):
+    """The contact active set did not converge; ``iterations`` is the count spent, ``context`` where it failed."""
+
+    def __init__(self, message: str, iterations: int = 0, context: dict | None = None):
+        super().__init__(message)
+        self.iterations = iterations
+        self.context = dict(context or {})
+
+    def __str__(self):
+        base = super().__str__()
+        if not self.context:
+            return base
+        where = ", ".join(f"{k} {v}" for k, v in self.context.items())
+        return f"{base} ({where})"
+
+
 def _rigid_modes(y: np.ndarray) -> np.ndarray:
     """Six rigid-body modes (3n, 6) of points y (n, 3): translations, then rotations scaled by 1/size."""
     centre = y.mean(axis=0)
@@ -243,6 +265,7 @@ class _ContactSet:
         self.slip_w = np.zeros(len(X))  # |tangential slip| of the last iterate (m)
         self.length_scale = length_scale
         self.rigid_reaction = 0.0
+        self.band = 0.0
 
     def start_step(self, u):
         self.anchor = u.copy()
@@ -267,11 +290,38 @@ class _ContactSet:
             g[sel] = y[sel] @ self.normals[k] - plane[k]
         return g
 
+    _STATE = ("status", "slip_dir", "anchor", "force", "lam_n", "slip_w", "rigid_reaction")
+
     def solve(self, S, r, u, plane, current_modes=False, max_iter=200):
         """Solve S du − Fᵀλ − Q μ = r with active gaps closed, sticking nodes anchored, free modes fixed.
 
         ``plane[k]`` is n_k · (a point of pad k's face). Returns du (n, 3) and the number of iterations.
+
+        The exact active-set iteration runs first. A node whose stick force lies on the friction cone (its
+        slip w → 0) can make it cycle between stick and slip, the slip direction's Newton update diverging as
+        |w| → 0. Then the iteration restarts from the same state with a switching band: a sticking node slips
+        only once |f_t| > μ f_n (1 + band), for bands in :data:`FRICTION_BANDS`; the accepted solution
+        violates the cone by at most that relative amount, at the nodes that sit on it. ``self.band`` records
+        the band used (0: exact). Raises :class:`ContactConvergenceError` if every band fails.
         """
+        saved = {k: np.copy(getattr(self, k)) for k in self._STATE}
+        total = 0
+        for band in (0.0,) + (FRICTION_BANDS if np.isfinite(self.mu) and self.mu > 0 else ()):
+            for k, v in saved.items():
+                setattr(self, k, np.copy(v) if np.ndim(v) else float(v))
+            try:
+                du, it = self._iterate(S, r, u, plane, current_modes, max_iter, band)
+            except ContactConvergenceError as exc:
+                total += exc.iterations
+                continue
+            self.band = band
+            return du, total + it
+        bands = ", ".join(f"{b:g}" for b in FRICTION_BANDS) if np.isfinite(self.mu) and self.mu > 0 else ""
+        raise ContactConvergenceError(
+            f"contact active set did not converge in {max_iter} iterations" + (f", nor with stick/slip bands {bands}" if bands else ""),
+            total)
+
+    def _iterate(self, S, r, u, plane, current_modes, max_iter, band):
         n = len(self.X)
         sticky = self.mu > 0
         seen = {}
@@ -363,7 +413,7 @@ class _ContactSet:
                 if np.isfinite(self.mu):
                     si = np.flatnonzero(self.status[act] == 1)
                     mag = np.linalg.norm(ft_stick, axis=1)
-                    over = (mag > self.mu * lam_n[si] * (1 + 1e-10) + 1e-12 * scale) & (lam_n[si] > 0)
+                    over = (mag > self.mu * lam_n[si] * (1 + 1e-10 + band) + 1e-12 * scale) & (lam_n[si] > 0)
                     j = act[si[over]]
                     new[j] = np.where(new[j] > 0, 2, 0)
                     new_dir[j] = -ft_stick[over] / mag[over, None]
@@ -406,10 +456,11 @@ class _ContactSet:
                 self.force = np.zeros((n, 3))
                 self.force[act] = lam_n[:, None] * nrm + ft
                 return du, it
-        raise RuntimeError(f"contact active set did not converge in {max_iter} iterations")
+        raise ContactConvergenceError(f"contact active set did not converge in {max_iter} iterations", max_iter)
 
 
 # --------------------------------------------------------------------------------------------- squeeze
+@limited_blas
 def squeeze(
     mesh: TetMesh,
     center_m,
@@ -427,7 +478,7 @@ def squeeze(
     The pads start touching the object (gap 0 at the outermost node within each pad's footprint) and each
     moves by ``squeeze_m / 2`` in ``n_steps`` equal load steps. ``friction`` is Coulomb's μ (0: frictionless,
     ``math.inf``: bonded). Raises ValueError for a bad material, a squeeze past the object's width, pads that
-    touch nothing, or a bad frame.
+    touch nothing, or a bad frame. BLAS runs on ``$YMLAB_BLAS_THREADS`` threads (1 by default; :mod:`ymlab.threads`).
     """
     t0 = time.perf_counter()
     if not isinstance(material, Material):
@@ -597,13 +648,14 @@ class _Problem:
             p0, p1 = self.planes(k)
             plane = np.array([p0, -p1])
             contact.start_step(U_prev[retained])
-            iters = 0
+            iters, band = 0, 0.0
             while True:
                 r_dofs = (3 * retained[:, None] + np.arange(3)).ravel()
                 S = flex.stiffness(r_dofs)
                 u_r = U_prev[retained].ravel()
-                du, it = contact.solve(S, -S @ u_r, U_prev[retained], plane)
+                du, it = self.contact_solve(contact, k, S, -S @ u_r, U_prev[retained], plane)
                 iters += it
+                band = max(band, contact.band)
                 U = flex.fields(r_dofs, S, (u_r + du.ravel())[:, None])[:, 0].reshape(-1, 3)
                 missed = self.penetrating(U, p0, p1, is_ret, margin=self.squeeze_m / self.n_steps)
                 if not missed.size:
@@ -611,7 +663,7 @@ class _Problem:
                 retained = np.concatenate([retained, missed])
                 is_ret[missed] = True
                 contact.add_nodes(mesh.nodes[missed], self.pad_of_node[missed], U_prev[missed])
-            steps.append(self.record(contact, retained, U, p0, p1, iters))
+            steps.append(self.record(contact, retained, U, p0, p1, iters, band))
             U_prev = U
         return steps
 
@@ -644,14 +696,15 @@ class _Problem:
             p0, p1 = self.planes(k)
             plane = np.array([p0, -p1])
             contact.start_step(u[c_dofs].reshape(-1, 3))
-            iters = 0
+            iters, band = 0, 0.0
             for _ in range(50):
                 f_int, K = neohookean_force_and_tangent(mesh, self.material, u, G)
                 S, Xc, lu = _condense(K, c_dofs, i_dofs)
                 R = -f_int
                 r_c = R[c_dofs] - Xc.T @ R[i_dofs]
-                du_c, it = contact.solve(S, r_c, u[c_dofs].reshape(-1, 3), plane, current_modes=True)
+                du_c, it = self.contact_solve(contact, k, S, r_c, u[c_dofs].reshape(-1, 3), plane, current_modes=True)
                 iters += it
+                band = max(band, contact.band)
                 du = np.empty_like(u)
                 du[c_dofs] = du_c.ravel()
                 du[i_dofs] = lu.solve(R[i_dofs]) - Xc @ du_c.ravel()
@@ -664,10 +717,20 @@ class _Problem:
             missed = self.penetrating(U, p0, p1, near)
             if missed.size:
                 return steps, missed
-            steps.append(self.record(contact, retained, U.copy(), p0, p1, iters))
+            steps.append(self.record(contact, retained, U.copy(), p0, p1, iters, band))
         return steps, np.array([], int)
 
-    def record(self, contact, retained, U, p0, p1, iters) -> SqueezeStep:
+    def contact_solve(self, contact, step, *args, **kwargs):
+        """``contact.solve`` with the load step, the material and the friction named in a failure."""
+        try:
+            return contact.solve(*args, **kwargs)
+        except ContactConvergenceError as exc:
+            exc.context.update(load_step=f"{step}/{self.n_steps}", nu=self.material.nu, friction=self.friction,
+                               squeeze_m=self.squeeze_m, retained_nodes=len(contact.X))
+            exc.context.setdefault("hint", "try another n_steps (load steps), a finer or another mesh, or friction 0")
+            raise
+
+    def record(self, contact, retained, U, p0, p1, iters, band=0.0) -> SqueezeStep:
         nodes_k, forces_k, stick_k, fn, ft = [], [], [], np.zeros(2), np.zeros((2, 3))
         for pad in (0, 1):
             sel = (contact.status > 0) & (contact.pad_of == pad)
@@ -689,6 +752,7 @@ class _Problem:
             sticking=stick_k,
             rigid_reaction=contact.rigid_reaction,
             iterations=iters,
+            friction_band=band,
         )
 
 

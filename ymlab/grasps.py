@@ -29,6 +29,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from .gripper import GripperGeometry
+from .threads import limited_blas
 
 FORMAT = "ymlab-grasps-1"
 
@@ -264,6 +265,7 @@ class AntipodalSampler:
         return None
 
 
+@limited_blas
 def sample_grasps(
     surface: trimesh.Trimesh,
     object_name: str = "object",

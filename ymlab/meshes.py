@@ -1,4 +1,5 @@
-"""Tetrahedral meshes: fTetWild (PyPI ``wildmeshing``) with an on-disk cache, structured box meshes, quality.
+"""Tetrahedral meshes: fTetWild (PyPI ``wildmeshing``) with an on-disk cache, gmsh (an independent mesher,
+deterministic), structured box meshes, quality.
 
 Coordinates are in metres. Tetrahedra are stored positively oriented (det[x1-x0, x2-x0, x3-x0] > 0).
 """
@@ -208,17 +209,65 @@ def tetrahedralize(
         tz.set_mesh(np.asarray(surface.vertices, float), np.asarray(surface.faces, np.int32))
         tz.tetrahedralize()
         out = tz.get_tet_mesh()
-    nodes, tets = np.asarray(out[0], float), np.asarray(out[1], np.int64)
-    used = np.unique(tets)
-    remap = np.full(len(nodes), -1)
-    remap[used] = np.arange(len(used))
-    mesh = TetMesh(nodes[used], remap[tets])
+    mesh = _compact(np.asarray(out[0], float), np.asarray(out[1], np.int64))
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
         mesh.save(tmp)
         os.replace(tmp, path)
     return mesh
+
+
+def _compact(nodes: np.ndarray, tets: np.ndarray) -> TetMesh:
+    """A TetMesh of the nodes that some tetrahedron uses, renumbered."""
+    used = np.unique(tets)
+    remap = np.full(len(nodes), -1)
+    remap[used] = np.arange(len(used))
+    return TetMesh(nodes[used], remap[tets])
+
+
+def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float, threads: int = 1) -> TetMesh:
+    """Tetrahedralise a closed surface with gmsh (Delaunay, then optimised), target edge length ``size_m`` (m).
+
+    The surface is classified into patches and reparametrised, so gmsh remeshes it at ``size_m`` too (edges
+    between ``size_m / 3`` and ``size_m``). An independent mesher from fTetWild, and deterministic for a
+    fixed thread count: used where a mesh must not be fTetWild's (stress and convergence studies).
+    """
+    import gmsh
+
+    if not surface.is_watertight:
+        raise ValueError("gmsh_tetrahedralize needs a closed (watertight) surface")
+    if not (np.isfinite(size_m) and size_m > 0):
+        raise ValueError(f"size_m must be positive (m), got {size_m}")
+    V = np.asarray(surface.vertices, float)
+    F = np.asarray(surface.faces, np.int64)
+    gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.option.setNumber("General.NumThreads", int(threads))
+        gmsh.model.add("ymlab")
+        s = gmsh.model.addDiscreteEntity(2)
+        gmsh.model.mesh.addNodes(2, s, np.arange(1, len(V) + 1), V.ravel())
+        gmsh.model.mesh.addElementsByType(s, 2, [], (F + 1).ravel())
+        gmsh.model.mesh.classifySurfaces(np.pi, True, True, np.pi)
+        gmsh.model.mesh.createGeometry()
+        loop = gmsh.model.geo.addSurfaceLoop([t for _, t in gmsh.model.getEntities(2)])
+        gmsh.model.geo.addVolume([loop])
+        gmsh.model.geo.synchronize()
+        gmsh.option.setNumber("Mesh.MeshSizeMax", size_m)
+        gmsh.option.setNumber("Mesh.MeshSizeMin", size_m / 3)
+        gmsh.option.setNumber("Mesh.Algorithm3D", 1)
+        gmsh.option.setNumber("Mesh.Optimize", 1)
+        gmsh.model.mesh.generate(3)
+        tags, coords, _ = gmsh.model.mesh.getNodes()
+        _, conn = gmsh.model.mesh.getElementsByType(4)
+    finally:
+        gmsh.finalize()
+    if len(conn) == 0:
+        raise RuntimeError("gmsh produced no tetrahedra for this surface")
+    index = np.full(int(tags.max()) + 1, -1)
+    index[tags.astype(np.int64)] = np.arange(len(tags))
+    return _compact(coords.reshape(-1, 3), index[conn.astype(np.int64).reshape(-1, 4)])
 
 
 def object_mesh(name: str, edge_length_r: float = DEFAULT_EDGE_LENGTH_R, cache_dir: str | Path | None = DEFAULT_CACHE) -> TetMesh:

@@ -29,11 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .fem import Material
+from .fem import ContactConvergenceError, Material
 from .fem import squeeze as fem_squeeze
 from .forces import DEFAULT_NOISE_N, ForceFilter, add_sensor_noise, extract_force
 from .gripper import GripperGeometry, grasp_frame
 from .meshes import DEFAULT_CACHE, TetMesh
+from .threads import limited_blas
 
 RESPONSE_CACHE = DEFAULT_CACHE.parent / "responses"
 
@@ -107,12 +108,20 @@ class Grasp:
     approach: np.ndarray
     contact_m: np.ndarray
     normal: np.ndarray
+    index: int | None = None  # its index in the grasp set it came from, if any (for messages only)
 
     @classmethod
     def from_set(cls, grasps, i: int) -> "Grasp":
         """Grasp ``i`` of a :class:`ymlab.grasps.GraspSet`."""
         g = grasps.grasp(i)
-        return cls(g["center_m"], g["closing"], g["approach"], grasps.p1_m[i], grasps.normal1[i])
+        return cls(g["center_m"], g["closing"], g["approach"], grasps.p1_m[i], grasps.normal1[i], int(i))
+
+    @property
+    def label(self) -> str:
+        """How messages name the grasp: its index in its set, or its centre (m)."""
+        if self.index is not None:
+            return str(self.index)
+        return "at centre " + np.array2string(np.asarray(self.center_m), precision=5, separator=",")
 
 
 @dataclass
@@ -145,6 +154,8 @@ class GraspResponse:
     surface_displacement_m: np.ndarray
     contact_offsets_m: np.ndarray
     seconds: float = 0.0
+    max_step_iterations: int = 0  # the most contact iterations any load step took
+    friction_band: float = 0.0  # the widest stick/slip band a load step needed (0: exact; see ymlab.fem)
 
     def force_n(self, E_pa: float, squeeze_m) -> np.ndarray:
         """Each pad's force (N) at squeeze(s) ``squeeze_m``: E times the interpolated curve; 0 without contact."""
@@ -194,10 +205,14 @@ def grasp_response(obj: SimObject, grasp: Grasp, nu: float = 0.3, config: Squeez
             except Exception:
                 path.unlink()  # a damaged cache entry is recomputed
     t0 = time.perf_counter()
-    r = fem_squeeze(
-        obj.mesh, grasp.center_m, grasp.closing, grasp.approach, config.squeeze_m * config.fem_range, Material(1.0, nu),
-        config.gripper.pad, friction=config.friction, n_steps=config.fem_steps,
-    )
+    try:
+        r = fem_squeeze(
+            obj.mesh, grasp.center_m, grasp.closing, grasp.approach, config.squeeze_m * config.fem_range, Material(1.0, nu),
+            config.gripper.pad, friction=config.friction, n_steps=config.fem_steps,
+        )
+    except ContactConvergenceError as exc:
+        exc.context = {"object": obj.name, "grasp": grasp.label, **exc.context}
+        raise
     surf = obj.mesh.surface_nodes
     c = r.frame[0]
     h0, h1 = r.initial_pad_positions_m
@@ -209,6 +224,8 @@ def grasp_response(obj: SimObject, grasp: Grasp, nu: float = 0.3, config: Squeez
         surface_displacement_m=np.stack([np.zeros((len(surf), 3))] + [s.displacement_m[surf] for s in r.steps]),
         contact_offsets_m=offsets,
         seconds=time.perf_counter() - t0,
+        max_step_iterations=max(st.iterations for st in r.steps),
+        friction_band=max(st.friction_band for st in r.steps),
     )
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -266,6 +283,7 @@ class NuInterpolatedResponse:
         return GraspResponse(f.squeeze_m, np.asarray(self._force(nu)), f.surface_nodes, np.asarray(self._disp(nu)), f.contact_offsets_m, 0.0)
 
 
+@limited_blas
 def nu_response(obj: SimObject, grasp: Grasp, nu_range: tuple, points: int = 6, config: SqueezeConfig = SqueezeConfig(),
                 cache_dir=RESPONSE_CACHE) -> NuInterpolatedResponse:
     """FEM solves at the :func:`nu_grid` points of ``nu_range`` for one grasp, as an interpolating response."""
