@@ -6,12 +6,12 @@ import subprocess
 import sys
 import time
 
-import h5py
 import numpy as np
 import pytest
 
 from ymlab.dataset import DatasetConfig, SqueezeDataset, dataset_checksum, generate, load_index, plan, split_indices
 from ymlab.simulation import CameraConfig, SqueezeConfig
+from ymlab.store import DatasetFolder
 
 SMALL = DatasetConfig(
     objects=("lemon", "rectangle"),
@@ -38,7 +38,7 @@ def test_index_and_shards(reference):
     assert ((index.E_pa >= lo) & (index.E_pa < hi)).all()
     assert (index.distance_final_m < index.distance_initial_m).all()
     assert np.allclose(index.force_n, index.static_force_n, rtol=0.03)  # sensor noise of 0.02 N on small forces
-    with h5py.File(folder / "shards" / index.shard[0]) as f:
+    with DatasetFolder(folder).open_shard(index.shard[0]) as f:
         assert f["depth_initial"].dtype == np.uint16 and f["depth_initial"].shape[1:] == (96, 96)
         assert f["depth_initial"].compression == "gzip"
     per_sample = sum(p.stat().st_size for p in (folder / "shards").iterdir()) / len(index)
@@ -73,8 +73,7 @@ def test_killed_run_leaves_no_partial_shard_and_resumes(reference, tmp_path):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     for p in (folder / "shards").glob("*.h5"):
-        with h5py.File(p) as f:
-            assert f.attrs["complete"]
+        assert DatasetFolder(folder).shard_attrs(p.name)["complete"]
     generate(folder, SMALL, workers=1, progress=False)
     assert dataset_checksum(folder) == checksum
 
@@ -149,12 +148,11 @@ def test_plan_and_config_errors():
 
 
 def test_nu_dataset_draws_nu_without_changing_E(tiny_nu_dataset):
-    import json
-
-    from ymlab.dataset import fem_force_per_pa, sample_parameters
+    from ymlab.analysis import fem_force_per_pa
+    from ymlab.dataset import load_config, sample_parameters
 
     index = load_index(tiny_nu_dataset)
-    config = DatasetConfig.from_json(json.dumps(json.loads((tiny_nu_dataset / "dataset.json").read_text())["config"]))
+    config = load_config(tiny_nu_dataset)
     assert config.nu_range == (0.2, 0.45)
     assert ((index.nu >= 0.2) & (index.nu < 0.45)).all() and index.nu.std() > 0.03
     fixed = config.replace(nu_range=None)

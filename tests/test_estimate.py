@@ -1,5 +1,4 @@
 """Estimating E from measurements: the same answer as the training run's predictions, and clear errors."""
-import h5py
 import numpy as np
 import pandas as pd
 import pytest
@@ -7,6 +6,7 @@ from PIL import Image
 
 from ymlab.dataset import load_index
 from ymlab.estimate import estimate
+from ymlab.store import DatasetFolder
 from ymlab.training import preset, train
 
 
@@ -20,10 +20,9 @@ def trained(tiny_dataset, tmp_path_factory):
 @pytest.fixture(scope="module")
 def measurement(tiny_dataset, tmp_path_factory):
     folder = tmp_path_factory.mktemp("meas")
-    row = load_index(tiny_dataset).iloc[5]
-    with h5py.File(tiny_dataset / "shards" / row.shard) as f:
-        d0 = f["depth_initial"][int(row.row)] * 1e-5
-        d1 = f["depth_final"][int(row.row)] * 1e-5
+    index = load_index(tiny_dataset)
+    row = index.iloc[5]
+    d0, d1 = DatasetFolder(tiny_dataset).depth_pair_m(int(row["sample"]), index)
     np.save(folder / "d0.npy", d0)
     np.save(folder / "d1.npy", d1)
     for name, d in (("d0.png", d0), ("d1.png", d1)):

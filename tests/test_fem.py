@@ -231,3 +231,41 @@ def test_contact_stress_subset_converges(tmp_path):
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert out.returncode == 0 and result["failures"] == 0, result
     assert result["meshes"] == 9 and result["cases"] == result["converged"] + result["no_equilibrium_frictionless"] >= 60
+
+
+def _one_sticking_node(mu=0.5):
+    from ymlab.fem import NodeStatus, _ContactSet
+
+    cs = _ContactSet(np.zeros((1, 3)), np.array([0]), np.eye(3), mu, 1.0)
+    cs.status[:] = NodeStatus.STICK
+    return cs
+
+
+@pytest.mark.parametrize("excess, band, slips", [(1e-7, 0.0, True), (1e-7, 1e-6, False), (1e-5, 1e-6, True), (-1e-3, 0.0, False)])
+def test_friction_update_slips_outside_the_banded_cone(excess, band, slips):
+    """A sticking node whose tangential force exceeds μ f_n by ``excess`` (relative) slips unless the band covers it,
+    and then slips against its tangential force."""
+    from ymlab.fem import NodeStatus, _Linearised
+
+    mu = 0.5
+    cs = _one_sticking_node(mu)
+    lam = np.array([2.0, mu * 2.0 * (1 + excess), 0.0])  # f_n = 2 N; f_t along the first tangent (the y axis)
+    sys_ = _Linearised(np.array([0]), np.array([0]), np.array([False]), np.array([[1.0, 0, 0]]), np.zeros((3, 3)), np.zeros((3, 3)),
+                       np.zeros(3), du=np.zeros((1, 3)), lam=lam, scale=2.0)
+    new, new_dir = cs.status.copy(), cs.slip_dir.copy()
+    ft = cs._friction_update(sys_, np.zeros((1, 3)), band, new, new_dir)
+    assert ft[0] == pytest.approx([0, lam[1], 0])
+    assert new[0] == (NodeStatus.SLIP if slips else NodeStatus.STICK)
+    assert new_dir[0] == pytest.approx([0, -1, 0] if slips else [0, 0, 0])
+
+
+def test_free_modes_are_the_rigid_motions_no_constraint_blocks():
+    from ymlab.fem import _ContactSet
+
+    X = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    cs = _ContactSet(X, np.array([0, 1, -1, -1]), np.eye(3), 0.0, 1.0)
+    assert cs._free_modes(np.zeros((0, 12)), np.zeros((4, 3)), False).shape == (12, 6)
+    G = np.zeros((2, 12))
+    G[0, 0], G[1, 3] = 1.0, -1.0  # nodes 0 and 1 held along x: every rigid mode moves them alike, one is blocked
+    Q = cs._free_modes(G, np.zeros((4, 3)), False)
+    assert Q.shape == (12, 5) and np.abs(G @ Q).max() < 1e-12

@@ -6,6 +6,8 @@ percentage on E ranges; the hypothesis of §1.6: the 95 % upper error bound lies
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 
@@ -133,7 +135,7 @@ def model_based_predictions(index: pd.DataFrame, force_n=None, g_per_pa=None) ->
     (``static_force_n / E_pa`` is that g at the sample's final squeeze, at the sample's true ν). Returns a
     predictions table. ``force_n`` replaces the recorded forces (e.g. with more sensor noise); ``g_per_pa``
     replaces g, e.g. by the FEM's at an assumed ν where the true one is unknown
-    (:func:`ymlab.dataset.fem_force_per_pa`).
+    (:func:`fem_force_per_pa`).
     """
     F = index.force_n.to_numpy() if force_n is None else np.asarray(force_n, float)
     g = (index.static_force_n / index.E_pa).to_numpy() if g_per_pa is None else np.asarray(g_per_pa, float)
@@ -154,3 +156,24 @@ def mean_g_predictions(index: pd.DataFrame, train_rows, rows) -> pd.DataFrame:
     g_bar = sub.object.map(per_object).fillna(float(g[train_rows].mean())).to_numpy()
     return pd.DataFrame({"split": "validation", "object": sub.object.to_numpy(), "grasp_id": sub.grasp_id.to_numpy(), "sample": sub["sample"].to_numpy(),
                          "E_true_pa": sub.E_pa.to_numpy(), "E_pred_pa": sub.force_n.to_numpy() / g_bar})
+
+
+def fem_force_per_pa(folder: str | Path, index, nu: float) -> np.ndarray:
+    """g: the FEM's mean pad force per pascal of E (N/Pa) at each row's final squeeze, for Poisson's ratio ``nu``,
+    from the dataset's own meshes and grasps (one FEM solve per grasp, cached): what a model-based estimator
+    that assumes ``nu`` divides the force by."""
+    from .simulation import Grasp, SimObject, grasp_response
+    from .store import DatasetFolder
+
+    store = DatasetFolder(folder)
+    config = store.config()
+    g = np.full(len(index), np.nan)
+    for name, rows in index.groupby("object").groups.items():
+        obj = SimObject(name, store.mesh(name))
+        grasps = store.grasps(name)
+        sub = index.loc[rows]
+        for gid, r in sub.groupby("grasp_id").groups.items():
+            resp = grasp_response(obj, Grasp.from_set(grasps, int(gid)), nu, config.squeeze)
+            pos = index.index.get_indexer(r)
+            g[pos] = resp.force_n(1.0, index.squeeze_final_m.to_numpy()[pos]).mean(axis=1)
+    return g

@@ -1,13 +1,7 @@
 """Dataset generation at the thesis's scale (§4.2.2, Table 4.1) and loading for training.
 
-A dataset folder holds
-
-- ``dataset.json``: the :class:`DatasetConfig` it was made with (and a format tag);
-- ``meshes/<object>.npz`` and ``grasps/<object>.h5``: the exact meshes and grasps every worker uses;
-- ``shards/<object>_g<grasp>.h5``: one HDF5 shard per (object, grasp) with its samples: scalars, and the two
-  depth images as uint16 in units of ``depth_resolution_m`` (0: nothing seen), chunked per image and
-  compressed; force traces optionally;
-- ``index.csv``: one row per sample (object, grasp id, E, ν, force, distances, shard and row).
+A dataset folder (its layout: :mod:`ymlab.store`, which alone reads and writes it) holds the configuration,
+the meshes and grasps every worker uses, one HDF5 shard per (object, grasp) and an index of the samples.
 
 Sample ``i``'s randomness (its E, its sensor noise) comes from ``numpy.random.default_rng([seed, i])``, so the
 dataset is the same whatever the number of workers and however often it was interrupted. Each shard is written
@@ -31,10 +25,8 @@ from .forces import ForceFilter
 from .gripper import GripperGeometry, PadGeometry
 from .objects import OBJECT_NAMES, is_object_name
 from .simulation import CameraConfig, SqueezeConfig
+from .store import FORMAT, SCALARS, SHARD_FORMAT, DatasetFolder, atomic_path, is_temporary
 
-FORMAT = "ymlab-dataset-1"
-SHARD_FORMAT = "ymlab-shard-1"
-SCALARS = ("sample", "E_pa", "nu", "force_n", "static_force_n", "distance_initial_m", "distance_final_m", "squeeze_final_m")
 
 
 @dataclass(frozen=True)
@@ -164,19 +156,18 @@ _WORKER: dict = {}
 
 def _worker_state(folder: Path, config: DatasetConfig):
     """Per process: one simulator, and the dataset's meshes and grasps (loaded once)."""
-    from .grasps import load_grasps
-    from .meshes import TetMesh
     from .simulation import SimObject, SqueezeSimulator
 
-    files = [folder / sub / f"{n}{ext}" for n in config.objects for sub, ext in (("meshes", ".npz"), ("grasps", ".h5"))]
+    store = DatasetFolder(folder)
+    files = [p for n in config.objects for p in (store.mesh_path(n), store.grasps_path(n))]
     stamp = tuple((st.st_mtime_ns, st.st_size) for st in (p.stat() for p in files))  # a replaced file is reloaded
     key = (str(folder), _config_hash(config), stamp)
     if _WORKER.get("key") != key:
         _WORKER.clear()
-        _WORKER["key"] = key
         _WORKER["sim"] = SqueezeSimulator(config.squeeze, render=True)
-        _WORKER["objects"] = {n: SimObject(n, TetMesh.load(folder / "meshes" / f"{n}.npz")) for n in config.objects}
-        _WORKER["grasps"] = {n: load_grasps(folder / "grasps" / f"{n}.h5") for n in config.objects}
+        _WORKER["objects"] = {n: SimObject(n, store.mesh(n)) for n in config.objects}
+        _WORKER["grasps"] = {n: store.grasps(n) for n in config.objects}
+        _WORKER["key"] = key  # last: a state that failed to load is made again by the next shard
     return _WORKER
 
 
@@ -193,8 +184,6 @@ def run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
 
 
 def _run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
-    import h5py
-
     from .simulation import Grasp, grasp_response, nu_response
 
     folder = Path(folder)
@@ -224,24 +213,8 @@ def _run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
         depth1.append(np.clip(np.round(r.depth_final_m / res), 0, 65535).astype(np.uint16))
         if config.store_traces:
             traces.append(np.stack([r.force_raw_n[:, 0], r.force_raw_n[:, 1], r.distance_trace_m], axis=1))
-    path = folder / "shards" / f"{task.name}.h5"
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with h5py.File(tmp, "w") as f:
-        f.attrs["format"] = SHARD_FORMAT
-        f.attrs["config_hash"] = _config_hash(config)
-        f.attrs["object"] = task.object_name
-        f.attrs["grasp_id"] = task.grasp_id
-        f.attrs["depth_resolution_m"] = res
-        for k in SCALARS:
-            f.create_dataset(k, data=np.asarray(rows[k], np.int64 if k == "sample" else np.float64))
-        f.create_dataset("force_per_pad_n", data=np.asarray(pads))
-        h, w = depth0[0].shape
-        for name, imgs in (("depth_initial", depth0), ("depth_final", depth1)):
-            f.create_dataset(name, data=np.stack(imgs), chunks=(1, h, w), compression="gzip", compression_opts=4, shuffle=True)
-        if traces:
-            f.create_dataset("traces", data=np.stack(traces).astype(np.float32), compression="gzip", compression_opts=4, shuffle=True)
-        f.attrs["complete"] = True
-    os.replace(tmp, path)
+    attrs = {"config_hash": _config_hash(config), "object": task.object_name, "grasp_id": task.grasp_id, "depth_resolution_m": res}
+    DatasetFolder(folder).write_shard(task.name, attrs, rows, pads, np.stack(depth0), np.stack(depth1), traces or None)
     return {"shard": task.name, "samples": len(task.samples), "seconds": time.perf_counter() - t0, "precompute_s": response.seconds}
 
 
@@ -249,10 +222,8 @@ def _run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
 
 def _check_shard(path: Path, config: DatasetConfig, task: ShardTask) -> None:
     """Raise ValueError naming ``path`` unless it is a complete shard of this dataset for ``task``."""
-    import h5py
-
     try:
-        with h5py.File(path, "r") as f:
+        with DatasetFolder(path.parent.parent).open_shard(path.name) as f:
             ok = f.attrs.get("format") == SHARD_FORMAT and bool(f.attrs.get("complete", False))
             if not ok:
                 raise ValueError(f"{path}: not a complete ymlab shard")
@@ -271,12 +242,10 @@ def _check_shard(path: Path, config: DatasetConfig, task: ShardTask) -> None:
 def _prepare(folder: Path, config: DatasetConfig, workers: int = 1) -> None:
     """Write dataset.json, the meshes and the grasps (or check the ones already there), on ``workers`` processes."""
     folder.mkdir(parents=True, exist_ok=True)
-    meta = folder / "dataset.json"
+    store = DatasetFolder(folder)
+    meta = store.meta_path
     if meta.exists():
-        try:
-            existing = json.loads(meta.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{meta}: not valid JSON ({exc})") from exc
+        existing = store.meta()
         if existing.get("format") != FORMAT:
             raise ValueError(f"{meta}: not a ymlab dataset (format {existing.get('format')!r})")
         if DatasetConfig.from_json(json.dumps(existing["config"])) != config:
@@ -284,9 +253,7 @@ def _prepare(folder: Path, config: DatasetConfig, workers: int = 1) -> None:
     else:
         for p in folder.iterdir():
             raise ValueError(f"{folder}: not empty and not a ymlab dataset (found {p.name})")
-        tmp = meta.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"format": FORMAT, "config": json.loads(config.to_json())}, indent=2))
-        os.replace(tmp, meta)
+        store.write_meta(config)
     for sub in ("meshes", "grasps", "shards"):
         (folder / sub).mkdir(exist_ok=True)
     args = [(str(folder), config.to_json(), o, name) for o, name in enumerate(config.objects)]
@@ -309,25 +276,24 @@ def max_grasp_width_m(squeeze: SqueezeConfig) -> float:
 
 def _prepare_object(folder: str, config_json: str, o: int, name: str) -> None:
     """The mesh and the grasps of object ``o`` of the dataset (made, or checked when they exist)."""
-    from .grasps import GraspSamplerConfig, load_grasps, sample_grasps, save_grasps
-    from .meshes import TetMesh, object_mesh
+    from .grasps import GraspSamplerConfig, sample_grasps, save_grasps
+    from .meshes import object_mesh
     from .objects import make_object
 
-    folder, config = Path(folder), DatasetConfig.from_json(config_json)
-    mpath = folder / "meshes" / f"{name}.npz"
+    store, config = DatasetFolder(folder), DatasetConfig.from_json(config_json)
+    mpath = store.mesh_path(name)
     if not mpath.exists():
         mesh = object_mesh(name)
-        tmp = mpath.with_name(f".{name}.tmp{os.getpid()}.npz")
-        mesh.save(tmp)
-        os.replace(tmp, mpath)
+        with atomic_path(mpath) as tmp:
+            mesh.save(tmp)
     else:
-        TetMesh.load(mpath)
-    gpath = folder / "grasps" / f"{name}.h5"
+        store.mesh(name)
+    gpath = store.grasps_path(name)
     if not gpath.exists():
         sampler = GraspSamplerConfig(n_grasps=config.grasps_per_object, mu=config.grasp_mu, seed=config.seed * 1000 + o,
                                      max_width_m=max_grasp_width_m(config.squeeze))
         save_grasps(sample_grasps(make_object(name), name, sampler, config.squeeze.gripper), gpath)
-    elif len(load_grasps(gpath)) != config.grasps_per_object:
+    elif len(store.grasps(name)) != config.grasps_per_object:
         raise ValueError(f"{gpath}: holds a different number of grasps than the configuration asks for")
 
 
@@ -335,7 +301,7 @@ def _pending(folder: Path, config: DatasetConfig, tasks: list[ShardTask]) -> lis
     shards = folder / "shards"
     expected = {t.name + ".h5": t for t in tasks}
     for p in sorted(shards.iterdir()):
-        if p.name.startswith(".") and ".tmp" in p.name:
+        if is_temporary(p):
             p.unlink()  # a temporary file of an interrupted run
             continue
         if p.name not in expected:
@@ -436,89 +402,42 @@ def generate(
 
 def write_index(folder: Path, config: DatasetConfig):
     """Rebuild ``index.csv`` from the shards (one row per sample, sorted by sample index)."""
-    import h5py
     import pandas as pd
 
+    store = DatasetFolder(folder)
     rows = []
     for t in plan(config):
-        path = Path(folder) / "shards" / f"{t.name}.h5"
-        with h5py.File(path, "r") as f:
-            d = {k: f[k][()] for k in SCALARS}
+        d = store.shard_scalars(t.name)
         for r in range(len(d["sample"])):
             rows.append({"sample": int(d["sample"][r]), "object": t.object_name, "grasp_id": t.grasp_id, **{k: float(d[k][r]) for k in SCALARS[1:]},
                          "shard": f"{t.name}.h5", "row": r})
     index = pd.DataFrame(rows).sort_values("sample").reset_index(drop=True)
-    tmp = Path(folder) / ".index.csv.tmp"
-    index.to_csv(tmp, index=False, float_format="%.17g")
-    os.replace(tmp, Path(folder) / "index.csv")
+    store.write_index(index)
     return index
 
 
 def load_index(folder: str | Path):
     """The index table of a finished dataset."""
-    import pandas as pd
-
-    path = Path(folder) / "index.csv"
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: no index; the dataset is unfinished (rerun generate to resume)")
-    return pd.read_csv(path)
+    return DatasetFolder(folder).index()
 
 
 def dataset_checksum(folder: str | Path) -> str:
     """SHA-256 over the index's values and every shard's arrays (independent of file layout and timing)."""
-    import h5py
-
-    folder = Path(folder)
+    store = DatasetFolder(folder)
     h = hashlib.sha256()
-    index = load_index(folder)
-    h.update(index.drop(columns=[]).to_csv(index=False, float_format="%.17g").encode())
+    index = store.index()
+    h.update(index.to_csv(index=False, float_format="%.17g").encode())
     for shard in sorted(index.shard.unique()):
-        with h5py.File(folder / "shards" / shard, "r") as f:
-            for k in sorted(f.keys()):
-                h.update(k.encode())
-                h.update(np.ascontiguousarray(f[k][()]).tobytes())
+        arrays = store.shard_arrays(shard)
+        for k in sorted(arrays):
+            h.update(k.encode())
+            h.update(np.ascontiguousarray(arrays[k]).tobytes())
     return h.hexdigest()
 
 
 def load_config(folder: str | Path) -> DatasetConfig:
     """The :class:`DatasetConfig` a dataset folder was made with."""
-    path = Path(folder) / "dataset.json"
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: not a ymlab dataset folder")
-    return DatasetConfig.from_json(json.dumps(json.loads(path.read_text())["config"]))
-
-
-def forces_at_noise(folder: str | Path, index, sigma_n: float, seed: int = 0) -> np.ndarray:
-    """The index's extracted forces (N) as a force sensor of white noise σ = ``sigma_n`` (N per sample, at least the
-    dataset's) would have given them: :func:`ymlab.sensors.noisy_forces`, sample i's normal from [seed, 7, i]."""
-    from .sensors import force_noise_normals, noisy_forces, squeeze_noise_gain
-
-    config = load_config(folder)
-    z = force_noise_normals(index["sample"].to_numpy(), seed)
-    F = noisy_forces(index.force_n.to_numpy(), config.squeeze.force_noise_n, sigma_n, squeeze_noise_gain(config.squeeze), z)
-    return np.maximum(F, 1e-6)  # a force sensor reads a squeeze as pushing, however noisy
-
-
-def fem_force_per_pa(folder: str | Path, index, nu: float) -> np.ndarray:
-    """g: the FEM's mean pad force per pascal of E (N/Pa) at each row's final squeeze, for Poisson's ratio ``nu``,
-    from the dataset's own meshes and grasps (one FEM solve per grasp, cached): what a model-based estimator
-    that assumes ``nu`` divides the force by."""
-    from .grasps import load_grasps
-    from .meshes import TetMesh
-    from .simulation import Grasp, SimObject, grasp_response
-
-    folder = Path(folder)
-    config = load_config(folder)
-    g = np.full(len(index), np.nan)
-    for name, rows in index.groupby("object").groups.items():
-        obj = SimObject(name, TetMesh.load(folder / "meshes" / f"{name}.npz"))
-        grasps = load_grasps(folder / "grasps" / f"{name}.h5")
-        sub = index.loc[rows]
-        for gid, r in sub.groupby("grasp_id").groups.items():
-            resp = grasp_response(obj, Grasp.from_set(grasps, int(gid)), nu, config.squeeze)
-            pos = index.index.get_indexer(r)
-            g[pos] = resp.force_n(1.0, index.squeeze_final_m.to_numpy()[pos]).mean(axis=1)
-    return g
+    return DatasetFolder(folder).config()
 
 
 # --------------------------------------------------------------------------------------------- loading
@@ -564,20 +483,19 @@ class SqueezeDataset:
         self.transform = transform
         self._files: dict = {}
         self._pid = None
-        meta = json.loads((self.folder / "dataset.json").read_text())
-        self.depth_resolution_m = float(meta["config"]["depth_resolution_m"])
-        self.objects = tuple(meta["config"]["objects"])
+        self.store = DatasetFolder(self.folder)
+        config = self.store.config()
+        self.depth_resolution_m = float(config.depth_resolution_m)
+        self.objects = tuple(config.objects)
 
     def __len__(self):
         return len(self.rows)
 
     def _file(self, shard):
-        import h5py
-
         if self._pid != os.getpid():  # a DataLoader worker: open files afresh in each process
             self._files, self._pid = {}, os.getpid()
         if shard not in self._files:
-            self._files[shard] = h5py.File(self.folder / "shards" / shard, "r")
+            self._files[shard] = self.store.open_shard(shard)
         return self._files[shard]
 
     def __getitem__(self, k):

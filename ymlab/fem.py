@@ -27,6 +27,7 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field
+from enum import IntEnum
 
 import numpy as np
 import scipy.linalg
@@ -37,7 +38,6 @@ from .gripper import PadGeometry, grasp_frame
 from .meshes import TetMesh
 from .threads import limited_blas
 
-_TRACE = None
 MODELS = ("linear", "neohookean")
 
 
@@ -246,6 +246,30 @@ def _rigid_modes(y: np.ndarray) -> np.ndarray:
     return R.reshape(-1, 6)
 
 
+class NodeStatus(IntEnum):
+    """Contact state of a retained node."""
+
+    FREE = 0
+    STICK = 1
+    SLIP = 2
+
+
+@dataclass
+class _Linearised:
+    """One iteration's constraint system: active nodes, their rows and the solution of the KKT system."""
+
+    act: np.ndarray  # active node indices
+    stick: np.ndarray  # active nodes that stick (anchored tangentially)
+    slip: np.ndarray  # mask over ``act``: slipping
+    nrm: np.ndarray  # (len(act), 3) pad normals of the active nodes
+    G: np.ndarray  # (m, 3n) constraint rows: normal gaps, then two tangents per sticking node
+    F: np.ndarray  # (m, 3n) directions of the constraint forces (slip nodes: n − μ s)
+    target: np.ndarray  # (m,) the constraint values to reach (m)
+    du: np.ndarray | None = None  # (n, 3) the displacement increment (m)
+    lam: np.ndarray | None = None  # (m,) multipliers: normal forces, then sticking tangential forces (N)
+    scale: float = 1.0  # force scale of this system, for relative tolerances (N)
+
+
 class _ContactSet:
     """Active-set state of the retained nodes and the solver of one linearised contact problem."""
 
@@ -256,7 +280,7 @@ class _ContactSet:
         self.normals = np.stack([c, -c])
         self.tangents = frame[1:]
         self.mu = friction
-        self.status = np.zeros(len(X), int)  # 0 free, 1 stick, 2 slip
+        self.status = np.zeros(len(X), int)  # NodeStatus of every retained node
         self.slip_dir = np.zeros((len(X), 3))
         self.anchor = np.zeros((len(X), 3))
         self.tol_gap = 1e-12 * length_scale
@@ -282,20 +306,25 @@ class _ContactSet:
         self.lam_n = np.concatenate([self.lam_n, np.zeros(k)])
         self.slip_w = np.concatenate([self.slip_w, np.zeros(k)])
 
-    def gaps(self, y, plane):
+    def gaps(self, y, pad_offsets):
         """Signed gap of every retained node to its pad (m); +inf where it cannot touch."""
         g = np.full(len(y), np.inf)
         for k in (0, 1):
             sel = self.pad_of == k
-            g[sel] = y[sel] @ self.normals[k] - plane[k]
+            g[sel] = y[sel] @ self.normals[k] - pad_offsets[k]
         return g
+
+    @property
+    def has_friction_law(self) -> bool:
+        """Finite, positive μ: nodes can both stick and slip (0: no tangential force; inf: bonded)."""
+        return bool(np.isfinite(self.mu) and self.mu > 0)
 
     _STATE = ("status", "slip_dir", "anchor", "force", "lam_n", "slip_w", "rigid_reaction")
 
-    def solve(self, S, r, u, plane, current_modes=False, max_iter=200):
+    def solve(self, S, r, u, pad_offsets, current_modes=False, max_iter=200):
         """Solve S du − Fᵀλ − Q μ = r with active gaps closed, sticking nodes anchored, free modes fixed.
 
-        ``plane[k]`` is n_k · (a point of pad k's face). Returns du (n, 3) and the number of iterations.
+        ``pad_offsets[k]`` is n_k · (a point of pad k's face) (m). Returns du (n, 3) and the number of iterations.
 
         The exact active-set iteration runs first. A node whose stick force lies on the friction cone (its
         slip w → 0) can make it cycle between stick and slip, the slip direction's Newton update diverging as
@@ -305,158 +334,185 @@ class _ContactSet:
         the band used (0: exact). Raises :class:`ContactConvergenceError` if every band fails.
         """
         saved = {k: np.copy(getattr(self, k)) for k in self._STATE}
+        bands = FRICTION_BANDS if self.has_friction_law else ()
         total = 0
-        for band in (0.0,) + (FRICTION_BANDS if np.isfinite(self.mu) and self.mu > 0 else ()):
+        for band in (0.0, *bands):
             for k, v in saved.items():
                 setattr(self, k, np.copy(v) if np.ndim(v) else float(v))
             try:
-                du, it = self._iterate(S, r, u, plane, current_modes, max_iter, band)
+                du, it = self._iterate(S, r, u, pad_offsets, current_modes, max_iter, band)
             except ContactConvergenceError as exc:
                 total += exc.iterations
                 continue
             self.band = band
             return du, total + it
-        bands = ", ".join(f"{b:g}" for b in FRICTION_BANDS) if np.isfinite(self.mu) and self.mu > 0 else ""
-        raise ContactConvergenceError(
-            f"contact active set did not converge in {max_iter} iterations" + (f", nor with stick/slip bands {bands}" if bands else ""),
-            total)
+        tried = f", nor with stick/slip bands {', '.join(f'{b:g}' for b in bands)}" if bands else ""
+        raise ContactConvergenceError(f"contact active set did not converge in {max_iter} iterations{tried}", total)
 
-    def _iterate(self, S, r, u, plane, current_modes, max_iter, band):
-        n = len(self.X)
-        sticky = self.mu > 0
+    def _iterate(self, S, r, u, pad_offsets, current_modes, max_iter, band):
+        """The active-set iteration with stick/slip switching band ``band`` (0: exact)."""
         seen = {}
         for it in range(1, max_iter + 1):
-            act = np.flatnonzero(self.status > 0)
-            if len(act) == 0:
-                # start from the nodes closest to each pad
-                g = self.gaps(self.X + u, plane)
-                for k in (0, 1):
-                    sel = np.flatnonzero(self.pad_of == k)
-                    self.status[sel[np.argmin(g[sel])]] = 1
-                act = np.flatnonzero(self.status > 0)
-            stick = act[self.status[act] == 1] if sticky else act[:0]
-            nrm = self.normals[self.pad_of[act]]
-            m = len(act) + 2 * len(stick)
-            Gc = np.zeros((m, 3 * n))  # constraint rows
-            Fc = np.zeros((m, 3 * n))  # force directions
-            target = np.zeros(m)
-            rows = np.arange(len(act))
-            dofs = 3 * act[:, None] + np.arange(3)
-            Gc[rows[:, None], dofs] = nrm
-            fdir = nrm.copy()
-            slip = self.status[act] == 2
-            fdir[slip] -= self.mu * self.slip_dir[act[slip]]
-            Fc[rows[:, None], dofs] = fdir
-            y = self.X + u
-            target[rows] = -((y[act] * nrm).sum(1) - plane[self.pad_of[act]])
-            for t_i, t in enumerate(self.tangents):
-                r_t = len(act) + 2 * np.arange(len(stick)) + t_i
-                sd = 3 * stick[:, None] + np.arange(3)
-                Gc[r_t[:, None], sd] = t
-                Fc[r_t[:, None], sd] = t
-                target[r_t] = (self.anchor[stick] - u[stick]) @ t
-            R = _rigid_modes(y if current_modes else self.X)
-            _, sv, vt = np.linalg.svd(Gc @ R, full_matrices=False)
-            if len(sv) < 6:
-                vt = np.linalg.svd(np.vstack([Gc @ R, np.zeros((6 - len(sv), 6))]))[2]
-                sv = np.concatenate([sv, np.zeros(6 - len(sv))])
-            rank = int((sv > 1e-8 * max(sv.max(initial=0), 1.0)).sum())
-            Q = R @ vt[rank:].T
-            q = Q.shape[1]
-            N = 3 * n + m + q
-            A = np.zeros((N, N))
-            A[: 3 * n, : 3 * n] = S
-            rhs = r.copy()
-            if np.isfinite(self.mu):
-                # consistent linearisation of f_t = -mu f_n w/|w| across the slip direction (Newton on s)
-                P_t = self.tangents.T @ self.tangents
-                for j in act[slip]:
-                    s_j = self.slip_dir[j]
-                    k = self.mu * max(self.lam_n[j], 0.0) / max(self.slip_w[j], 1e-9 * self.length_scale)
-                    Pk = k * (P_t - np.outer(s_j, s_j))
-                    A[3 * j : 3 * j + 3, 3 * j : 3 * j + 3] += Pk
-                    rhs[3 * j : 3 * j + 3] -= Pk @ (u[j] - self.anchor[j])
-            A[: 3 * n, 3 * n : 3 * n + m] = -Fc.T
-            A[: 3 * n, 3 * n + m :] = -Q
-            A[3 * n : 3 * n + m, : 3 * n] = Gc
-            A[3 * n + m :, : 3 * n] = Q.T
-            b = np.concatenate([rhs, target, np.zeros(q)])
-            try:
-                with warnings.catch_warnings():
-                    # a first contact pair can leave a rolling mode barely blocked; later iterations resolve it
-                    warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
-                    sol = scipy.linalg.solve(A, b, check_finite=False)
-            except scipy.linalg.LinAlgError as exc:
-                raise RuntimeError("singular contact system: the contact set cannot hold the object") from exc
-            du = sol[: 3 * n].reshape(n, 3)
-            lam = sol[3 * n : 3 * n + m]
-            lam_n = lam[: len(act)]
-            scale = max(np.abs(lam_n).max(initial=0), np.abs(r).max(initial=0), np.abs(S).max() * np.abs(target).max(initial=0), 1e-300)
-            self.rigid_reaction = float(np.abs(sol[3 * n + m :]).max(initial=0) / scale)
-
-            new = self.status.copy()
-            new_dir = self.slip_dir.copy()
-            # normal: release tension, add penetration
-            new[act[lam_n < -1e-10 * scale]] = 0
-            g_new = self.gaps(y + du, plane)
-            entering = np.flatnonzero((self.status == 0) & (g_new < -self.tol_gap))
-            new[entering] = 1
-            # a node touching down mid-step sticks where it lands (not where it was at the start of the step)
-            new_anchor = self.anchor.copy()
-            new_anchor[entering] = u[entering] + du[entering]
-            ft = np.zeros((len(act), 3))
-            if sticky:
-                lt = lam[len(act) :].reshape(-1, 2)
-                ft_stick = lt @ self.tangents
-                ft[self.status[act] == 1] = ft_stick
-                ft[slip] = -self.mu * lam_n[slip, None] * self.slip_dir[act[slip]]
-                if np.isfinite(self.mu):
-                    si = np.flatnonzero(self.status[act] == 1)
-                    mag = np.linalg.norm(ft_stick, axis=1)
-                    over = (mag > self.mu * lam_n[si] * (1 + 1e-10 + band) + 1e-12 * scale) & (lam_n[si] > 0)
-                    j = act[si[over]]
-                    new[j] = np.where(new[j] > 0, 2, 0)
-                    new_dir[j] = -ft_stick[over] / mag[over, None]
-                    # slipping nodes: slip must go along s; update s from the actual slip
-                    sj = act[slip]
-                    w = (u[sj] + du[sj] - self.anchor[sj]) @ self.tangents.T @ self.tangents
-                    along = (w * self.slip_dir[sj]).sum(1)
-                    back = along < 0
-                    new[sj[back]] = np.where(new[sj[back]] > 0, 1, 0)
-                    wn = np.linalg.norm(w, axis=1)
-                    upd = ~back & (wn > 1e-14 * max(wn.max(initial=0), 1e-300))
-                    new_dir[sj[upd]] = w[upd] / wn[upd, None]
-                    self.slip_w[sj] = wn
-            # Normal changes first, friction changes only once the contact set is settled; where a state
-            # repeats (an active-set cycle), change one node at a time.
-            in_old, in_new = self.status > 0, new > 0
-            normal = np.flatnonzero(in_old != in_new)
-            if normal.size:
-                keep = np.flatnonzero(in_old == in_new)
-                new[keep], new_dir[keep] = self.status[keep], self.slip_dir[keep]
-                self.anchor[normal] = new_anchor[normal]
-                new[normal] = np.where(in_new[normal], np.maximum(new[normal], 1), 0)
-            key = new.tobytes()
-            seen[key] = seen.get(key, 0) + 1
-            if seen[key] > 2:
-                diff = np.flatnonzero(new != self.status)
-                if diff.size > 1:
-                    rest = diff[1:]
-                    new[rest], new_dir[rest] = self.status[rest], self.slip_dir[rest]
-            dir_change = np.abs(new_dir - self.slip_dir).max(initial=0)
-            changed = (new != self.status).any() or dir_change > 1e-9
-            if _TRACE is not None:
-                ch = np.flatnonzero(new != self.status)
-                _TRACE.append((it, ch, self.status[ch], new[ch], dir_change, lam_n.min(), [lam_n[np.flatnonzero(act == c)] for c in ch]))
-            self.slip_w[(new == 2) & (self.status != 2)] = 0.0
+            sys_ = self._linearise(u, pad_offsets)
+            Q = self._free_modes(sys_.G, u, current_modes)
+            self._solve_kkt(sys_, S, r, u, Q)
+            new, new_dir, new_anchor = self._normal_update(sys_, u, pad_offsets)
+            ft = self._friction_update(sys_, u, band, new, new_dir)
+            new, new_dir = self._settle(sys_, new, new_dir, new_anchor, seen)
+            changed = (new != self.status).any() or np.abs(new_dir - self.slip_dir).max(initial=0) > 1e-9
+            self.slip_w[(new == NodeStatus.SLIP) & (self.status != NodeStatus.SLIP)] = 0.0
             self.status, self.slip_dir = new, new_dir
+            lam_n = sys_.lam[: len(sys_.act)]
             self.lam_n[:] = 0.0
-            self.lam_n[act] = lam_n
+            self.lam_n[sys_.act] = lam_n
             if not changed:
-                self.force = np.zeros((n, 3))
-                self.force[act] = lam_n[:, None] * nrm + ft
-                return du, it
+                self.force = np.zeros((len(self.X), 3))
+                self.force[sys_.act] = lam_n[:, None] * sys_.nrm + ft
+                return sys_.du, it
         raise ContactConvergenceError(f"contact active set did not converge in {max_iter} iterations", max_iter)
+
+    def _linearise(self, u, pad_offsets) -> _Linearised:
+        """Constraint rows of the active set: each active node's gap closed, each sticking node anchored."""
+        n = len(self.X)
+        act = np.flatnonzero(self.status > NodeStatus.FREE)
+        if len(act) == 0:
+            # start from the nodes closest to each pad
+            g = self.gaps(self.X + u, pad_offsets)
+            for k in (0, 1):
+                sel = np.flatnonzero(self.pad_of == k)
+                self.status[sel[np.argmin(g[sel])]] = NodeStatus.STICK
+            act = np.flatnonzero(self.status > NodeStatus.FREE)
+        stick = act[self.status[act] == NodeStatus.STICK] if self.mu > 0 else act[:0]
+        nrm = self.normals[self.pad_of[act]]
+        m = len(act) + 2 * len(stick)
+        G = np.zeros((m, 3 * n))
+        F = np.zeros((m, 3 * n))
+        target = np.zeros(m)
+        rows = np.arange(len(act))
+        dofs = 3 * act[:, None] + np.arange(3)
+        G[rows[:, None], dofs] = nrm
+        fdir = nrm.copy()
+        slip = self.status[act] == NodeStatus.SLIP
+        fdir[slip] -= self.mu * self.slip_dir[act[slip]]
+        F[rows[:, None], dofs] = fdir
+        y = self.X + u
+        target[rows] = -((y[act] * nrm).sum(1) - pad_offsets[self.pad_of[act]])
+        for t_i, t in enumerate(self.tangents):
+            r_t = len(act) + 2 * np.arange(len(stick)) + t_i
+            sd = 3 * stick[:, None] + np.arange(3)
+            G[r_t[:, None], sd] = t
+            F[r_t[:, None], sd] = t
+            target[r_t] = (self.anchor[stick] - u[stick]) @ t
+        return _Linearised(act, stick, slip, nrm, G, F, target)
+
+    def _free_modes(self, G, u, current_modes) -> np.ndarray:
+        """Rigid modes (3n, q) that no constraint blocks: fixed by multipliers that carry no force."""
+        R = _rigid_modes(self.X + u if current_modes else self.X)
+        _, sv, vt = np.linalg.svd(G @ R, full_matrices=False)
+        if len(sv) < 6:
+            vt = np.linalg.svd(np.vstack([G @ R, np.zeros((6 - len(sv), 6))]))[2]
+            sv = np.concatenate([sv, np.zeros(6 - len(sv))])
+        rank = int((sv > 1e-8 * max(sv.max(initial=0), 1.0)).sum())
+        return R @ vt[rank:].T
+
+    def _solve_kkt(self, sys_: _Linearised, S, r, u, Q) -> None:
+        """Solve [[S + K_slip, −Fᵀ, −Q], [G, 0, 0], [Qᵀ, 0, 0]] [du, λ, μ] = [r − K_slip w, target, 0] into ``sys_``.
+
+        K_slip is the consistent linearisation of f_t = −μ f_n w/|w| across each slipping node's direction.
+        """
+        n, m, q = len(self.X), len(sys_.target), Q.shape[1]
+        act = sys_.act
+        A = np.zeros((3 * n + m + q, 3 * n + m + q))
+        A[: 3 * n, : 3 * n] = S
+        rhs = r.copy()
+        if np.isfinite(self.mu):
+            P_t = self.tangents.T @ self.tangents
+            for j in act[sys_.slip]:
+                s_j = self.slip_dir[j]
+                k = self.mu * max(self.lam_n[j], 0.0) / max(self.slip_w[j], 1e-9 * self.length_scale)
+                Pk = k * (P_t - np.outer(s_j, s_j))
+                A[3 * j : 3 * j + 3, 3 * j : 3 * j + 3] += Pk
+                rhs[3 * j : 3 * j + 3] -= Pk @ (u[j] - self.anchor[j])
+        A[: 3 * n, 3 * n : 3 * n + m] = -sys_.F.T
+        A[: 3 * n, 3 * n + m :] = -Q
+        A[3 * n : 3 * n + m, : 3 * n] = sys_.G
+        A[3 * n + m :, : 3 * n] = Q.T
+        b = np.concatenate([rhs, sys_.target, np.zeros(q)])
+        try:
+            with warnings.catch_warnings():
+                # a first contact pair can leave a rolling mode barely blocked; later iterations resolve it
+                warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
+                sol = scipy.linalg.solve(A, b, check_finite=False)
+        except scipy.linalg.LinAlgError as exc:
+            raise RuntimeError("singular contact system: the contact set cannot hold the object") from exc
+        sys_.du = sol[: 3 * n].reshape(n, 3)
+        sys_.lam = sol[3 * n : 3 * n + m]
+        lam_n = sys_.lam[: len(act)]
+        sys_.scale = max(np.abs(lam_n).max(initial=0), np.abs(r).max(initial=0), np.abs(S).max() * np.abs(sys_.target).max(initial=0), 1e-300)
+        self.rigid_reaction = float(np.abs(sol[3 * n + m :]).max(initial=0) / sys_.scale)
+
+    def _normal_update(self, sys_: _Linearised, u, pad_offsets):
+        """Proposed status: release nodes in tension, add penetrating ones (anchored where they land)."""
+        new = self.status.copy()
+        new_dir = self.slip_dir.copy()
+        lam_n = sys_.lam[: len(sys_.act)]
+        new[sys_.act[lam_n < -1e-10 * sys_.scale]] = NodeStatus.FREE
+        g_new = self.gaps(self.X + u + sys_.du, pad_offsets)
+        entering = np.flatnonzero((self.status == NodeStatus.FREE) & (g_new < -self.tol_gap))
+        new[entering] = NodeStatus.STICK
+        # a node touching down mid-step sticks where it lands (not where it was at the start of the step)
+        new_anchor = self.anchor.copy()
+        new_anchor[entering] = u[entering] + sys_.du[entering]
+        return new, new_dir, new_anchor
+
+    def _friction_update(self, sys_: _Linearised, u, band, new, new_dir) -> np.ndarray:
+        """Stick → slip outside the cone (widened by ``band``), slip → stick on a reversal, slip directions
+        from the actual slip; updates ``new``/``new_dir`` in place and returns the active nodes' tangential forces."""
+        act, slip, du = sys_.act, sys_.slip, sys_.du
+        ft = np.zeros((len(act), 3))
+        if not self.mu > 0:
+            return ft
+        lam_n = sys_.lam[: len(act)]
+        ft_stick = sys_.lam[len(act) :].reshape(-1, 2) @ self.tangents
+        ft[self.status[act] == NodeStatus.STICK] = ft_stick
+        ft[slip] = -self.mu * lam_n[slip, None] * self.slip_dir[act[slip]]
+        if not np.isfinite(self.mu):
+            return ft
+        si = np.flatnonzero(self.status[act] == NodeStatus.STICK)
+        mag = np.linalg.norm(ft_stick, axis=1)
+        over = (mag > self.mu * lam_n[si] * (1 + 1e-10 + band) + 1e-12 * sys_.scale) & (lam_n[si] > 0)
+        j = act[si[over]]
+        new[j] = np.where(new[j] > NodeStatus.FREE, NodeStatus.SLIP, NodeStatus.FREE)
+        new_dir[j] = -ft_stick[over] / mag[over, None]
+        # slipping nodes: slip must go along s; update s from the actual slip
+        sj = act[slip]
+        w = (u[sj] + du[sj] - self.anchor[sj]) @ self.tangents.T @ self.tangents
+        reversed_ = (w * self.slip_dir[sj]).sum(1) < 0
+        new[sj[reversed_]] = np.where(new[sj[reversed_]] > NodeStatus.FREE, NodeStatus.STICK, NodeStatus.FREE)
+        wn = np.linalg.norm(w, axis=1)
+        redirect = ~reversed_ & (wn > 1e-14 * max(wn.max(initial=0), 1e-300))
+        new_dir[sj[redirect]] = w[redirect] / wn[redirect, None]
+        self.slip_w[sj] = wn
+        return ft
+
+    def _settle(self, sys_: _Linearised, new, new_dir, new_anchor, seen: dict):
+        """Normal changes first, friction changes only once the contact set is settled; where a state repeats
+        (an active-set cycle), change one node at a time. Returns the status and slip directions to take."""
+        in_old, in_new = self.status > NodeStatus.FREE, new > NodeStatus.FREE
+        normal = np.flatnonzero(in_old != in_new)
+        if normal.size:
+            keep = np.flatnonzero(in_old == in_new)
+            new[keep], new_dir[keep] = self.status[keep], self.slip_dir[keep]
+            self.anchor[normal] = new_anchor[normal]
+            new[normal] = np.where(in_new[normal], np.maximum(new[normal], NodeStatus.STICK), NodeStatus.FREE)
+        key = new.tobytes()
+        seen[key] = seen.get(key, 0) + 1
+        if seen[key] > 2:
+            diff = np.flatnonzero(new != self.status)
+            if diff.size > 1:
+                rest = diff[1:]
+                new[rest], new_dir[rest] = self.status[rest], self.slip_dir[rest]
+        return new, new_dir
 
 
 # --------------------------------------------------------------------------------------------- squeeze
@@ -511,7 +567,7 @@ def squeeze(
     if not (np.isfinite(squeeze_m) and 0 < squeeze_m < width):
         raise ValueError(f"squeeze must be in (0, {width:.4g}) m (the object's width between the pads), got {squeeze_m}")
 
-    problem = _Problem(mesh, material, frame, friction, pad_of_node, h0, h1, float(squeeze_m), int(n_steps), newton_tol)
+    problem = _SqueezeProblem(mesh, material, frame, friction, pad_of_node, h0, h1, float(squeeze_m), int(n_steps), newton_tol)
     steps = problem.run_linear() if material.model == "linear" else problem.run_neohookean()
     f_ref = material.E_pa * squeeze_m * min(pads.length_m, pads.width_m)
     if min(s.normal_force_n.min() for s in steps) <= 1e-6 * f_ref:
@@ -603,7 +659,7 @@ class _Flexibility:
         return self.cols[:, ci] @ P[~is_s] + self.R @ q
 
 
-class _Problem:
+class _SqueezeProblem:
     def __init__(self, mesh, material, frame, friction, pad_of_node, h0, h1, squeeze_m, n_steps, newton_tol):
         self.mesh, self.material, self.frame, self.friction = mesh, material, frame, friction
         self.pad_of_node, self.h0, self.h1, self.squeeze_m, self.n_steps = pad_of_node, h0, h1, squeeze_m, n_steps
@@ -611,7 +667,8 @@ class _Problem:
         self.size = float(np.ptp(mesh.nodes, axis=0).max())
         self.c = frame[0]
 
-    def planes(self, k):
+    def pad_positions(self, k):
+        """Positions (m) of the two pad faces along c after load step k."""
         t = k / self.n_steps
         p0, p1 = self.h0 + t * self.squeeze_m / 2, self.h1 - t * self.squeeze_m / 2
         return p0, p1
@@ -645,15 +702,15 @@ class _Problem:
         U_prev = np.zeros((mesh.n_nodes, 3))
         steps = []
         for k in range(1, self.n_steps + 1):
-            p0, p1 = self.planes(k)
-            plane = np.array([p0, -p1])
+            p0, p1 = self.pad_positions(k)
+            pad_offsets = np.array([p0, -p1])  # n_k · (a point of pad k's face), m
             contact.start_step(U_prev[retained])
             iters, band = 0, 0.0
             while True:
                 r_dofs = (3 * retained[:, None] + np.arange(3)).ravel()
                 S = flex.stiffness(r_dofs)
                 u_r = U_prev[retained].ravel()
-                du, it = self.contact_solve(contact, k, S, -S @ u_r, U_prev[retained], plane)
+                du, it = self.contact_solve(contact, k, S, -S @ u_r, U_prev[retained], pad_offsets)
                 iters += it
                 band = max(band, contact.band)
                 U = flex.fields(r_dofs, S, (u_r + du.ravel())[:, None])[:, 0].reshape(-1, 3)
@@ -693,8 +750,8 @@ class _Problem:
         u = np.zeros(3 * mesh.n_nodes)
         steps = []
         for k in range(1, self.n_steps + 1):
-            p0, p1 = self.planes(k)
-            plane = np.array([p0, -p1])
+            p0, p1 = self.pad_positions(k)
+            pad_offsets = np.array([p0, -p1])  # n_k · (a point of pad k's face), m
             contact.start_step(u[c_dofs].reshape(-1, 3))
             iters, band = 0, 0.0
             for _ in range(50):
@@ -702,7 +759,7 @@ class _Problem:
                 S, Xc, lu = _condense(K, c_dofs, i_dofs)
                 R = -f_int
                 r_c = R[c_dofs] - Xc.T @ R[i_dofs]
-                du_c, it = self.contact_solve(contact, k, S, r_c, u[c_dofs].reshape(-1, 3), plane, current_modes=True)
+                du_c, it = self.contact_solve(contact, k, S, r_c, u[c_dofs].reshape(-1, 3), pad_offsets, current_modes=True)
                 iters += it
                 band = max(band, contact.band)
                 du = np.empty_like(u)

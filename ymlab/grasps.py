@@ -20,7 +20,6 @@ with body x = closing c, body z = approach a and body y = a × c.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -29,6 +28,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from .gripper import GripperGeometry
+from .store import atomic_path
 from .threads import limited_blas
 
 FORMAT = "ymlab-grasps-1"
@@ -286,8 +286,7 @@ def save_grasps(grasps: GraspSet, path: str | Path) -> Path:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with h5py.File(tmp, "w") as f:
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["format"] = FORMAT
         f.attrs["object"] = grasps.object_name
         f.attrs["quaternion_convention"] = "[w, x, y, z]; body x = closing (P1 -> P2), body z = approach, body y = z cross x"
@@ -297,7 +296,6 @@ def save_grasps(grasps: GraspSet, path: str | Path) -> Path:
         f.attrs["stats"] = json.dumps(grasps.stats)
         for k in _ARRAYS:
             f.create_dataset(k, data=np.asarray(getattr(grasps, k), float))
-    os.replace(tmp, path)
     return path
 
 

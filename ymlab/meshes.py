@@ -15,12 +15,14 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from .store import CACHE_ROOT, atomic_path, read_cache_entry
+
 #: fTetWild's target edge length as a fraction of the bounding-box diagonal used for every dataset.
 #: Chosen by the convergence study of notebook 02 (a ~5k-tet lemon).
 DEFAULT_EDGE_LENGTH_R = 0.1
 
-#: Where fTetWild results are cached unless told otherwise (git-ignored).
-DEFAULT_CACHE = Path(__file__).resolve().parent.parent / "data" / "cache" / "tetmesh"
+#: Where fTetWild results are cached unless told otherwise (under ``$YMLAB_CACHE``; see :mod:`ymlab.store`).
+DEFAULT_CACHE = CACHE_ROOT / "tetmesh"
 
 
 @dataclass(frozen=True)
@@ -199,8 +201,9 @@ def tetrahedralize(
     path = None
     if cache_dir is not None:
         path = Path(cache_dir) / f"{key}.npz"
-        if path.exists():
-            return TetMesh.load(path)
+        cached = read_cache_entry(path, TetMesh.load)
+        if cached is not None:
+            return cached
     import wildmeshing
 
     with _quiet_stdout(), _in_temporary_directory():  # fTetWild drops a __tracked_surface.stl in the cwd
@@ -212,9 +215,8 @@ def tetrahedralize(
     mesh = _compact(np.asarray(out[0], float), np.asarray(out[1], np.int64))
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
-        mesh.save(tmp)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            mesh.save(tmp)
     return mesh
 
 

@@ -15,6 +15,7 @@ adds Gaussian noise of ``depth_sigma_m`` to every pixel that sees the object, th
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -84,3 +85,14 @@ def noisy_depth(depth_m: np.ndarray, sigma_m: float, quantum_m: float, rng: np.r
     if quantum_m > 0:
         out = np.float32(quantum_m) * np.round(out / np.float32(quantum_m))
     return np.where(seen, np.maximum(out, np.float32(1e-6)), np.float32(0))
+
+
+def forces_at_noise(folder: str | Path, index, sigma_n: float, seed: int = 0) -> np.ndarray:
+    """The index's extracted forces (N) as a force sensor of white noise σ = ``sigma_n`` (N per sample, at least the
+    dataset's) would have given them: :func:`ymlab.sensors.noisy_forces`, sample i's normal from [seed, 7, i]."""
+    from .store import DatasetFolder
+
+    config = DatasetFolder(folder).config()
+    z = force_noise_normals(index["sample"].to_numpy(), seed)
+    F = noisy_forces(index.force_n.to_numpy(), config.squeeze.force_noise_n, sigma_n, squeeze_noise_gain(config.squeeze), z)
+    return np.maximum(F, 1e-6)  # a force sensor reads a squeeze as pushing, however noisy

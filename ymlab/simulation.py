@@ -22,7 +22,6 @@ the end of the hold.
 from __future__ import annotations
 
 import hashlib
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -34,6 +33,7 @@ from .fem import squeeze as fem_squeeze
 from .forces import DEFAULT_NOISE_N, ForceFilter, add_sensor_noise, extract_force
 from .gripper import GripperGeometry, grasp_frame
 from .meshes import DEFAULT_CACHE, TetMesh
+from .store import atomic_path, read_cache_entry
 from .threads import limited_blas
 
 RESPONSE_CACHE = DEFAULT_CACHE.parent / "responses"
@@ -176,9 +176,8 @@ class GraspResponse:
         return (1 - w) * self.surface_displacement_m[k] + w * self.surface_displacement_m[k + 1]
 
     def save(self, path: Path) -> None:
-        tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.npz")
-        np.savez_compressed(tmp, **{k: v for k, v in asdict(self).items()})
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            np.savez_compressed(tmp, **{k: v for k, v in asdict(self).items()})
 
     @classmethod
     def load(cls, path: Path) -> "GraspResponse":
@@ -199,11 +198,9 @@ def grasp_response(obj: SimObject, grasp: Grasp, nu: float = 0.3, config: Squeez
     path = None
     if cache_dir is not None:
         path = Path(cache_dir) / f"{_response_key(obj, grasp, nu, config)}.npz"
-        if path.exists():
-            try:
-                return GraspResponse.load(path)
-            except Exception:
-                path.unlink()  # a damaged cache entry is recomputed
+        cached = read_cache_entry(path, GraspResponse.load)
+        if cached is not None:
+            return cached
     t0 = time.perf_counter()
     try:
         r = fem_squeeze(

@@ -48,7 +48,7 @@ def blas_threads(threads: int | None = None):
 def _controller():
     """One threadpoolctl controller (inspecting the loaded libraries costs ms), made once numpy and scipy's
     BLAS are loaded."""
-    import scipy.linalg  # noqa: F401 - load scipy's BLAS before the inspection
+    import scipy.linalg  # noqa: F401  (loads scipy's BLAS before the inspection)
     from threadpoolctl import ThreadpoolController
 
     return ThreadpoolController()

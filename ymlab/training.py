@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -29,7 +28,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .dataset import SqueezeDataset, forces_at_noise, load_index, split_indices
+from .dataset import SqueezeDataset, load_index, split_indices
+from .sensors import forces_at_noise
+from .store import DEPTH_KEYS, DatasetFolder, atomic_path
 from .model import Normalizer, SiameseRegressor, loss_fn, predict_E, predict_nu
 from .sensors import SensorNoise, noisy_depth
 
@@ -124,18 +125,15 @@ class _Batches:
         self.images = self._preload(folder, index, rows) if config.preload else None
 
     def _preload(self, folder, index, rows):
-        import h5py
-
         size = self.config.image_size
         out = torch.zeros((2, len(rows), 1, size, size), dtype=torch.float16)
         res = self.dataset.depth_resolution_m
         sub = index.iloc[rows].reset_index(drop=True)
         for shard, g in sub.groupby("shard"):
-            with h5py.File(folder / "shards" / shard, "r") as f:
-                for j, name in enumerate(("depth_initial", "depth_final")):
-                    block = f[name][()][g.row.to_numpy()].astype(np.float32) * res
-                    block = _noisy_depth_block(block, g["sample"].to_numpy() * 2 + j, self.noise)
-                    out[j, torch.as_tensor(g.index.to_numpy().copy())] = self.norm.images(_resize(torch.from_numpy(block)[:, None], size)).half()
+            depth = self.dataset.store.depth_m(shard, g.row.to_numpy(), res)
+            for j, name in enumerate(DEPTH_KEYS):
+                block = _noisy_depth_block(depth[name], g["sample"].to_numpy() * 2 + j, self.noise)
+                out[j, torch.as_tensor(g.index.to_numpy().copy())] = self.norm.images(_resize(torch.from_numpy(block)[:, None], size)).half()
         return out
 
     def __len__(self):
@@ -171,9 +169,8 @@ class TrainResult:
 
 
 def _atomic_save(obj, path: Path):
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def _evaluate(model, norm, data: _Batches, device, batch_size=256):
@@ -215,12 +212,12 @@ def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, pro
     torch.manual_seed(config.seed)
     device = _device(config.device)
     index = load_index(folder)
-    meta = json.loads((folder / "dataset.json").read_text())["config"]
+    data_config = DatasetFolder(folder).config()
     tr, va = split_indices(index, config.split, config.val_fraction, config.seed, config.holdout_object)
     if len(tr) == 0:
         raise ValueError("the split leaves no training samples")
     norm = Normalizer.fit(index.force_n[tr], index.distance_initial_m[tr], index.distance_final_m[tr], index.E_pa[tr],
-                          meta["squeeze"]["camera"]["r_m"], meta["squeeze"]["approach_gap_m"], index.nu[tr])
+                          data_config.squeeze.camera.r_m, data_config.squeeze.approach_gap_m, index.nu[tr])
     noise = config.noise if (config.force_noise_n is not None or config.noise.touches_depth) else None
     train_data = _Batches(folder, index, tr, config, norm, noise)
     val_data = _Batches(folder, index, va, config, norm, noise)
@@ -303,8 +300,8 @@ def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: Sen
     model, norm, cfg = load_model(run_dir, "cpu")
     folder = Path(dataset_dir)
     index = load_index(folder)
-    meta = json.loads((folder / "dataset.json").read_text())["config"]
-    if abs(meta["squeeze"]["camera"]["r_m"] - norm.camera_r_m) > 1e-12 or abs(meta["squeeze"]["approach_gap_m"] - norm.approach_gap_m) > 1e-12:
+    squeeze = DatasetFolder(folder).config().squeeze
+    if abs(squeeze.camera.r_m - norm.camera_r_m) > 1e-12 or abs(squeeze.approach_gap_m - norm.approach_gap_m) > 1e-12:
         raise ValueError(f"{folder}: camera distance or approach gap differ from those the model in {run_dir} was trained with")
     rows = np.arange(len(index)) if rows is None else np.asarray(rows)
     dev = _device(device)
