@@ -56,7 +56,7 @@ def grasps_of(name: str, n: int):
 def run_object(args) -> list[dict]:
     """All cases of one object: its meshes × grasps × ν × friction."""
     from ymlab.fem import ContactConvergenceError
-    from ymlab.simulation import Grasp, SimObject, SqueezeConfig, grasp_response, nu_grid
+    from ymlab.simulation import SimObject, SqueezeConfig, grasp_response, nu_grid
 
     name, n_grasps, nus = args
     nus = list(nus) if nus is not None else sorted(set(nu_grid(NU_RANGE, NU_POINTS).tolist()) | {0.3})
@@ -65,7 +65,7 @@ def run_object(args) -> list[dict]:
     for mesh_name, mesh in mesh_variants(name).items():
         obj = SimObject(name, mesh)
         for i in range(len(grasps)):
-            g = Grasp.from_set(grasps, i)
+            g = grasps[i]
             for friction in FRICTIONS:
                 config = SqueezeConfig(friction=friction)
                 for nu in nus:

@@ -15,7 +15,7 @@ import numpy as np  # noqa: E402
 
 import ymlab  # noqa: E402
 from ymlab.grasps import GraspSamplerConfig, sample_grasps  # noqa: E402
-from ymlab.simulation import Grasp, SimObject, SqueezeConfig, grasp_response, nu_response  # noqa: E402
+from ymlab.simulation import SimObject, SqueezeConfig, grasp_response, nu_response  # noqa: E402
 
 NU_RANGE, POINTS, CHECK = (0.2, 0.45), 8, (0.22, 0.27, 0.33, 0.38, 0.44)
 
@@ -28,7 +28,7 @@ def main():
         gs = sample_grasps(ymlab.make_object(name), name, GraspSamplerConfig(n_grasps=5, seed=0))
         times, fe, de, ratio = [], [], [], []
         for i in range(len(gs)):
-            g = Grasp.from_set(gs, i)
+            g = gs[i]
             t = time.perf_counter()
             interp = nu_response(obj, g, NU_RANGE, POINTS, config, cache_dir=None)
             times.append(time.perf_counter() - t)

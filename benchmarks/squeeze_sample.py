@@ -15,7 +15,7 @@ import numpy as np  # noqa: E402
 import ymlab  # noqa: E402
 import ymlab.vulkan  # noqa: E402
 from ymlab.grasps import GraspSamplerConfig, sample_grasps  # noqa: E402
-from ymlab.simulation import Grasp, SimObject, SqueezeConfig, SqueezeSimulator, grasp_response  # noqa: E402
+from ymlab.simulation import SimObject, SqueezeConfig, SqueezeSimulator, grasp_response  # noqa: E402
 
 
 def main():
@@ -25,7 +25,7 @@ def main():
     for name in ymlab.OBJECT_NAMES:
         obj = SimObject.from_name(name)
         gs = sample_grasps(ymlab.make_object(name), name, GraspSamplerConfig(n_grasps=5, seed=0))
-        grasps = [Grasp.from_set(gs, i) for i in range(len(gs))]
+        grasps = [gs[i] for i in range(len(gs))]
         t = time.perf_counter()
         responses = [grasp_response(obj, g, 0.3, config, cache_dir=None) for g in grasps]
         pre[name] = (time.perf_counter() - t) / len(grasps)

@@ -185,10 +185,10 @@ def cycling_case():
     """The lemon mesh and grasp 10 of a fresh-clone run whose exact active set cycled at ν = nu_grid(...)[6]."""
     from ymlab.grasps import load_grasps
     from ymlab.meshes import TetMesh
-    from ymlab.simulation import Grasp, SimObject, nu_grid
+    from ymlab.simulation import SimObject, nu_grid
 
     obj = SimObject("lemon", TetMesh.load(REGRESSION / "lemon_mesh.npz"))
-    return obj, Grasp.from_set(load_grasps(REGRESSION / "lemon_grasps.h5"), 10), nu_grid((0.2, 0.45), 8)
+    return obj, load_grasps(REGRESSION / "lemon_grasps.h5")[10], nu_grid((0.2, 0.45), 8)
 
 
 def test_cycling_contact_case_converges_on_the_cone(cycling_case):

@@ -60,7 +60,7 @@ def test_grasps_squeeze_in_the_fem(grasp_set):
     name, _, g = grasp_set
     mesh = ymlab.object_mesh(name)
     for i in range(3):
-        r = squeeze(mesh, squeeze_m=0.003, material=Material(1e5, 0.3), friction=0.7, **g.grasp(i))
+        r = squeeze(mesh, squeeze_m=0.003, material=Material(1e5, 0.3), friction=0.7, **g[i].squeeze_args())
         f0, f1 = r.steps[-1].normal_force_n
         assert f0 > 0 and abs(f0 - f1) < 1e-6 * f0
 
@@ -168,3 +168,22 @@ def test_command_line_takes_family_members(tmp_path):
                          capture_output=True, text=True, check=True)
     r = json.loads(out.stdout.strip().splitlines()[-1])
     assert r["object"] == "ellipsoid-2" and r["grasps"] == 3 and (tmp_path / "e.h5").exists()
+
+
+def test_grasp_set_items_are_grasps_in_the_gripper_frame(grasp_set):
+    from ymlab.grasps import Grasp
+    from ymlab.gripper import base_rotation
+
+    grasp_set = grasp_set[2]
+    g, last = grasp_set[1], grasp_set[-1]
+    assert isinstance(g, Grasp) and g.index == 1 and last.index == len(grasp_set) - 1 and last.label == str(last.index)
+    np.testing.assert_allclose(g.contact_m, grasp_set.p1_m[1])
+    # P1 -> P2 is the closing vector; the base rotation has columns (c, a × c, a) and is a proper rotation
+    d = grasp_set.p2_m[1] - grasp_set.p1_m[1]
+    np.testing.assert_allclose(g.closing, d / np.linalg.norm(d), atol=1e-9)
+    R = base_rotation(g.closing, g.approach)
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0) and R[:, 0] @ g.closing == pytest.approx(1.0)
+    assert set(g.squeeze_args()) == {"center_m", "closing", "approach"}
+    with pytest.raises(IndexError, match=f"holds {len(grasp_set)} grasps"):
+        grasp_set[len(grasp_set)]

@@ -4,14 +4,15 @@ import pytest
 
 import ymlab
 from ymlab.grasps import GraspSamplerConfig, sample_grasps
-from ymlab.simulation import Grasp, SimObject, SqueezeConfig, SqueezeSimulator, grasp_response
+from ymlab.grasps import Grasp
+from ymlab.simulation import SimObject, SqueezeConfig, SqueezeSimulator, grasp_response
 
 
 @pytest.fixture(scope="module")
 def lemon_setup():
     obj = SimObject.from_name("lemon")
     gs = sample_grasps(ymlab.make_object("lemon"), "lemon", GraspSamplerConfig(n_grasps=1, seed=0))
-    grasp = Grasp.from_set(gs, 0)
+    grasp = gs[0]
     return obj, grasp, grasp_response(obj, grasp, 0.3, SqueezeConfig(), cache_dir=None)
 
 
@@ -126,12 +127,12 @@ def test_scene_has_no_gravity(headless):
 def test_nu_interpolated_response_matches_direct_solves(lemon_mesh):
     from ymlab.grasps import GraspSamplerConfig, sample_grasps
     from ymlab.objects import make_object
-    from ymlab.simulation import Grasp, SimObject, grasp_response, nu_grid, nu_response
+    from ymlab.simulation import SimObject, grasp_response, nu_grid, nu_response
 
     grid = nu_grid((0.2, 0.45), 8)
     assert grid[0] == pytest.approx(0.2) and grid[-1] == pytest.approx(0.45) and np.all(np.diff(grid) > 0)
     obj = SimObject("lemon", lemon_mesh)
-    grasp = Grasp.from_set(sample_grasps(make_object("lemon"), "lemon", GraspSamplerConfig(n_grasps=1, seed=4)), 0)
+    grasp = sample_grasps(make_object("lemon"), "lemon", GraspSamplerConfig(n_grasps=1, seed=4))[0]
     cfg = SqueezeConfig()
     interp = nu_response(obj, grasp, (0.2, 0.45), 8, cfg, cache_dir=None)
     at_grid = interp.at(float(grid[3]))

@@ -69,13 +69,13 @@ def _cmd_squeeze(args):
 
 def _cmd_simulate(args):
     from .grasps import load_grasps
-    from .simulation import Grasp, SimObject, SqueezeConfig, squeeze
+    from .simulation import SimObject, SqueezeConfig, simulate_sample
 
     grasps = load_grasps(args.grasps)
     if not 0 <= args.index < len(grasps):
         raise ValueError(f"{args.grasps}: grasp index {args.index} out of range (the file holds {len(grasps)})")
     obj = SimObject.from_name(grasps.object_name) if args.object is None else SimObject(args.object, _mesh(args))
-    r = squeeze(obj, Grasp.from_set(grasps, args.index), args.E, args.nu, SqueezeConfig(squeeze_m=args.squeeze), render=not args.no_render)
+    r = simulate_sample(obj, grasps[args.index], args.E, args.nu, SqueezeConfig(squeeze_m=args.squeeze), render=not args.no_render)
     if args.out:
         import numpy as np
 

@@ -162,7 +162,7 @@ def fem_force_per_pa(folder: str | Path, index, nu: float) -> np.ndarray:
     """g: the FEM's mean pad force per pascal of E (N/Pa) at each row's final squeeze, for Poisson's ratio ``nu``,
     from the dataset's own meshes and grasps (one FEM solve per grasp, cached): what a model-based estimator
     that assumes ``nu`` divides the force by."""
-    from .simulation import Grasp, SimObject, grasp_response
+    from .simulation import SimObject, grasp_response
     from .store import DatasetFolder
 
     store = DatasetFolder(folder)
@@ -173,7 +173,7 @@ def fem_force_per_pa(folder: str | Path, index, nu: float) -> np.ndarray:
         grasps = store.grasps(name)
         sub = index.loc[rows]
         for gid, r in sub.groupby("grasp_id").groups.items():
-            resp = grasp_response(obj, Grasp.from_set(grasps, int(gid)), nu, config.squeeze)
+            resp = grasp_response(obj, grasps[int(gid)], nu, config.squeeze)
             pos = index.index.get_indexer(r)
             g[pos] = resp.force_n(1.0, index.squeeze_final_m.to_numpy()[pos]).mean(axis=1)
     return g

@@ -184,14 +184,14 @@ def run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
 
 
 def _run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
-    from .simulation import Grasp, grasp_response, nu_response
+    from .simulation import grasp_response, nu_response
 
     folder = Path(folder)
     config = DatasetConfig.from_json(config_json)
     t0 = time.perf_counter()
     state = _worker_state(folder, config)
     sim, obj = state["sim"], state["objects"][task.object_name]
-    grasp = Grasp.from_set(state["grasps"][task.object_name], task.grasp_id)
+    grasp = state["grasps"][task.object_name][task.grasp_id]
     if config.nu_range is None:
         response = grasp_response(obj, grasp, config.nu, config.squeeze, cache_dir=None)
         response_at = lambda nu: response  # noqa: E731

@@ -27,7 +27,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from .gripper import GripperGeometry
+from .gripper import GripperGeometry, base_rotation
 from .store import atomic_path
 from .threads import limited_blas
 
@@ -55,6 +55,31 @@ class GraspSamplerConfig:
             raise ValueError(f"sampler friction coefficient must be in [0, 1), got {self.mu}")
 
 
+@dataclass(frozen=True)
+class Grasp:
+    """One grasp on an object (m, object frame): its centre, the closing vector c (P1 → P2, the direction pad 0
+    moves) and the approach a; the first contact P1 and its outward normal where known (the camera looks at
+    them); its ``index`` in the set it came from, if any. ``GraspSet[i]`` gives grasp i."""
+
+    center_m: np.ndarray
+    closing: np.ndarray
+    approach: np.ndarray
+    contact_m: np.ndarray | None = None
+    normal: np.ndarray | None = None
+    index: int | None = None
+
+    def squeeze_args(self) -> dict:
+        """Keyword arguments ``center_m``, ``closing``, ``approach`` of :func:`ymlab.fem.squeeze`."""
+        return {"center_m": self.center_m, "closing": self.closing, "approach": self.approach}
+
+    @property
+    def label(self) -> str:
+        """How messages name the grasp: its index in its set, or its centre (m)."""
+        if self.index is not None:
+            return str(self.index)
+        return "at centre " + np.array2string(np.asarray(self.center_m), precision=5, separator=",")
+
+
 @dataclass
 class GraspSet:
     """Grasps on one object (all in m, object frame). Arrays have one row per grasp."""
@@ -74,25 +99,21 @@ class GraspSet:
     def __len__(self):
         return len(self.center_m)
 
-    @property
-    def closing(self) -> np.ndarray:
-        return quaternion_to_axes(self.quaternion_wxyz)[0]
-
-    @property
-    def approach(self) -> np.ndarray:
-        return quaternion_to_axes(self.quaternion_wxyz)[1]
-
-    def grasp(self, i: int) -> dict:
-        """Grasp ``i`` as keyword arguments of :func:`ymlab.fem.squeeze` (center_m, closing, approach)."""
+    def __getitem__(self, i: int) -> Grasp:
+        """Grasp ``i`` (negative indices count from the end)."""
+        n = len(self)
+        if not -n <= int(i) < n:
+            raise IndexError(f"grasp index {i} out of range: the {self.object_name} set holds {n} grasps")
+        i = int(i) % n
         c, a = quaternion_to_axes(self.quaternion_wxyz[i : i + 1])
-        return {"center_m": self.center_m[i], "closing": c[0], "approach": a[0]}
+        return Grasp(self.center_m[i], c[0], a[0], self.p1_m[i], self.normal1[i], i)
 
 
 def axes_to_quaternion(closing: np.ndarray, approach: np.ndarray) -> np.ndarray:
     """[w, x, y, z] of the rotation whose body axes are x = closing, z = approach, y = approach × closing."""
     c = np.atleast_2d(closing)
     a = np.atleast_2d(approach)
-    R = np.stack([c, np.cross(a, c), a], axis=-1)  # columns are the body axes
+    R = base_rotation(c, a)  # columns are the body axes
     q = Rotation.from_matrix(R).as_quat()  # x, y, z, w
     q = np.concatenate([q[:, 3:], q[:, :3]], axis=1)
     return np.where(q[:, :1] < 0, -q, q)  # w >= 0

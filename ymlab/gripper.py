@@ -25,6 +25,14 @@ class PadGeometry:
             raise ValueError(f"pad dimensions must be positive, got {self}")
 
 
+def base_rotation(closing, approach) -> np.ndarray:
+    """The gripper base's rotation: columns (c, a × c, a), i.e. body x = closing, body z = approach.
+
+    Works row-wise on stacks of vectors (n, 3) → (n, 3, 3)."""
+    c, a = np.asarray(closing, float), np.asarray(approach, float)
+    return np.stack([c, np.cross(a, c), a], axis=-1)
+
+
 def grasp_frame(closing, approach) -> np.ndarray:
     """Rows (c, a, b): unit closing vector, approach made perpendicular to it, and b = c × a."""
     c = np.asarray(closing, float)

@@ -31,7 +31,8 @@ import numpy as np
 from .fem import ContactConvergenceError, Material
 from .fem import squeeze as fem_squeeze
 from .forces import DEFAULT_NOISE_N, ForceFilter, add_sensor_noise, extract_force
-from .gripper import GripperGeometry, grasp_frame
+from .grasps import Grasp
+from .gripper import GripperGeometry, base_rotation, grasp_frame
 from .meshes import DEFAULT_CACHE, TetMesh
 from .store import atomic_path, read_cache_entry
 from .threads import limited_blas
@@ -97,31 +98,6 @@ class SqueezeConfig:
         dt = self.timestep_s
         return (max(1, int(np.ceil(self.pregrasp_gap_m / self.close_speed_m_s / dt))), int(np.ceil(self.settle_s / dt)),
                 int(np.ceil((self.approach_gap_m + self.squeeze_m / 2) / self.squeeze_speed_m_s / dt)), int(np.ceil(self.hold_s / dt)))
-
-
-@dataclass(frozen=True)
-class Grasp:
-    """A grasp on an object (m): centre, closing and approach vectors, contact P1 and its outward normal."""
-
-    center_m: np.ndarray
-    closing: np.ndarray
-    approach: np.ndarray
-    contact_m: np.ndarray
-    normal: np.ndarray
-    index: int | None = None  # its index in the grasp set it came from, if any (for messages only)
-
-    @classmethod
-    def from_set(cls, grasps, i: int) -> "Grasp":
-        """Grasp ``i`` of a :class:`ymlab.grasps.GraspSet`."""
-        g = grasps.grasp(i)
-        return cls(g["center_m"], g["closing"], g["approach"], grasps.p1_m[i], grasps.normal1[i], int(i))
-
-    @property
-    def label(self) -> str:
-        """How messages name the grasp: its index in its set, or its centre (m)."""
-        if self.index is not None:
-            return str(self.index)
-        return "at centre " + np.array2string(np.asarray(self.center_m), precision=5, separator=",")
 
 
 @dataclass
@@ -447,7 +423,7 @@ class SqueezeSimulator:
         """Pose gripper and object for a picture: the object deformed by ``squeeze_m``, the pads at their contacts."""
         frame = grasp_frame(grasp.closing, grasp.approach)
         c, a = frame[0], frame[1]
-        self.gripper.set_root_pose(_pose(grasp.center_m, np.stack([c, np.cross(a, c), a], axis=1)))
+        self.gripper.set_root_pose(_pose(grasp.center_m, base_rotation(c, a)))
         q = response.contact_offsets_m - squeeze_m / 2 if pad_distance_m is None else np.full(2, pad_distance_m / 2)
         self.gripper.set_qpos(q.astype(np.float32))
         self._show_object(obj, response.surface_displacement(squeeze_m))
@@ -474,7 +450,7 @@ class SqueezeSimulator:
         rng = np.random.default_rng(seed)
         frame = grasp_frame(grasp.closing, grasp.approach)
         c, a = frame[0], frame[1]
-        R_base = np.stack([c, np.cross(a, c), a], axis=1)
+        R_base = base_rotation(c, a)
         self.gripper.set_root_pose(_pose(grasp.center_m, R_base))
         q_open = np.minimum(q_contact + cfg.approach_gap_m + cfg.pregrasp_gap_m, half_open)
         self.gripper.set_qpos(q_open.astype(np.float32))
@@ -552,7 +528,7 @@ class SqueezeSimulator:
 _SIMULATORS: dict = {}
 
 
-def squeeze(obj, grasp: Grasp, E_pa: float, nu: float = 0.3, config: SqueezeConfig = SqueezeConfig(), render: bool = True, seed: int = 0) -> SqueezeResult:
+def simulate_sample(obj, grasp: Grasp, E_pa: float, nu: float = 0.3, config: SqueezeConfig = SqueezeConfig(), render: bool = True, seed: int = 0) -> SqueezeResult:
     """One sample: squeeze ``obj`` (a name or :class:`SimObject`) at ``grasp`` with E (Pa) and ν.
 
     Checks the inputs before simulating; the FEM response of the grasp is computed once and cached.
