@@ -16,6 +16,8 @@ E_BINS_PA = ((2e4, 5e4), (5e4, 2e5), (2e5, 5e5))
 
 #: The thesis's numbers (Tables 5.1–5.3), for side-by-side tables.
 THESIS_TABLE_5_1 = {"train": (1.056, 2.993, 6.954), "validation": (1.035, 3.017, 8.591)}
+#: the thesis's headline: 95 % of validation errors below this (%)
+THESIS_P95_PCT = THESIS_TABLE_5_1["validation"][1]
 THESIS_TABLE_5_2 = {  # standard deviation of the error: Pa (%), per E range and overall
     "train": {"2e4-5e4": (735, 2.399), "5e4-2e5": (1327, 1.127), "2e5-5e5": (2026, 0.638), "overall": (1845, 1.123)},
     "validation": {"2e4-5e4": (647, 1.851), "5e4-2e5": (1211, 1.095), "2e5-5e5": (2073, 0.602), "overall": (1856, 1.011)},

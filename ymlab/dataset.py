@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .fem import check_nu, check_nu_range
 from .forces import ForceFilter
 from .gripper import GripperGeometry, PadGeometry
 from .objects import OBJECT_NAMES, is_object_name
@@ -56,13 +57,11 @@ class DatasetConfig:
         if len(set(self.objects)) != len(self.objects):
             raise ValueError("objects must not repeat")
         if self.nu_range is not None:
-            lo, hi = self.nu_range
-            if not -1 < lo < hi < 0.5:
-                raise ValueError(f"nu_range must satisfy -1 < low < high < 0.5, got {self.nu_range}")
+            check_nu_range(self.nu_range, "nu_range")
             if self.nu_grid_points < 2:
                 raise ValueError("nu_grid_points must be at least 2")
-        elif not -1 < self.nu < 0.5:
-            raise ValueError(f"Poisson's ratio must lie in (-1, 0.5), got {self.nu}")
+        else:
+            check_nu(self.nu)
         if self.samples_per_object < 1 or self.grasps_per_object < 1:
             raise ValueError("samples_per_object and grasps_per_object must be positive")
         lo, hi = self.E_range_pa
@@ -207,8 +206,7 @@ def _run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
         for k, v in (("sample", i), ("E_pa", E), ("nu", nu), ("force_n", r.force_n), ("static_force_n", r.static_force_n),
                      ("distance_initial_m", r.distance_initial_m), ("distance_final_m", r.distance_final_m), ("squeeze_final_m", r.squeeze_final_m)):
             rows[k].append(v)
-        window = int(round(config.squeeze.force_filter.window_s / config.squeeze.timestep_s))
-        pads.append(r.force_filtered_n[-window:].mean(axis=0))
+        pads.append(r.force_per_pad_n)
         depth0.append(np.clip(np.round(r.depth_initial_m / res), 0, 65535).astype(np.uint16))
         depth1.append(np.clip(np.round(r.depth_final_m / res), 0, 65535).astype(np.uint16))
         if config.store_traces:
@@ -476,11 +474,10 @@ class SqueezeDataset:
     dataset's objects, :attr:`objects`), ``grasp_id`` and ``sample``.
     """
 
-    def __init__(self, folder: str | Path, rows=None, transform=None):
+    def __init__(self, folder: str | Path, rows=None):
         self.folder = Path(folder)
         self.index = load_index(self.folder)
         self.rows = np.arange(len(self.index)) if rows is None else np.asarray(rows)
-        self.transform = transform
         self._files: dict = {}
         self._pid = None
         self.store = DatasetFolder(self.folder)
@@ -517,4 +514,4 @@ class SqueezeDataset:
             "grasp_id": int(r["grasp_id"]),
             "sample": int(r["sample"]),
         }
-        return self.transform(item) if self.transform else item
+        return item

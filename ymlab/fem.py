@@ -41,6 +41,22 @@ from .threads import limited_blas
 MODELS = ("linear", "neohookean")
 
 
+def check_nu(nu, what: str = "Poisson's ratio") -> float:
+    """ν as a float, if it lies in (−1, 1/2), where the isotropic linear solid is stable; else ValueError (NaN too)."""
+    value = float(nu)
+    if not -1.0 < value < 0.5:
+        raise ValueError(f"{what} must lie in (-1, 0.5), got {nu}")
+    return value
+
+
+def check_nu_range(nu_range, what: str = "the ν range") -> tuple[float, float]:
+    """(low, high) of a ν range with −1 < low < high < 1/2; else ValueError naming ``what``."""
+    lo, hi = (float(v) for v in nu_range)
+    if not -1.0 < lo < hi < 0.5:
+        raise ValueError(f"{what} must satisfy -1 < low < high < 0.5, got {tuple(nu_range)}")
+    return lo, hi
+
+
 @dataclass(frozen=True)
 class Material:
     """Isotropic elastic material: Young's modulus ``E_pa`` (Pa), Poisson's ratio ``nu``, ``model``."""
@@ -52,8 +68,7 @@ class Material:
     def __post_init__(self):
         if not (np.isfinite(self.E_pa) and self.E_pa > 0):
             raise ValueError(f"Young's modulus must be positive and finite, got E = {self.E_pa} Pa")
-        if not -1.0 < self.nu < 0.5:
-            raise ValueError(f"Poisson's ratio must lie in (-1, 0.5), got nu = {self.nu}")
+        check_nu(self.nu)
         if self.model not in MODELS:
             raise ValueError(f"unknown material model {self.model!r}; choose one of {MODELS}")
 
@@ -533,8 +548,9 @@ def squeeze(
 
     The pads start touching the object (gap 0 at the outermost node within each pad's footprint) and each
     moves by ``squeeze_m / 2`` in ``n_steps`` equal load steps. ``friction`` is Coulomb's μ (0: frictionless,
-    ``math.inf``: bonded). Raises ValueError for a bad material, a squeeze past the object's width, pads that
-    touch nothing, or a bad frame. BLAS runs on ``$YMLAB_BLAS_THREADS`` threads (1 by default; :mod:`ymlab.threads`).
+    ``math.inf``: bonded). Raises TypeError if ``material`` is not a :class:`Material`, ValueError for a squeeze
+    past the object's width, pads that touch nothing, a bad frame or a grasp that cannot hold the object, and
+    :class:`ContactConvergenceError` (naming the load step) if the contact iteration does not converge. BLAS runs on ``$YMLAB_BLAS_THREADS`` threads (1 by default; :mod:`ymlab.threads`).
     """
     t0 = time.perf_counter()
     if not isinstance(material, Material):

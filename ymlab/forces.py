@@ -28,6 +28,10 @@ class ForceFilter:
         if self.order < 1 or self.cutoff_hz <= 0 or self.window_s <= 0:
             raise ValueError(f"bad force filter {self}")
 
+    def window_samples(self, rate_hz: float) -> int:
+        """Samples in the averaging window at ``rate_hz`` (Hz): round(window_s · rate)."""
+        return int(round(self.window_s * rate_hz))
+
 
 def add_sensor_noise(force_n: np.ndarray, sigma_n: float, rng: np.random.Generator) -> np.ndarray:
     """The force-sensor model: the true force plus white Gaussian noise of standard deviation ``sigma_n`` (N)."""
@@ -53,14 +57,14 @@ class ExtractedForce:
     force_n: float
 
 
-def extract_force(trace_n: np.ndarray, rate_hz: float, filt: ForceFilter = ForceFilter(), end_index: int | None = None) -> ExtractedForce:
-    """The thesis's force: Butterworth-filter each pad's trace, average over the last ``filt.window_s`` before
-    ``end_index`` (default: the end), then average the pads. ``trace_n`` is (T,) or (T, pads)."""
+def extract_force(trace_n: np.ndarray, rate_hz: float, filt: ForceFilter = ForceFilter()) -> ExtractedForce:
+    """The thesis's force: Butterworth-filter each pad's trace, average over the last ``filt.window_s`` of the
+    trace, then average the pads. ``trace_n`` is (T,) or (T, pads)."""
     trace = np.asarray(trace_n, float)
     trace2 = trace[:, None] if trace.ndim == 1 else trace
     filtered = butterworth_lowpass(trace2, rate_hz, filt.order, filt.cutoff_hz)
-    end = len(trace2) if end_index is None else int(end_index)
-    n = int(round(filt.window_s * rate_hz))
+    end = len(trace2)
+    n = filt.window_samples(rate_hz)
     if n < 1 or n > end:
         raise ValueError(f"averaging window of {n} samples does not fit the {end} samples recorded")
     per_pad = filtered[end - n : end].mean(axis=0)

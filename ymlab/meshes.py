@@ -273,7 +273,7 @@ def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float, threads: int = 
 
 
 def object_mesh(name: str, edge_length_r: float = DEFAULT_EDGE_LENGTH_R, cache_dir: str | Path | None = DEFAULT_CACHE) -> TetMesh:
-    """The tetrahedral mesh ymlab uses for one of the four synthetic objects.
+    """The tetrahedral mesh ymlab uses for a synthetic object (the four, or a family member ``"<kind>-<seed>"``).
 
     Curved objects go through fTetWild (:func:`tetrahedralize`). fTetWild coarsens flat faces to a few large
     triangles, which leaves the thin pads too few nodes to touch on the rectangle, so the rectangle gets a

@@ -115,7 +115,8 @@ FAMILY_KINDS = ("ellipsoid", "superquadric", "tube")
 _FAMILY_NAME = re.compile(r"^(?P<kind>[a-z]+)-(?P<seed>\d{1,6})$")
 
 #: Ranges (m, or dimensionless) the family's parameters are drawn from, uniformly. Every member fits the
-#: gripper: at most 7 cm across its two shorter axes (the fingers open to 8.5 cm less 1 cm of approach).
+#: gripper: at most 7 cm across its two shorter axes (the fingers open to 8.5 cm; a squeeze starts from grasps up
+#: to 8.1 cm wide, :func:`ymlab.dataset.max_grasp_width_m`, which leaves room for chords off the shortest axes).
 FAMILY_RANGES = {
     "ellipsoid": {"a_m": (0.025, 0.05), "b_m": (0.015, 0.035), "c_m": (0.015, 0.035)},
     "superquadric": {"a_m": (0.025, 0.045), "b_m": (0.015, 0.035), "c_m": (0.015, 0.03), "e1": (0.3, 1.0), "e2": (0.3, 1.0)},

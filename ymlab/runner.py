@@ -7,6 +7,7 @@ small values that the tests and ``QUICK=1`` use. Every notebook writes what it m
 from __future__ import annotations
 
 import json
+import tempfile
 import time
 from pathlib import Path
 
@@ -26,6 +27,21 @@ QUICK_PARAMETERS: dict[str, dict] = {
         "DEPTH_NOISE_M": [0.0, 5e-4], "WORKERS": 1,
     },
 }
+
+
+def _ipc_kernel_manager(folder: Path):
+    """A Jupyter kernel manager class that talks to the kernel over local IPC sockets in ``folder`` instead of
+    TCP on localhost: nothing listens on a port, and the kernel does not warn, once per notebook, that its TCP
+    traffic is unencrypted."""
+    from jupyter_client.manager import KernelManager
+
+    class IPCKernelManager(KernelManager):
+        def __init__(self, **kwargs):
+            kwargs.setdefault("transport", "ipc")
+            kwargs.setdefault("ip", str(folder / "kernel"))
+            super().__init__(**kwargs)
+
+    return IPCKernelManager
 
 
 def _parameters_source(path: Path) -> str:
@@ -57,8 +73,11 @@ def run_notebooks(
     out_dir.mkdir(parents=True, exist_ok=True)
     figures = Path(figures_dir).resolve() if figures_dir else (out_dir / "figures" if quick else ROOT / "figures")
     figures.mkdir(parents=True, exist_ok=True)
-    data = out_dir / "data" if quick else ROOT / "data"  # quick runs never touch the full run's data
+    # quick runs use their own data folder; they share the mesh and FEM caches (ymlab.store.CACHE_ROOT), which
+    # hold only what can be recomputed
+    data = out_dir / "data" if quick else ROOT / "data"
     summary = {}
+    sockets = tempfile.TemporaryDirectory(prefix="ymlab-kernel-")
     for path in notebook_paths():
         if only and path.stem not in only and path.stem[:2] not in only:
             continue
@@ -69,13 +88,15 @@ def run_notebooks(
             params["DATA_DIR"] = str(data)
         t0 = time.perf_counter()
         papermill.execute_notebook(
-            str(path), str(out_dir / path.name), parameters=params, cwd=str(NOTEBOOKS), progress_bar=False, kernel_name="python3"
+            str(path), str(out_dir / path.name), parameters=params, cwd=str(NOTEBOOKS), progress_bar=False, kernel_name="python3",
+            kernel_manager_class=_ipc_kernel_manager(Path(sockets.name)),
         )
         seconds = time.perf_counter() - t0
         result_file = figures / f"{path.stem}.json"
         results = json.loads(result_file.read_text()) if result_file.exists() else {}
         summary[path.stem] = {"seconds": round(seconds, 1), "results": results}
         print(f"{path.name}: {seconds:.1f} s", flush=True)
+    sockets.cleanup()
     summary_file = out_dir / "summary.json"
     previous = json.loads(summary_file.read_text()) if summary_file.exists() else {}
     summary_file.write_text(json.dumps({**previous, **summary}, indent=2))  # a partial rerun keeps the other entries

@@ -47,7 +47,7 @@ def extraction_weights(n_samples: int, rate_hz: float, filt: ForceFilter = Force
     """The weights w (n_samples,) with extracted force = w · trace for one pad: the filter is linear, so w is the
     extraction applied to each unit impulse."""
     filtered = butterworth_lowpass(np.eye(n_samples), rate_hz, filt.order, filt.cutoff_hz)
-    n = int(round(filt.window_s * rate_hz))
+    n = filt.window_samples(rate_hz)
     return filtered[n_samples - n :].mean(axis=0)
 
 

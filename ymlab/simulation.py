@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .fem import ContactConvergenceError, Material
+from .fem import ContactConvergenceError, Material, check_nu, check_nu_range
 from .fem import squeeze as fem_squeeze
 from .forces import DEFAULT_NOISE_N, ForceFilter, add_sensor_noise, extract_force
 from .grasps import Grasp
@@ -210,8 +210,7 @@ def nu_grid(nu_range: tuple, points: int) -> np.ndarray:
     """Chebyshev–Lobatto points on [ν_low, ν_high]: the Poisson's ratios at which :class:`NuInterpolatedResponse`
     solves the FEM (clustered at the ends, where a polynomial interpolant's error would otherwise peak)."""
     lo, hi = nu_range
-    if not -1 < lo < hi < 0.5:
-        raise ValueError(f"the ν range must satisfy -1 < low < high < 0.5, got {nu_range}")
+    check_nu_range(nu_range)
     if points < 2:
         raise ValueError("a ν grid needs at least 2 points")
     return lo + (hi - lo) * (1 - np.cos(np.linspace(0, np.pi, points))) / 2
@@ -257,7 +256,7 @@ class NuInterpolatedResponse:
 
 
 @limited_blas
-def nu_response(obj: SimObject, grasp: Grasp, nu_range: tuple, points: int = 6, config: SqueezeConfig = SqueezeConfig(),
+def nu_response(obj: SimObject, grasp: Grasp, nu_range: tuple, points: int = 8, config: SqueezeConfig = SqueezeConfig(),
                 cache_dir=RESPONSE_CACHE) -> NuInterpolatedResponse:
     """FEM solves at the :func:`nu_grid` points of ``nu_range`` for one grasp, as an interpolating response."""
     nus = nu_grid(nu_range, points)
@@ -283,6 +282,7 @@ class SqueezeResult:
     force_raw_n: np.ndarray
     force_filtered_n: np.ndarray
     force_n: float
+    force_per_pad_n: np.ndarray  # each pad's extracted force (N); force_n is their mean
     static_force_n: float
     distance_initial_m: float
     distance_final_m: float
@@ -436,8 +436,7 @@ class SqueezeSimulator:
         cfg = self.config
         if not (np.isfinite(E_pa) and E_pa > 0):
             raise ValueError(f"Young's modulus must be positive and finite, got {E_pa} Pa")
-        if not -1 < nu < 0.5:
-            raise ValueError(f"Poisson's ratio must lie in (-1, 0.5), got {nu}")
+        check_nu(nu)
         t_start = time.perf_counter()
         resp = response or grasp_response(obj, grasp, nu, cfg)
         t_fem = time.perf_counter() - t_start
@@ -496,7 +495,7 @@ class SqueezeSimulator:
         raw = add_sensor_noise(forces, cfg.force_noise_n, rng)
         rate = 1.0 / dt
         ext = extract_force(raw, rate, cfg.force_filter)
-        window = int(round(cfg.force_filter.window_s * rate))
+        window = cfg.force_filter.window_samples(rate)
         d_final = float(dist[-window:].mean())
         s_final = float(width - d_final)
         depth_final = None
@@ -517,6 +516,7 @@ class SqueezeSimulator:
             force_raw_n=raw,
             force_filtered_n=ext.filtered_n,
             force_n=ext.force_n,
+            force_per_pad_n=ext.per_pad_n,
             static_force_n=float(resp.force_n(E_pa, s_final)[0].mean()),
             distance_initial_m=float(dist[initial_index]),
             distance_final_m=d_final,
