@@ -210,3 +210,14 @@ def test_failed_shard_is_named_others_kept_and_rerun_redoes_it(reference, tmp_pa
     generate(folder, SMALL, workers=1, progress=False)
     assert all(p.stat().st_mtime_ns == t for p, t in before.items())  # kept, not redone
     assert dataset_checksum(folder) == checksum
+
+
+def test_generate_command_takes_its_defaults_from_the_config():
+    from ymlab.__main__ import build_parser, generate_config
+
+    parse = lambda *a: generate_config(build_parser().parse_args(["generate", "out", *a]))  # noqa: E731
+    assert parse() == DatasetConfig()
+    small = parse("--objects", "lemon", "rectangle", "--samples-per-object", "6", "--grasps-per-object", "2", "--image-size", "96", "--seed", "5")
+    assert small == SMALL
+    assert parse("--E-max", "1e5").E_range_pa == (DatasetConfig().E_range_pa[0], 1e5)
+    assert parse("--nu-range", "0.2", "0.45", "--traces").replace(nu_range=None, store_traces=False) == DatasetConfig()

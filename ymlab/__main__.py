@@ -98,23 +98,39 @@ def _cmd_grasps(args):
     print(json.dumps({"object": name, "grasps": len(g), "file": str(out), "tries": g.stats}))
 
 
-def _cmd_generate(args):
+def _given(**values) -> dict:
+    """The options the user gave (argparse leaves the others None): the dataclasses' defaults stay the only ones."""
+    return {k: v for k, v in values.items() if v is not None}
+
+
+def generate_config(args):
+    """The :class:`ymlab.dataset.DatasetConfig` of ``generate``'s options over the dataclasses' defaults."""
     import dataclasses
 
-    from .dataset import DatasetConfig, generate
+    from .dataset import DatasetConfig
 
     base = DatasetConfig()
-    squeeze = dataclasses.replace(
-        base.squeeze,
-        squeeze_m=args.squeeze,
-        force_noise_n=args.noise,
-        camera=dataclasses.replace(base.squeeze.camera, width_px=args.image_size, height_px=args.image_size),
+    camera = base.squeeze.camera
+    if args.image_size is not None:
+        camera = dataclasses.replace(camera, width_px=args.image_size, height_px=args.image_size)
+    squeeze = dataclasses.replace(base.squeeze, camera=camera, **_given(squeeze_m=args.squeeze, force_noise_n=args.noise))
+    lo, hi = base.E_range_pa
+    changes = _given(
+        objects=tuple(args.objects) if args.objects else None, samples_per_object=args.samples_per_object,
+        grasps_per_object=args.grasps_per_object, E_distribution=args.E_distribution, nu=args.nu,
+        nu_range=tuple(args.nu_range) if args.nu_range else None, grasp_mu=args.grasp_mu, seed=args.seed,
     )
-    config = DatasetConfig(
-        objects=tuple(args.objects), samples_per_object=args.samples_per_object, grasps_per_object=args.grasps_per_object,
-        E_range_pa=(args.E_min, args.E_max), E_distribution=args.E_distribution, nu=args.nu, squeeze=squeeze,
-        nu_range=tuple(args.nu_range) if args.nu_range else None, grasp_mu=args.grasp_mu, store_traces=args.traces, seed=args.seed,
-    )
+    if args.E_min is not None or args.E_max is not None:
+        changes["E_range_pa"] = (lo if args.E_min is None else args.E_min, hi if args.E_max is None else args.E_max)
+    if args.traces:
+        changes["store_traces"] = True
+    return base.replace(squeeze=squeeze, **changes)
+
+
+def _cmd_generate(args):
+    from .dataset import generate
+
+    config = generate_config(args)
     index = generate(args.out, config, workers=args.workers, scheduler=args.scheduler, max_shards=args.max_shards)
     if index is None:
         print(f"stopped after {args.max_shards} shards; run again to resume")
@@ -159,7 +175,8 @@ def _cmd_notebooks(args):
     run_notebooks(out, quick=quick, only=args.only)
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser: one sub-command per pipeline stage."""
     ap = argparse.ArgumentParser(prog="python -m ymlab", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
 
@@ -212,23 +229,26 @@ def main(argv=None):
     p.add_argument("--out", help="save images and traces (.npz)")
     p.set_defaults(func=_cmd_simulate)
 
+    from .dataset import DatasetConfig
+
+    d = DatasetConfig()  # generate's defaults are the dataclass's: shown here, never written twice
     p = sub.add_parser("generate", help="generate (or resume) a dataset of squeeze samples")
     p.add_argument("out", help="dataset folder")
-    p.add_argument("--objects", nargs="+", default=["banana", "lemon", "orange", "rectangle"],
-                   help="the thesis's objects and/or family members '<kind>-<seed>' (kind: ellipsoid, superquadric, tube)")
-    p.add_argument("--samples-per-object", type=int, default=2500)
-    p.add_argument("--grasps-per-object", type=int, default=50)
-    p.add_argument("--E-min", type=float, default=2e4, help="Pa")
-    p.add_argument("--E-max", type=float, default=5e5, help="Pa")
-    p.add_argument("--E-distribution", default="uniform", choices=["uniform", "loguniform"])
-    p.add_argument("--nu", type=float, default=0.3)
+    p.add_argument("--objects", nargs="+", help="the thesis's objects and/or family members '<kind>-<seed>' (kind: ellipsoid, "
+                   f"superquadric, tube); default {' '.join(d.objects)}")
+    p.add_argument("--samples-per-object", type=int, help=f"default {d.samples_per_object}")
+    p.add_argument("--grasps-per-object", type=int, help=f"default {d.grasps_per_object}")
+    p.add_argument("--E-min", type=float, help=f"Pa; default {d.E_range_pa[0]:g}")
+    p.add_argument("--E-max", type=float, help=f"Pa; default {d.E_range_pa[1]:g}")
+    p.add_argument("--E-distribution", choices=["uniform", "loguniform"], help=f"default {d.E_distribution}")
+    p.add_argument("--nu", type=float, help=f"Poisson's ratio; default {d.nu}")
     p.add_argument("--nu-range", type=float, nargs=2, metavar=("LOW", "HIGH"), help="draw ν uniformly per sample instead")
-    p.add_argument("--grasp-mu", type=float, default=0.01, help="grasp sampler friction coefficient (thesis 0.01)")
-    p.add_argument("--squeeze", type=float, default=0.003, help="m")
-    p.add_argument("--noise", type=float, default=0.02, help="force-sensor noise sigma (N)")
-    p.add_argument("--image-size", type=int, default=448, help="depth image side (pixels)")
+    p.add_argument("--grasp-mu", type=float, help=f"grasp sampler friction coefficient; default {d.grasp_mu} (the thesis's)")
+    p.add_argument("--squeeze", type=float, help=f"m; default {d.squeeze.squeeze_m}")
+    p.add_argument("--noise", type=float, help=f"force-sensor noise sigma (N); default {d.squeeze.force_noise_n}")
+    p.add_argument("--image-size", type=int, help=f"depth image side (pixels); default {d.squeeze.camera.width_px}")
     p.add_argument("--traces", action="store_true", help="also store force and distance traces")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, help=f"default {d.seed}")
     p.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
     p.add_argument("--scheduler", help="a Dask scheduler address, to run on a cluster instead")
     p.add_argument("--max-shards", type=int, default=None, help="stop after this many new shards")
@@ -266,7 +286,11 @@ def main(argv=None):
     p.add_argument("--only", nargs="*", help="notebook stems or numbers to run")
     p.set_defaults(func=_cmd_notebooks)
 
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
     if getattr(args, "edge_length_r", "unset") is None:
         from .meshes import DEFAULT_EDGE_LENGTH_R
 
