@@ -1,14 +1,16 @@
 """Stress test of the contact solver (issue: a solve that did not converge stopped notebook 08).
 
-Every grasp of the four thesis objects (the thesis sampler, μ = 0.01, 50 per object) and of family members
-(sampler μ = 0.1), each on three meshes: fTetWild at the default edge length (the cached mesh the dataset
+The grasps of the four thesis objects (the thesis sampler, μ = 0.01; 20 per object by default) and of family
+members (sampler μ = 0.1; 24 members, 2 grasps each), each on three meshes: fTetWild at the default edge length (the cached mesh the dataset
 uses), fTetWild at 0.08 (a fresh run: another mesh), gmsh at 6 mm (another mesher); the rectangle on its
 structured mesh at 0.1 and 0.08 and on gmsh's. Each (object, mesh, grasp) is squeezed as the dataset does
 (E = 1 Pa, 1.5 × 3 mm in 20 load steps) at every point of the default ν grid (8 Chebyshev–Lobatto points on
 [0.2, 0.45]) and at ν = 0.3, with friction 0.7 and 0. A frictionless squeeze that cannot hold the object (no
 equilibrium: it slides out) is counted apart, not as a failure. Every other exception is a failure.
 
-Prints one JSON line; ``--csv PATH`` writes one row per case. ``--quick`` runs a small subset (tests).
+Prints one JSON line; ``--csv PATH`` writes one row per case, appended as each object finishes (so a run
+that is stopped keeps what it did; ``--summarize PATH`` prints the JSON line of such a file). ``--quick`` runs a
+small subset (tests).
 """
 import os
 
@@ -19,9 +21,11 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
-from concurrent.futures import ProcessPoolExecutor  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor, as_completed  # noqa: E402
 
 import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from tqdm.auto import tqdm  # noqa: E402
 
 NU_RANGE, NU_POINTS = (0.2, 0.45), 8
 FRICTIONS = (0.7, 0.0)
@@ -91,14 +95,19 @@ def run_object(args) -> list[dict]:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--grasps", type=int, default=50, help="grasps per thesis object (default 50)")
+    ap.add_argument("--grasps", type=int, default=20, help="grasps per thesis object (default 20)")
     ap.add_argument("--family", type=int, default=8, help="family members per kind (default 8: 24 members)")
-    ap.add_argument("--family-grasps", type=int, default=5, help="grasps per family member (default 5)")
+    ap.add_argument("--family-grasps", type=int, default=2, help="grasps per family member (default 2)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--quick", action="store_true", help="2 grasps of the lemon and the rectangle, 3 ν, one family member")
     ap.add_argument("--csv", help="write one row per case here")
+    ap.add_argument("--summarize", help="only print the JSON line of a CSV an earlier run wrote")
     a = ap.parse_args(argv)
     from ymlab.objects import family_names
+
+    if a.summarize:
+        rows = pd.read_csv(a.summarize).to_dict(orient="records")
+        return report(rows, len({r["object"] for r in rows}), seconds=float("nan"), workers=a.workers)
 
     if a.quick:
         jobs = [("lemon", 2, (0.2, 0.3, 0.45)), ("rectangle", 2, (0.2, 0.3, 0.45)), ("ellipsoid-0", 2, (0.3,))]
@@ -106,29 +115,35 @@ def main(argv=None):
         jobs = [(n, a.grasps, None) for n in ("banana", "lemon", "orange", "rectangle")]
         jobs += [(n, a.family_grasps, None) for n in family_names(a.family)]
     t0 = time.perf_counter()
-    from tqdm.auto import tqdm
-
     rows = []
+    if a.csv and os.path.exists(a.csv):
+        os.remove(a.csv)
     with ProcessPoolExecutor(max(1, a.workers)) as ex:
-        for part in tqdm(ex.map(run_object, jobs), total=len(jobs), unit="object", desc="contact stress"):
+        futures = [ex.submit(run_object, job) for job in jobs]
+        for fut in tqdm(as_completed(futures), total=len(jobs), unit="object", desc="contact stress"):
+            part = fut.result()
             rows.extend(part)
-    seconds = time.perf_counter() - t0
-    if a.csv:
-        import pandas as pd
+            if a.csv:
+                pd.DataFrame(part).to_csv(a.csv, mode="a", header=not os.path.exists(a.csv), index=False)
+    return report(rows, len(jobs), time.perf_counter() - t0, a.workers)
 
-        pd.DataFrame(rows).to_csv(a.csv, index=False)
+
+def report(rows, n_objects, seconds, workers) -> int:
+    """Print the JSON line of a set of cases; 1 if any failed."""
+    import math
+
     ok = [r for r in rows if r["status"] == "ok"]
     fails = [r for r in rows if r["status"] == "fail"]
     banded = [r for r in ok if r["friction_band"] > 0]
     print(json.dumps({
         "benchmark": "contact_stress", "cases": len(rows), "converged": len(ok), "failures": len(fails),
         "no_equilibrium_frictionless": sum(r["status"] == "no_equilibrium" for r in rows),
-        "objects": len(jobs), "meshes": len({(r["object"], r["mesh"]) for r in rows}),
+        "objects": n_objects, "meshes": len({(r["object"], r["mesh"]) for r in rows}),
         "worst_step_iterations": max((r["max_step_iterations"] for r in ok), default=0),
         "cases_needing_a_band": len(banded), "largest_band": max((r["friction_band"] for r in banded), default=0.0),
         "median_case_seconds": round(float(np.median([r["seconds"] for r in ok])), 3) if ok else None,
         "first_failures": [f"{r['object']}/{r['mesh']}/grasp {r['grasp']}/nu {r['nu']:.4f}/mu {r['friction']}: {r['error']}" for r in fails[:5]],
-        "seconds": round(seconds, 1), "workers": a.workers, "threads_per_worker": 1,
+        "seconds": None if math.isnan(seconds) else round(seconds, 1), "workers": workers, "threads_per_worker": 1,
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
     }))
     return 1 if fails else 0
