@@ -11,7 +11,7 @@ import pytest
 
 from ymlab.dataset import DatasetConfig, SqueezeDataset, dataset_checksum, generate, load_index, plan, split_indices
 from ymlab.simulation import CameraConfig, SqueezeConfig
-from ymlab.store import DatasetFolder
+from ymlab.store import DatasetFolder, is_temporary
 
 SMALL = DatasetConfig(
     objects=("lemon", "rectangle"),
@@ -66,14 +66,21 @@ def test_killed_run_leaves_no_partial_shard_and_resumes(reference, tmp_path):
     cmd = [sys.executable, "-m", "ymlab", "generate", str(folder), "--objects", "lemon", "rectangle", "--samples-per-object", "6",
            "--grasps-per-object", "2", "--image-size", "96", "--seed", "5", "--workers", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def written():
+        return [p for p in (folder / "shards").glob("*.h5") if not is_temporary(p)] if (folder / "shards").exists() else []
+
     deadline = time.time() + 240
-    while time.time() < deadline and not list((folder / "shards").glob("*.h5")) if (folder / "shards").exists() else time.time() < deadline:
+    while time.time() < deadline and not written():
         time.sleep(0.2)
     time.sleep(0.5)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    for p in (folder / "shards").glob("*.h5"):
-        assert DatasetFolder(folder).shard_attrs(p.name)["complete"]
+    files = list((folder / "shards").iterdir())
+    assert written(), "killed before the first shard was written"
+    for p in files:  # under its real name a shard is complete; a write cut short has a temporary name
+        if not is_temporary(p):
+            assert DatasetFolder(folder).shard_attrs(p.name)["complete"]
     generate(folder, SMALL, workers=1, progress=False)
     assert dataset_checksum(folder) == checksum
 

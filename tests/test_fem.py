@@ -151,7 +151,7 @@ def test_neohookean_tangent_is_the_derivative_of_the_force(cube_mesh):
 @pytest.mark.parametrize(
     "kwargs,match",
     [
-        (dict(material=Material.__new__(Material)), None),
+        (dict(material=(1e5, 0.3)), None),
         (dict(squeeze_m=0.06), "squeeze must be"),
         (dict(squeeze_m=-0.001), "squeeze must be"),
         (dict(center_m=[0.0, 0.0, 0.2]), "never touch"),
@@ -163,16 +163,20 @@ def test_bad_squeeze_input(lemon_mesh, kwargs, match):
     args = dict(center_m=[0, 0, 0], closing=[0, 1, 0], approach=[0, 0, 1], squeeze_m=0.004, material=Material(1e5, 0.3))
     args.update(kwargs)
     if match is None:
-        with pytest.raises((TypeError, AttributeError, ValueError)):
+        with pytest.raises(TypeError, match="must be a ymlab.fem.Material"):
             squeeze(lemon_mesh, **args)
         return
     with pytest.raises(ValueError, match=match):
         squeeze(lemon_mesh, **args)
 
 
-@pytest.mark.parametrize("E,nu,model", [(0.0, 0.3, "linear"), (-1e4, 0.3, "linear"), (1e5, 0.5, "linear"), (1e5, -1.0, "linear"), (math.nan, 0.3, "linear"), (1e5, 0.3, "rubber")])
-def test_bad_material(E, nu, model):
-    with pytest.raises(ValueError):
+@pytest.mark.parametrize("E,nu,model,match", [
+    (0.0, 0.3, "linear", "Young's modulus"), (-1e4, 0.3, "linear", "Young's modulus"), (math.nan, 0.3, "linear", "Young's modulus"),
+    (1e5, 0.5, "linear", "Poisson's ratio"), (1e5, -1.0, "linear", "Poisson's ratio"), (1e5, math.nan, "linear", "Poisson's ratio"),
+    (1e5, 0.3, "rubber", "unknown material model"),
+])
+def test_bad_material(E, nu, model, match):
+    with pytest.raises(ValueError, match=match):
         Material(E, nu, model)
 
 

@@ -6,7 +6,6 @@ from ymlab.forces import ForceFilter, add_sensor_noise, butterworth_lowpass, ext
 
 
 def test_level_in_white_noise_within_0p2_percent():
-    rng = np.random.default_rng(0)
     rate, level = 1000.0, 2.0
     t = np.arange(600) / rate
     true = np.where(t < 0.2, level * t / 0.2, level)  # a ramp, then a hold
@@ -15,7 +14,6 @@ def test_level_in_white_noise_within_0p2_percent():
         noisy = add_sensor_noise(traces, 0.02, np.random.default_rng(seed))
         ext = extract_force(noisy, rate, ForceFilter(order=4, cutoff_hz=10, window_s=0.2))
         assert ext.force_n == pytest.approx(level, rel=2e-3)
-    assert rng is not None
 
 
 def test_butterworth_passes_dc_and_removes_high_frequencies():

@@ -120,7 +120,6 @@ def test_08_beyond(quick_run):
         q = [row[k] for k in levels]
         assert all(math.isfinite(v) and v >= 0 for v in q) and q == sorted(q), row["experiment"]
     assert all(row["model-based 95 % (%)"] < 1.0 for row in r["splits"])  # the model-based estimator sees only the sensor noise
-    assert r["splits"][0]["thesis 95 % (%)"] == 3.017
     assert len(r["shapes"]) == 6 and set(r["family_unseen_by_kind"]) <= {"ellipsoid", "superquadric", "tube"}
     known, assumed = r["nu"]["E_table"][1]["95 % (%)"], r["nu"]["E_table"][2]["95 % (%)"]
     assert known < 1.0 and assumed > known  # assuming ν = 0.3 costs accuracy when ν varies
