@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .store import CACHE_ROOT, atomic_path, read_cache_entry
+from .store import CACHE_ROOT, cached
 
 #: fTetWild's target edge length as a fraction of the bounding-box diagonal used for every dataset.
 #: Chosen by the convergence study of notebook 02 (a ~5k-tet lemon).
@@ -198,12 +198,11 @@ def tetrahedralize(
     if not 0 < edge_length_r < 1 or not 0 < epsilon < 0.1:
         raise ValueError("edge_length_r must be in (0, 1) and epsilon in (0, 0.1)")
     key = surface_hash(surface, edge_length_r=edge_length_r, epsilon=epsilon, stop_quality=stop_quality)
-    path = None
-    if cache_dir is not None:
-        path = Path(cache_dir) / f"{key}.npz"
-        cached = read_cache_entry(path, TetMesh.load)
-        if cached is not None:
-            return cached
+    return cached(cache_dir, key, lambda: _ftetwild(surface, edge_length_r, epsilon, stop_quality), TetMesh.load,
+                  lambda mesh, path: mesh.save(path))
+
+
+def _ftetwild(surface: trimesh.Trimesh, edge_length_r: float, epsilon: float, stop_quality: float) -> TetMesh:
     import wildmeshing
 
     with _quiet_stdout(), _in_temporary_directory():  # fTetWild drops a __tracked_surface.stl in the cwd
@@ -212,12 +211,7 @@ def tetrahedralize(
         tz.set_mesh(np.asarray(surface.vertices, float), np.asarray(surface.faces, np.int32))
         tz.tetrahedralize()
         out = tz.get_tet_mesh()
-    mesh = _compact(np.asarray(out[0], float), np.asarray(out[1], np.int64))
-    if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(path) as tmp:
-            mesh.save(tmp)
-    return mesh
+    return _compact(np.asarray(out[0], float), np.asarray(out[1], np.int64))
 
 
 def _compact(nodes: np.ndarray, tets: np.ndarray) -> TetMesh:

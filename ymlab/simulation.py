@@ -34,7 +34,7 @@ from .forces import DEFAULT_NOISE_N, ForceFilter, add_sensor_noise, extract_forc
 from .grasps import Grasp
 from .gripper import GripperGeometry, base_rotation, grasp_frame
 from .meshes import DEFAULT_CACHE, TetMesh
-from .store import atomic_path, read_cache_entry
+from .store import cached
 from .threads import limited_blas
 
 RESPONSE_CACHE = DEFAULT_CACHE.parent / "responses"
@@ -152,8 +152,8 @@ class GraspResponse:
         return (1 - w) * self.surface_displacement_m[k] + w * self.surface_displacement_m[k + 1]
 
     def save(self, path: Path) -> None:
-        with atomic_path(path) as tmp:
-            np.savez_compressed(tmp, **{k: v for k, v in asdict(self).items()})
+        """Write to ``path`` (.npz); callers make it atomic (:func:`ymlab.store.cached`)."""
+        np.savez_compressed(path, **{k: v for k, v in asdict(self).items()})
 
     @classmethod
     def load(cls, path: Path) -> "GraspResponse":
@@ -171,12 +171,11 @@ def _response_key(obj: SimObject, grasp: Grasp, nu: float, config: SqueezeConfig
 
 def grasp_response(obj: SimObject, grasp: Grasp, nu: float = 0.3, config: SqueezeConfig = SqueezeConfig(), cache_dir=RESPONSE_CACHE) -> GraspResponse:
     """Solve the FEM once at E = 1 Pa for this (object, grasp, ν) (cached under ``cache_dir`` unless None)."""
-    path = None
-    if cache_dir is not None:
-        path = Path(cache_dir) / f"{_response_key(obj, grasp, nu, config)}.npz"
-        cached = read_cache_entry(path, GraspResponse.load)
-        if cached is not None:
-            return cached
+    return cached(cache_dir, _response_key(obj, grasp, nu, config), lambda: _solve_response(obj, grasp, nu, config),
+                  GraspResponse.load, GraspResponse.save)
+
+
+def _solve_response(obj: SimObject, grasp: Grasp, nu: float, config: SqueezeConfig) -> GraspResponse:
     t0 = time.perf_counter()
     try:
         r = fem_squeeze(
@@ -200,9 +199,6 @@ def grasp_response(obj: SimObject, grasp: Grasp, nu: float = 0.3, config: Squeez
         max_step_iterations=max(st.iterations for st in r.steps),
         friction_band=max(st.friction_band for st in r.steps),
     )
-    if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        resp.save(path)
     return resp
 
 

@@ -76,6 +76,23 @@ def read_cache_entry(path: Path, load):
         return None
 
 
+def cached(cache_dir: str | Path | None, key: str, make, load, save):
+    """``make()``, cached as ``<cache_dir>/<key>.npz`` (``cache_dir`` None: always made): an entry that exists is
+    loaded with ``load(path)``, one that cannot be read is made again (:func:`read_cache_entry`), and a new
+    value is written with ``save(value, path)`` through :func:`atomic_path`."""
+    if cache_dir is None:
+        return make()
+    path = Path(cache_dir) / f"{key}.npz"
+    hit = read_cache_entry(path, load)
+    if hit is not None:
+        return hit
+    value = make()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        save(value, tmp)
+    return value
+
+
 class DatasetFolder:
     """A dataset folder (see the module docstring): its configuration, index, shards, meshes and grasps."""
 
