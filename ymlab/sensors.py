@@ -21,6 +21,12 @@ import numpy as np
 
 from .forces import ForceFilter, butterworth_lowpass
 
+#: Seed streams of the noise added after simulation, so that test-time noise never repeats the dataset's own
+#: (``default_rng([seed, i])``) or another kind's: force noise of sample i comes from [seed, FORCE_NOISE_STREAM, i],
+#: depth noise of its image j (0 initial, 1 final) from [seed, DEPTH_NOISE_STREAM, 2 i + j].
+FORCE_NOISE_STREAM = 7
+DEPTH_NOISE_STREAM = 11
+
 
 @dataclass(frozen=True)
 class SensorNoise:
@@ -62,8 +68,9 @@ def squeeze_noise_gain(squeeze) -> float:
 
 
 def force_noise_normals(samples, seed: int) -> np.ndarray:
-    """One standard normal per sample index, sample i's from ``default_rng([seed, 7, i])`` (split-independent)."""
-    return np.array([np.random.default_rng([seed, 7, int(i)]).standard_normal() for i in np.atleast_1d(samples)])
+    """One standard normal per sample index, sample i's from ``default_rng([seed, FORCE_NOISE_STREAM, i])``
+    (split-independent)."""
+    return np.array([np.random.default_rng([seed, FORCE_NOISE_STREAM, int(i)]).standard_normal() for i in np.atleast_1d(samples)])
 
 
 def noisy_forces(force_n, recorded_sigma_n: float, sigma_n: float, gain: float, z) -> np.ndarray:
@@ -89,7 +96,7 @@ def noisy_depth(depth_m: np.ndarray, sigma_m: float, quantum_m: float, rng: np.r
 
 def forces_at_noise(folder: str | Path, index, sigma_n: float, seed: int = 0) -> np.ndarray:
     """The index's extracted forces (N) as a force sensor of white noise σ = ``sigma_n`` (N per sample, at least the
-    dataset's) would have given them: :func:`ymlab.sensors.noisy_forces`, sample i's normal from [seed, 7, i]."""
+    dataset's) would have given them: :func:`ymlab.sensors.noisy_forces`, sample i's normal from [seed, FORCE_NOISE_STREAM, i]."""
     from .store import DatasetFolder
 
     config = DatasetFolder(folder).config()

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from .dataset import SqueezeDataset, load_index, split_indices
-from .sensors import forces_at_noise
+from .sensors import DEPTH_NOISE_STREAM, forces_at_noise
 from .store import DEPTH_KEYS, DatasetFolder, atomic_path
 from .model import Normalizer, SiameseRegressor, loss_fn, predict_E, predict_nu
 from .sensors import SensorNoise, noisy_depth
@@ -95,12 +95,13 @@ def _resize(depth: torch.Tensor, size: int) -> torch.Tensor:
     return torch.where(cov > 0.5, num / cov.clamp(min=1e-6), torch.zeros_like(num))
 
 
-def _noisy_depth_block(block_m: np.ndarray, samples, noise: SensorNoise | None) -> np.ndarray:
-    """Depth images (N, H, W) of the given samples with the noise of ``noise``: sample i's from rng([seed, 11, i])."""
+def _noisy_depth_block(block_m: np.ndarray, image_ids, noise: SensorNoise | None) -> np.ndarray:
+    """Depth images (N, H, W) with the noise of ``noise``; image ``k`` of ``image_ids`` (2 × sample + 0 initial /
+    1 final) from ``default_rng([seed, DEPTH_NOISE_STREAM, k])``."""
     if noise is None or not noise.touches_depth:
         return block_m
-    return np.stack([noisy_depth(d, noise.depth_sigma_m, noise.depth_quantum_m, np.random.default_rng([noise.seed, 11, int(i)]))
-                     for d, i in zip(block_m, samples)])
+    return np.stack([noisy_depth(d, noise.depth_sigma_m, noise.depth_quantum_m, np.random.default_rng([noise.seed, DEPTH_NOISE_STREAM, int(i)]))
+                     for d, i in zip(block_m, image_ids)])
 
 
 class _Batches:
