@@ -149,3 +149,27 @@ def test_nu_interpolated_response_matches_direct_solves(lemon_mesh):
         interp.at(0.1)
     with pytest.raises(ValueError):
         nu_grid((0.3, 0.6), 4)
+
+
+def test_drive_plan_phases_without_sapien():
+    from ymlab.simulation import drive_plan
+
+    cfg = SqueezeConfig()
+    q_c = np.array([0.025, 0.027])  # each pad's first contact, m from the grasp centre
+    plan = drive_plan(q_c, cfg)
+    n_close, n_settle, n_squeeze, n_hold = cfg.phase_steps()
+    t = plan.targets_m
+    assert t.shape == (n_close + n_settle + n_squeeze + n_hold, 2)
+    np.testing.assert_allclose(t[0], q_c + cfg.approach_gap_m + cfg.pregrasp_gap_m)
+    np.testing.assert_allclose(t[n_close - 1 : n_close + n_settle], np.tile(q_c + cfg.approach_gap_m, (n_settle + 1, 1)))
+    np.testing.assert_allclose(t[-n_hold:], np.tile(q_c - cfg.squeeze_m / 2, (n_hold, 1)))
+    assert (np.diff(t, axis=0) <= 1e-15).all()  # the fingers only ever close
+    # the squeeze phase closes each finger uniformly by approach gap + squeeze / 2, at the configured speed to 1 %
+    steps = -np.diff(t[n_close + n_settle : n_close + n_settle + n_squeeze], axis=0)
+    np.testing.assert_allclose(steps, (cfg.approach_gap_m + cfg.squeeze_m / 2) / (n_squeeze - 1), rtol=1e-9)
+    assert steps.max() == pytest.approx(cfg.squeeze_speed_m_s * cfg.timestep_s, rel=0.01)
+    assert plan.initial_index == n_close + n_settle - 1
+    with pytest.raises(ValueError, match="wider than the gripper"):
+        drive_plan(np.array([0.045, 0.03]), cfg)
+    with pytest.raises(ValueError, match="past the grasp centre"):
+        drive_plan(np.array([0.001, 0.03]), cfg)

@@ -316,6 +316,41 @@ def camera_pose(grasp: Grasp, cam: CameraConfig):
     return pos, np.stack([forward, left, up], axis=1)
 
 
+@dataclass(frozen=True)
+class DrivePlan:
+    """The fingers' drive targets at every physics step (joint positions, m from the grasp centre) and the step
+    at which the initial distance and depth image are taken (the last settle step)."""
+
+    targets_m: np.ndarray  # (n_steps, 2)
+    open_m: np.ndarray  # (2,) where the fingers start
+    initial_index: int
+
+
+def drive_plan(contact_offsets_m, config: SqueezeConfig) -> DrivePlan:
+    """The four phases of a squeeze as drive targets, from each pad's first-contact offset q_c (m):
+
+    close from q_open = min(q_c + approach gap + pre-grasp gap, half the opening) to q_c + approach gap, settle
+    there, squeeze to q_c − squeeze/2 at the squeeze speed, hold. Raises ValueError for a grasp wider than the
+    gripper opens, or a squeeze that would close a finger past the grasp centre."""
+    q_contact = np.asarray(contact_offsets_m, float)
+    half_open = config.gripper.max_opening_m / 2
+    if (q_contact + config.approach_gap_m > half_open).any():
+        raise ValueError("the grasp is wider than the gripper can open")
+    if (q_contact - config.squeeze_m / 2 <= 0).any():
+        raise ValueError(f"a squeeze of {config.squeeze_m} m would close a finger past the grasp centre")
+    q_open = np.minimum(q_contact + config.approach_gap_m + config.pregrasp_gap_m, half_open)
+    q_initial = q_contact + config.approach_gap_m
+    q_final = q_contact - config.squeeze_m / 2
+    n_close, n_settle, n_squeeze, n_hold = config.phase_steps()
+    targets = np.concatenate([
+        q_open + np.linspace(0, 1, n_close)[:, None] * (q_initial - q_open),
+        np.repeat(q_initial[None], n_settle, 0),
+        q_initial + np.linspace(0, 1, n_squeeze)[:, None] * (q_final - q_initial),
+        np.repeat(q_final[None], n_hold, 0),
+    ])
+    return DrivePlan(targets, q_open, n_close + n_settle - 1)
+
+
 class SqueezeSimulator:
     """A SAPIEN scene with the gripper (and, when ``render``, a depth camera), reused across samples."""
 
@@ -436,35 +471,17 @@ class SqueezeSimulator:
         t_start = time.perf_counter()
         resp = response or grasp_response(obj, grasp, nu, cfg)
         t_fem = time.perf_counter() - t_start
-        q_contact = resp.contact_offsets_m
-        half_open = cfg.gripper.max_opening_m / 2
-        if (q_contact + cfg.approach_gap_m > half_open).any():
-            raise ValueError("the grasp is wider than the gripper can open")
-        if (q_contact - cfg.squeeze_m / 2 <= 0).any():
-            raise ValueError(f"a squeeze of {cfg.squeeze_m} m would close a finger past the grasp centre")
+        plan = drive_plan(resp.contact_offsets_m, cfg)
         rng = np.random.default_rng(seed)
         frame = grasp_frame(grasp.closing, grasp.approach)
         c, a = frame[0], frame[1]
-        R_base = base_rotation(c, a)
-        self.gripper.set_root_pose(_pose(grasp.center_m, R_base))
-        q_open = np.minimum(q_contact + cfg.approach_gap_m + cfg.pregrasp_gap_m, half_open)
-        self.gripper.set_qpos(q_open.astype(np.float32))
+        self.gripper.set_root_pose(_pose(grasp.center_m, base_rotation(c, a)))
+        self.gripper.set_qpos(plan.open_m.astype(np.float32))
         self.gripper.set_qvel(np.zeros(2, np.float32))
         dt = cfg.timestep_s
-        q_initial = q_contact + cfg.approach_gap_m
-        q_final = q_contact - cfg.squeeze_m / 2
-        n_close, n_settle, n_squeeze, n_hold = cfg.phase_steps()
-        targets = np.concatenate(
-            [
-                q_open + np.linspace(0, 1, n_close)[:, None] * (q_initial - q_open),
-                np.repeat(q_initial[None], n_settle, 0),
-                q_initial + np.linspace(0, 1, n_squeeze)[:, None] * (q_final - q_initial),
-                np.repeat(q_final[None], n_hold, 0),
-            ]
-        )
-        initial_index = n_close + n_settle - 1
+        targets, initial_index = plan.targets_m, plan.initial_index
         n = len(targets)
-        width = q_contact.sum()
+        width = resp.contact_offsets_m.sum()
         forces = np.zeros((n, 2))
         dist = np.zeros(n)
         outward = [-c, c]
