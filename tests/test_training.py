@@ -119,3 +119,9 @@ def test_training_with_sensor_noise_is_seeded_and_differs(tiny_dataset, tmp_path
         out = m(torch.zeros(2, 1, 32, 32), torch.zeros(2, 1, 32, 32), torch.zeros(2, 3))
         norm = Normalizer.fit([1.0, 2.0], [0.05, 0.05], [0.045, 0.045], [1e5, 2e5], 0.05, 0.001)
         loss_fn(m, norm, out, torch.tensor([1e5, 2e5]), torch.tensor([1.0, 2.0]))
+
+
+def test_a_start_that_fails_leaves_no_run_folder(tiny_dataset, tmp_path):
+    with pytest.raises(ValueError, match="holdout_object must name objects among"):
+        train(tiny_dataset, preset("cpu", split="object", holdout_object="banana", epochs=1, image_size=32), tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()

@@ -314,6 +314,36 @@ def _pending(folder: Path, config: DatasetConfig, tasks: list[ShardTask]) -> lis
     return todo
 
 
+def _run_shards(folder: Path, config_json: str, todo: list, n_local: int, client, scheduler, collect) -> None:
+    """Run ``todo``'s shards on a Dask cluster (``client``, or one connected at ``scheduler``), on ``n_local``
+    spawned processes, or here (one); ``collect(task, result)`` is called as each finishes, ``result()`` giving its
+    summary or raising its error."""
+    if client is not None or scheduler is not None:
+        from distributed import Client, as_completed
+
+        own = client is None
+        client = client or Client(scheduler)
+        try:
+            futures = client.map(run_shard, [str(folder.resolve())] * len(todo), [config_json] * len(todo), todo, pure=False)
+            task_of = {f.key: t for f, t in zip(futures, todo)}
+            for fut in as_completed(futures):
+                collect(task_of[fut.key], fut.result)
+        finally:
+            if own:
+                client.close()
+    elif n_local == 1:
+        for t in todo:
+            collect(t, lambda t=t: run_shard(str(folder), config_json, t))
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(n_local, mp_context=mp.get_context("spawn")) as ex:
+            futures = {ex.submit(run_shard, str(folder), config_json, t): t for t in todo}
+            for fut in as_completed(futures):
+                collect(futures[fut], fut.result)
+
+
 class ShardError(RuntimeError):
     """Some shards of a dataset failed; ``failed`` maps each shard's name to its error. The other shards
     were written, so rerunning ``generate`` redoes only the failed ones."""
@@ -363,32 +393,8 @@ def generate(
             bar.write(f"shard {task.name} failed: {failed[task.name]}")
 
     try:
-        if todo and (client is not None or scheduler is not None):
-            from distributed import Client, as_completed
-
-            own = client is None
-            client = client or Client(scheduler)
-            try:
-                futures = client.map(run_shard, [str(folder.resolve())] * len(todo), [config_json] * len(todo), todo, pure=False)
-                task_of = {f.key: t for f, t in zip(futures, todo)}
-                for fut in as_completed(futures):
-                    collect(task_of[fut.key], fut.result)
-            finally:
-                if own:
-                    client.close()
-        elif todo:
-            n = n_local
-            if n == 1:
-                for t in todo:
-                    collect(t, lambda t=t: run_shard(str(folder), config_json, t))
-            else:
-                import multiprocessing as mp
-                from concurrent.futures import ProcessPoolExecutor, as_completed
-
-                with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn")) as ex:
-                    futures = {ex.submit(run_shard, str(folder), config_json, t): t for t in todo}
-                    for fut in as_completed(futures):
-                        collect(futures[fut], fut.result)
+        if todo:
+            _run_shards(folder, config_json, todo, n_local, client, scheduler, collect)
     finally:
         bar.close()
     if failed:

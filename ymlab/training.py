@@ -199,6 +199,42 @@ def _predictions_table(split_name: str, index, rows, E_pred, nu_pred) -> "pd.Dat
     return t
 
 
+def _resume(ckpt: Path, config: TrainConfig, model, opt, sched, device):
+    """(history, batch losses, best (val loss, epoch), next epoch): from ``ckpt`` when it exists (its model,
+    optimiser and scheduler states loaded), else a fresh start. A checkpoint of another configuration is refused."""
+    if not ckpt.exists():
+        return [], [], (np.inf, -1), 0
+    state = torch.load(ckpt, map_location=device, weights_only=False)
+    if state["config"] != asdict(config):
+        raise ValueError(f"{ckpt}: checkpoint of another training configuration; choose another folder")
+    model.load_state_dict(state["model"])
+    opt.load_state_dict(state["optimizer"])
+    if sched is not None:
+        sched.load_state_dict(state["scheduler"])
+    return state["history"], state["batch_losses"], tuple(state["best"]), state["epoch"]
+
+
+def _save_checkpoint(ckpt: Path, model, opt, sched, next_epoch: int, history, batch_losses, best, config: TrainConfig) -> None:
+    """Everything :func:`_resume` needs to carry on exactly where this epoch ended (written atomically)."""
+    _atomic_save({"model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict() if sched else None,
+                  "epoch": next_epoch, "history": history, "batch_losses": batch_losses, "best": best, "config": asdict(config)}, ckpt)
+
+
+def _train_epoch(model, opt, norm, data: "_Batches", epoch: int, config: TrainConfig, device) -> list[float]:
+    """One pass over the training samples in the epoch's seeded order; returns each batch's loss."""
+    model.train()
+    order = torch.randperm(len(data), generator=torch.Generator().manual_seed(config.seed * 100003 + epoch)).numpy()
+    losses = []
+    for d0, d1, s, E, F, nu, _ in data.batches(order, config.batch_size):
+        opt.zero_grad()
+        out = model(d0.to(device), d1.to(device), s.to(device))
+        loss = loss_fn(model, norm, out, E.to(device), F.to(device), nu.to(device))
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    return losses
+
+
 def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, progress: bool = True, stop_after_epochs: int | None = None) -> TrainResult:
     """Train on a dataset folder; resumes from ``out_dir/checkpoint.pt`` when it exists.
 
@@ -208,7 +244,6 @@ def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, pro
     from tqdm.auto import tqdm
 
     folder, out = Path(dataset_dir), Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     torch.manual_seed(config.seed)
     device = _device(config.device)
@@ -225,33 +260,17 @@ def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, pro
     model = SiameseRegressor(config.backbone, config.head, config.image_size, predict_nu=config.predict_nu).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs) if config.lr_schedule == "cosine" else None
-    history, batch_losses, best, start = [], [], (np.inf, -1), 0
     ckpt = out / "checkpoint.pt"
-    if ckpt.exists():
-        state = torch.load(ckpt, map_location=device, weights_only=False)
-        if state["config"] != asdict(config):
-            raise ValueError(f"{ckpt}: checkpoint of another training configuration; choose another folder")
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        if sched is not None:
-            sched.load_state_dict(state["scheduler"])
-        history, batch_losses, best, start = state["history"], state["batch_losses"], tuple(state["best"]), state["epoch"]
+    history, batch_losses, best, start = _resume(ckpt, config, model, opt, sched, device)
+    out.mkdir(parents=True, exist_ok=True)  # only once the inputs are checked: a failed start leaves no folder
     (out / "config.json").write_text(json.dumps({"train": asdict(config), "normalizer": norm.to_dict()}, indent=2))
     bar = tqdm(range(start, config.epochs), disable=not progress, desc=f"train {config.backbone}/{config.head}", initial=start, total=config.epochs)
     done_here = 0
     for epoch in bar:
         te = time.perf_counter()
-        model.train()
-        order = torch.randperm(len(tr), generator=torch.Generator().manual_seed(config.seed * 100003 + epoch)).numpy()
-        ep_losses = []
-        for d0, d1, s, E, F, nu, _ in train_data.batches(order, config.batch_size):
-            opt.zero_grad()
-            out_ = model(d0.to(device), d1.to(device), s.to(device))
-            loss = loss_fn(model, norm, out_, E.to(device), F.to(device), nu.to(device))
-            loss.backward()
-            opt.step()
-            ep_losses.append(loss.item())
-            batch_losses.append((len(batch_losses), epoch, ep_losses[-1]))
+        ep_losses = _train_epoch(model, opt, norm, train_data, epoch, config, device)
+        first_step = len(batch_losses)
+        batch_losses.extend([(first_step + k, epoch, v) for k, v in enumerate(ep_losses)])
         if sched is not None:
             sched.step()
         val_pred, _, val_loss = _evaluate(model, norm, val_data, device)
@@ -261,8 +280,7 @@ def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, pro
         if val_loss < best[0]:
             best = (val_loss, epoch)
             _atomic_save(model.state_dict(), out / "best.pt")
-        _atomic_save({"model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict() if sched else None,
-                      "epoch": epoch + 1, "history": history, "batch_losses": batch_losses, "best": best, "config": asdict(config)}, ckpt)
+        _save_checkpoint(ckpt, model, opt, sched, epoch + 1, history, batch_losses, best, config)
         done_here += 1
         if stop_after_epochs is not None and done_here >= stop_after_epochs and epoch + 1 < config.epochs:
             break
