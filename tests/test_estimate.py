@@ -68,3 +68,32 @@ def test_estimate_errors_name_the_input(trained, measurement, tmp_path):
     fails("distance_initial", distance_initial_m=5.0)
     with pytest.raises(FileNotFoundError, match="model"):
         estimate(tmp_path, **args)
+
+
+def test_force_csv_is_read_by_its_column_names_never_guessed(tmp_path):
+    from ymlab.estimate import read_force
+
+    rng = np.random.default_rng(1)
+    n, rate = 600, 1000.0
+    pads = {"pad0_n": 4.0 + 0.02 * rng.standard_normal(n), "pad1_n": 6.0 + 0.02 * rng.standard_normal(n)}
+
+    def write(name, columns):
+        pd.DataFrame(columns).to_csv(tmp_path / name, index=False)
+        return tmp_path / name
+
+    t = {"time_s": np.arange(n) / rate}
+    a = read_force(write("a.csv", {**t, **pads}))
+    b = read_force(write("b.csv", {**t, "pad1_n": pads["pad1_n"], "pad0_n": pads["pad0_n"]}))  # the pads' order
+    assert a == b == pytest.approx(5.0, rel=2e-3)
+    assert read_force(write("c.csv", pads), rate_hz=rate) == pytest.approx(a, rel=1e-12)
+    assert read_force(write("d.csv", {"force_n": (pads["pad0_n"] + pads["pad1_n"]) / 2}), rate_hz=rate) == pytest.approx(a, rel=1e-12)
+    for name, columns, kwargs, match in [
+        ("e.csv", {"bottom": pads["pad0_n"], "top": pads["pad1_n"]}, {"rate_hz": rate}, "unknown: \\['bottom', 'top'\\]"),
+        ("f.csv", pads, {}, "no time_s column; give the sampling rate"),
+        ("g.csv", {"time_s": np.zeros(n), **pads}, {}, "time_s must increase strictly"),
+        ("h.csv", {"time_s": np.sort(rng.uniform(0, 0.6, n)), **pads}, {}, "not uniformly sampled"),
+        ("i.csv", {**t, **pads}, {"rate_hz": 500.0}, "time_s gives 1000 Hz but the rate given is 500 Hz"),
+        ("j.csv", {"force_n": pads["pad0_n"], **pads}, {"rate_hz": rate}, "either force_n or pad0_n/pad1_n"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            read_force(write(name, columns), **kwargs)

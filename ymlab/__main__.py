@@ -274,10 +274,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", required=True, help="training folder (data/training/<preset>_<split>)")
     p.add_argument("--depth-initial", required=True, help="16-bit PNG (mm) or .npy (m)")
     p.add_argument("--depth-final", required=True, help="16-bit PNG (mm) or .npy (m)")
-    p.add_argument("--force", required=True, help="N, or a CSV trace (time, pad forces)")
+    p.add_argument("--force", required=True, help="N, or a CSV trace with a header: time_s (optional; else --rate), and force_n or pad0_n/pad1_n (N)")
     p.add_argument("--distance", type=float, required=True, help="final distance between the pads (m)")
     p.add_argument("--distance-initial", type=float, required=True, help="initial distance between the pads (m)")
-    p.add_argument("--rate", type=float, help="sampling rate of a force CSV without a time column (Hz)")
+    p.add_argument("--rate", type=float, help="sampling rate of a force CSV without a time_s column (Hz)")
     p.set_defaults(func=_cmd_estimate)
 
     p = sub.add_parser("notebooks", help="run the numbered notebooks in order with papermill")

@@ -65,8 +65,57 @@ def save_depth_png(depth_m: np.ndarray, path) -> Path:
     return path
 
 
+#: Columns a force CSV may have (header row required): ``time_s`` (s, optional), and either ``force_n`` (the
+#: force, N) or one or both of ``pad0_n``/``pad1_n`` (each pad's normal force, N), in any order.
+FORCE_CSV_COLUMNS = ("time_s", "force_n", "pad0_n", "pad1_n")
+
+
+def read_force_trace(path, rate_hz: float | None = None, name: str = "force") -> tuple[np.ndarray, float]:
+    """(trace (T, pads) in N, sampling rate in Hz) of a force CSV with the columns of :data:`FORCE_CSV_COLUMNS`.
+
+    The rate comes from a ``time_s`` column (uniform, strictly increasing) or from ``rate_hz``; given both, they
+    must agree to 1 %. Nothing is guessed: a file with other columns, no rate, or a ragged time column is refused
+    with the reason."""
+    path = Path(path)
+    try:
+        table = np.genfromtxt(path, delimiter=",", names=True, deletechars="", autostrip=True)
+    except Exception as exc:
+        raise ValueError(f"{name}: {path} is not a readable CSV ({exc})") from exc
+    cols = list(table.dtype.names or [])
+    unknown = [c for c in cols if c not in FORCE_CSV_COLUMNS]
+    if not cols or unknown:
+        raise ValueError(f"{name}: {path} has columns {cols}; a force CSV has a header with {FORCE_CSV_COLUMNS[0]} (optional) "
+                         f"and force_n, or pad0_n and/or pad1_n (N){f'; unknown: {unknown}' if unknown else ''}")
+    forces = [c for c in ("force_n", "pad0_n", "pad1_n") if c in cols]
+    if not forces or ("force_n" in forces and len(forces) > 1):
+        raise ValueError(f"{name}: {path} needs either force_n or pad0_n/pad1_n, not {forces or 'no force column'}")
+    if table.ndim != 1 or len(table) < 10:
+        raise ValueError(f"{name}: {path} needs at least 10 rows below its header")
+    data = np.column_stack([table[c] for c in forces]).astype(float)
+    if not np.isfinite(data).all():
+        raise ValueError(f"{name}: {path} contains NaN or empty cells")
+    if "time_s" in cols:
+        t = np.asarray(table["time_s"], float)
+        dt = np.diff(t)
+        if not (np.isfinite(t).all() and (dt > 0).all()):
+            raise ValueError(f"{name}: {path}: time_s must increase strictly from row to row")
+        step = float(np.median(dt))
+        if np.abs(dt - step).max() > 0.01 * step:
+            raise ValueError(f"{name}: {path}: time_s is not uniformly sampled (steps {dt.min():.3g}–{dt.max():.3g} s); resample it")
+        from_time = 1.0 / step
+        if rate_hz is not None and abs(rate_hz / from_time - 1) > 0.01:
+            raise ValueError(f"{name}: {path}: time_s gives {from_time:.6g} Hz but the rate given is {rate_hz:.6g} Hz")
+        rate_hz = from_time
+    if rate_hz is None:
+        raise ValueError(f"{name}: {path} has no time_s column; give the sampling rate (rate_hz / --rate)")
+    if not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise ValueError(f"{name}: the sampling rate must be positive, got {rate_hz} Hz")
+    return data, float(rate_hz)
+
+
 def read_force(source, rate_hz: float | None = None, filt: ForceFilter = ForceFilter(), name: str = "force") -> float:
-    """The squeeze force (N): a number, or a CSV trace (columns: optional time in s, then one or two pads' N)."""
+    """The squeeze force (N): a number, or a CSV trace (:func:`read_force_trace`) filtered and averaged as in the
+    simulation."""
     if isinstance(source, (int, float, np.floating)) and not isinstance(source, bool):
         f = float(source)
     else:
@@ -77,24 +126,8 @@ def read_force(source, rate_hz: float | None = None, filt: ForceFilter = ForceFi
             except ValueError:
                 raise FileNotFoundError(f"{name}: no such file {path}") from None
         else:
-            try:
-                table = np.genfromtxt(path, delimiter=",", names=True)
-                cols = list(table.dtype.names or [])
-                data = np.column_stack([table[c] for c in cols]) if cols else None
-            except Exception as exc:
-                raise ValueError(f"{name}: {path} is not a readable CSV ({exc})") from exc
-            if data is None or data.ndim != 2 or len(data) < 10:
-                raise ValueError(f"{name}: {path} needs a header row and at least 10 rows")
-            if not np.isfinite(data).all():
-                raise ValueError(f"{name}: {path} contains NaN or empty cells")
-            if cols[0].lower().startswith("t"):
-                t, data = data[:, 0], data[:, 1:]
-                rate_hz = 1.0 / float(np.median(np.diff(t)))
-            if rate_hz is None:
-                raise ValueError(f"{name}: {path} has no time column; give the sampling rate (rate_hz / --rate)")
-            if data.shape[1] not in (1, 2):
-                raise ValueError(f"{name}: {path} must hold one or two force columns, found {data.shape[1]}")
-            f = extract_force(data, rate_hz, filt).force_n
+            data, rate = read_force_trace(path, rate_hz, name)
+            f = extract_force(data, rate, filt).force_n
     lo, hi = PLAUSIBLE_FORCE_N
     if not (np.isfinite(f) and lo <= f <= hi):
         raise ValueError(f"{name}: {f} N lies outside the plausible {lo}–{hi} N")
