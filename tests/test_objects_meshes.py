@@ -97,9 +97,11 @@ def test_tetrahedralize_lemon_quality_and_cache(tmp_path):
     again = tetrahedralize(surf, cache_dir=tmp_path)
     assert np.array_equal(again.nodes, m.nodes) and np.array_equal(again.tets, m.tets)
     assert surface_hash(surf, edge_length_r=0.05) != surface_hash(surf, edge_length_r=0.1)
-    files[0].write_bytes(b"garbage")
-    with pytest.raises(ValueError, match="not a ymlab tetrahedral mesh"):
-        tetrahedralize(surf, cache_dir=tmp_path)
+    files[0].write_bytes(b"garbage")  # a damaged entry is meshed again, with a warning naming it
+    with pytest.warns(RuntimeWarning, match=f"{files[0].name}: damaged cache entry.*not a ymlab tetrahedral mesh"):
+        remeshed = tetrahedralize(surf, cache_dir=tmp_path)
+    assert remeshed.volumes.sum() == pytest.approx(surf.volume, rel=0.02)
+    assert TetMesh.load(files[0]).n_nodes == remeshed.n_nodes  # and written back
 
 
 def test_shape_family_members_are_reproducible_closed_and_graspable():
