@@ -228,3 +228,35 @@ def test_generate_command_takes_its_defaults_from_the_config():
     assert small == SMALL
     assert parse("--E-max", "1e5").E_range_pa == (DatasetConfig().E_range_pa[0], 1e5)
     assert parse("--nu-range", "0.2", "0.45", "--traces").replace(nu_range=None, store_traces=False) == DatasetConfig()
+
+
+def test_workers_die_with_a_killed_parent(tmp_path):
+    """kill -9 of `generate --workers 2` leaves no worker behind (they would go on writing shards)."""
+    cmd = [sys.executable, "-m", "ymlab", "generate", str(tmp_path / "ds"), "--objects", "lemon", "rectangle", "--samples-per-object", "40",
+           "--grasps-per-object", "4", "--image-size", "64", "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def children(pid):
+        out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
+        return [int(p) for p in out]
+
+    deadline = time.time() + 240
+    workers = []
+    while time.time() < deadline and len(workers) < 2:
+        time.sleep(0.5)
+        # the pool's workers: the parent's python children other than multiprocessing's resource tracker
+        workers = [c for c in children(proc.pid) if "resource_tracker" not in open(f"/proc/{c}/cmdline").read()] if proc.poll() is None else []
+    assert len(workers) >= 2, "the workers never started"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 30
+    while time.time() < deadline and any(os.path.exists(f"/proc/{w}") and "zombie" not in _state(w) for w in workers):
+        time.sleep(0.2)
+    assert not [w for w in workers if os.path.exists(f"/proc/{w}") and "zombie" not in _state(w)]
+
+
+def _state(pid):
+    try:
+        return open(f"/proc/{pid}/status").read().split("State:")[1].split("\n")[0].lower()
+    except (OSError, IndexError):
+        return "zombie"

@@ -97,3 +97,35 @@ def test_force_csv_is_read_by_its_column_names_never_guessed(tmp_path):
     ]:
         with pytest.raises(ValueError, match=match):
             read_force(write(name, columns), **kwargs)
+
+
+def test_estimate_flags_inputs_outside_the_training_data(trained, measurement, tmp_path):
+    import subprocess
+    import sys
+
+    folder, row = measurement
+    args = dict(depth_initial=folder / "d0.npy", depth_final=folder / "d1.npy", distance_final_m=row.distance_final_m,
+                distance_initial_m=row.distance_initial_m)
+    from ymlab.training import load_model
+
+    assert estimate(trained, force=row.force_n, **args)["warnings"] == []
+    norm = load_model(trained)[1]
+    strong = float(np.exp(norm.log_force_mean + 6 * norm.log_force_std))  # 6 training σ above the mean (log scale)
+    assert strong < 1000  # still a plausible force: the flag is about the training data, not physics
+    far = estimate(trained, force=strong, **args)
+    assert len(far["warnings"]) == 1 and far["warnings"][0].startswith("force") and "extrapolates" in far["warnings"][0]
+    cmd = [sys.executable, "-m", "ymlab", "estimate", "--model", str(trained), "--depth-initial", str(folder / "d0.npy"),
+           "--depth-final", str(folder / "d1.npy"), "--distance", str(row.distance_final_m), "--distance-initial", str(row.distance_initial_m)]
+    r = subprocess.run(cmd + ["--force", str(strong)], capture_output=True, text=True)
+    assert r.returncode == 3 and r.stderr.startswith("warning: force") and json_line(r.stdout)["warnings"]
+    wide = np.zeros((32, 256))
+    wide[:, :] = np.load(folder / "d0.npy")[:32, :1].mean() or 0.05
+    np.save(tmp_path / "wide.npy", wide)
+    with pytest.raises(ValueError, match="32×256 image.*never squashed"):
+        estimate(trained, force=row.force_n, **{**args, "depth_initial": tmp_path / "wide.npy", "depth_final": tmp_path / "wide.npy"})
+
+
+def json_line(stdout):
+    import json
+
+    return json.loads(stdout.strip().splitlines()[-1])

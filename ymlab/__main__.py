@@ -69,12 +69,20 @@ def _cmd_squeeze(args):
 
 def _cmd_simulate(args):
     from .grasps import load_grasps
+    from .objects import is_object_name, make_object
     from .simulation import SimObject, SqueezeConfig, simulate_sample
 
     grasps = load_grasps(args.grasps)
     if not 0 <= args.index < len(grasps):
         raise ValueError(f"{args.grasps}: grasp index {args.index} out of range (the file holds {len(grasps)})")
-    obj = SimObject.from_name(grasps.object_name) if args.object is None else SimObject(args.object, _mesh(args))
+    if args.object is None:
+        if not is_object_name(grasps.object_name):
+            raise ValueError(f"{args.grasps}: grasps of {grasps.object_name!r}, not a built-in object; give its mesh with --object")
+        grasps.check_surface(make_object(grasps.object_name), grasps.object_name)
+        obj = SimObject.from_name(grasps.object_name)
+    else:
+        grasps.check_surface(_load_surface(args.object, args.scale), args.object)
+        obj = SimObject(args.object, _mesh(args))
     r = simulate_sample(obj, grasps[args.index], args.E, args.nu, SqueezeConfig(squeeze_m=args.squeeze), render=not args.no_render)
     if args.out:
         import numpy as np
@@ -165,6 +173,9 @@ def _cmd_estimate(args):
         pass
     r = estimate(args.model, args.depth_initial, args.depth_final, force, args.distance, args.distance_initial, rate_hz=args.rate)
     print(json.dumps(r))
+    for w in r["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
+    return 3 if r["warnings"] else 0  # an estimate outside the training data is printed, but not as a success
 
 
 def _cmd_notebooks(args):
@@ -178,6 +189,7 @@ def _cmd_notebooks(args):
 def build_parser() -> argparse.ArgumentParser:
     """The command line's parser: one sub-command per pipeline stage."""
     ap = argparse.ArgumentParser(prog="python -m ymlab", description=__doc__)
+    ap.add_argument("--debug", action="store_true", help="show the traceback of an error")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("objects", help="write the four synthetic objects as .obj files")
@@ -295,15 +307,18 @@ def main(argv=None):
         from .meshes import DEFAULT_EDGE_LENGTH_R
 
         args.edge_length_r = DEFAULT_EDGE_LENGTH_R
-    from .dataset import ShardError
-    from .fem import ContactConvergenceError
-
     try:
-        args.func(args)
-    except (ValueError, FileNotFoundError, ContactConvergenceError, ShardError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        code = args.func(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - every error is one line naming its input; --debug shows the traceback
+        if args.debug:
+            raise
+        kind = "" if isinstance(exc, (ValueError, FileNotFoundError)) else f"{type(exc).__name__}: "
+        print(f"error: {kind}{exc}".rstrip(), file=sys.stderr)
         return 2
-    return 0
+    return code or 0
 
 
 if __name__ == "__main__":

@@ -157,6 +157,9 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
     d1 = read_depth(depth_final, "depth_final")
     if d0.shape != d1.shape:
         raise ValueError(f"depth_final: shape {d1.shape} differs from depth_initial's {d0.shape}")
+    if d0.shape[0] != d0.shape[1]:
+        raise ValueError(f"depth_initial: a {d0.shape[0]}×{d0.shape[1]} image; the model reads square images (the camera's "
+                         "448² in the dataset): crop or pad it square, it is never squashed")
     F = read_force(force, rate_hz)
     dist1 = _check_distance(distance_final_m, "distance")
     dist0 = _check_distance(distance_initial_m, "distance_initial")
@@ -169,4 +172,25 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
     with torch.no_grad():
         out = model(imgs[0], imgs[1], scal)
     nu = predict_nu(norm, out)
-    return {"E_pa": float(predict_E(model, norm, out, Ft)[0]), "nu": None if nu is None else float(nu[0]), "force_n": F, "model": str(model_dir)}
+    E = float(predict_E(model, norm, out, Ft)[0])
+    if not (np.isfinite(E) and E > 0) or (nu is not None and not np.isfinite(float(nu[0]))):
+        raise ValueError(f"model: {model_dir} returned a non-finite estimate (E = {E} Pa); was it trained on a dataset with NaN in it?")
+    return {"E_pa": E, "nu": None if nu is None else float(nu[0]), "force_n": F, "model": str(model_dir),
+            "warnings": out_of_training_range(norm, F, dist1)}
+
+
+#: how many training standard deviations an input may lie from the training mean before it is flagged
+OUT_OF_RANGE_SIGMAS = 4.0
+
+
+def out_of_training_range(norm, force_n: float, distance_final_m: float) -> list[str]:
+    """Warnings for inputs the model never saw the like of: the force (log scale) or the final distance more than
+    :data:`OUT_OF_RANGE_SIGMAS` training standard deviations from the training mean. An estimate there is an
+    extrapolation, not a measurement."""
+    out = []
+    z_force = (np.log(force_n) - norm.log_force_mean) / norm.log_force_std
+    z_dist = (distance_final_m - norm.distance_mean_m) / norm.distance_std_m
+    for label, z, value in (("force", z_force, f"{force_n:.4g} N"), ("distance", z_dist, f"{distance_final_m:.4g} m")):
+        if abs(z) > OUT_OF_RANGE_SIGMAS:
+            out.append(f"{label} {value} lies {abs(z):.1f} standard deviations from the training data's; the estimate extrapolates")
+    return out

@@ -28,6 +28,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from .gripper import GripperGeometry, base_rotation
+from .meshes import surface_hash
 from .store import atomic_path
 from .threads import limited_blas
 
@@ -95,6 +96,13 @@ class GraspSet:
     config: GraspSamplerConfig = field(default_factory=GraspSamplerConfig)
     gripper: GripperGeometry = field(default_factory=GripperGeometry)
     stats: dict = field(default_factory=dict)
+    surface_hash: str = ""  # meshes.surface_hash of the surface the grasps were sampled on ("" if unknown)
+
+    def check_surface(self, surface: trimesh.Trimesh, what: str = "the mesh") -> None:
+        """Raise ValueError unless these grasps were sampled on ``surface`` (when the set records its surface)."""
+        if self.surface_hash and surface_hash(surface) != self.surface_hash:
+            raise ValueError(f"these grasps of {self.object_name!r} were sampled on another surface than {what}; "
+                             "sample grasps on this mesh (python -m ymlab grasps)")
 
     def __len__(self):
         return len(self.center_m)
@@ -251,6 +259,7 @@ class AntipodalSampler:
             config=cfg,
             gripper=self.gripper,
             stats=dict(self.stats),
+            surface_hash=surface_hash(self.mesh),
         )
 
     def _grasp_at(self, p1, n1, rng):
@@ -315,6 +324,7 @@ def save_grasps(grasps: GraspSet, path: str | Path) -> Path:
         f.attrs["sampler"] = json.dumps(asdict(grasps.config))
         f.attrs["gripper"] = json.dumps(asdict(grasps.gripper))
         f.attrs["stats"] = json.dumps(grasps.stats)
+        f.attrs["surface_hash"] = grasps.surface_hash
         for k in _ARRAYS:
             f.create_dataset(k, data=np.asarray(getattr(grasps, k), float))
     return path
@@ -342,6 +352,7 @@ def load_grasps(path: str | Path) -> GraspSet:
             gripper = json.loads(f.attrs["gripper"])
             stats = json.loads(f.attrs.get("stats", "{}"))
             name = str(f.attrs["object"])
+            surface = str(f.attrs.get("surface_hash", ""))
         except (KeyError, OSError, ValueError) as exc:
             raise ValueError(f"{path}: grasp file is incomplete or damaged ({exc})") from exc
     n = len(data["center_m"])
@@ -350,7 +361,7 @@ def load_grasps(path: str | Path) -> GraspSet:
         if data[k].shape != shape:
             raise ValueError(f"{path}: dataset {k!r} has shape {data[k].shape}, expected {shape}")
     gripper["pad"] = PadGeometry(**gripper["pad"])
-    return GraspSet(name, config=GraspSamplerConfig(**sampler), gripper=GripperGeometry(**gripper), stats=stats, **data)
+    return GraspSet(name, config=GraspSamplerConfig(**sampler), gripper=GripperGeometry(**gripper), stats=stats, surface_hash=surface, **data)
 
 
 def antipodal_2d(polygon, mu: float, n_samples: int, seed: int = 0):

@@ -55,6 +55,10 @@ class Normalizer:
     def fit(cls, force_n, distance_initial_m, distance_final_m, E_pa, camera_r_m: float, approach_gap_m: float, nu=None) -> "Normalizer":
         F, d0, d1, E = (np.asarray(x, float) for x in (force_n, distance_initial_m, distance_final_m, E_pa))
         nu = np.full(1, 0.3) if nu is None else np.asarray(nu, float)
+        for name, x in (("force", F), ("distance_initial", d0), ("distance_final", d1), ("E", E), ("nu", nu)):
+            if len(x) == 0 or not np.isfinite(x).all() or (name in ("force", "E") and (x <= 0).any()):
+                raise ValueError(f"training data: {name} holds NaN, infinite{' or non-positive' if name in ('force', 'E') else ''} "
+                                 f"values ({int((~np.isfinite(x)).sum())} not finite of {len(x)}); regenerate the dataset")
         s = np.maximum(d0 - d1 - 2 * approach_gap_m, 1e-6)
         logg = np.log(F / E)
         sd = lambda x: float(max(np.std(x), 1e-12))  # noqa: E731

@@ -63,6 +63,20 @@ class CameraConfig:
     near_m: float = 0.005
     far_m: float = 1.0
 
+    def __post_init__(self):
+        for name in ("width_px", "height_px"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 8 <= v <= 4096:
+                raise ValueError(f"camera {name} must be a whole number of pixels in [8, 4096], got {v!r}")
+        if not (np.isfinite(self.r_m) and self.r_m > 0):
+            raise ValueError(f"camera distance r_m must be positive (m), got {self.r_m}")
+        if not all(np.isfinite(v) for v in (self.theta_deg, self.phi_deg)):
+            raise ValueError(f"camera angles must be finite, got theta {self.theta_deg}, phi {self.phi_deg}")
+        if not 0 < self.fovy_deg < 180:
+            raise ValueError(f"camera fovy_deg must lie in (0, 180), got {self.fovy_deg}")
+        if not 0 < self.near_m < self.far_m < np.inf:
+            raise ValueError(f"camera clipping planes must satisfy 0 < near < far (m), got {self.near_m}, {self.far_m}")
+
 
 @dataclass(frozen=True)
 class SqueezeConfig:
@@ -90,6 +104,18 @@ class SqueezeConfig:
     def __post_init__(self):
         if not 0 < self.squeeze_m < 0.05:
             raise ValueError(f"squeeze must be in (0, 0.05) m, got {self.squeeze_m}")
+        positive = ("close_speed_m_s", "squeeze_speed_m_s", "hold_s", "timestep_s", "drive_stiffness_n_m", "drive_damping_n_s_m",
+                    "finger_mass_kg", "fem_range")
+        for name in positive + ("approach_gap_m", "pregrasp_gap_m", "settle_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and (v > 0 if name in positive else v >= 0)):
+                raise ValueError(f"{name} must be {'positive' if name in positive else 'non-negative'} and finite, got {v}")
+        if not (np.isfinite(self.force_noise_n) and self.force_noise_n >= 0):
+            raise ValueError(f"force_noise_n must be a finite standard deviation >= 0 (N), got {self.force_noise_n}")
+        if not self.friction >= 0:  # inf (bonded) allowed, NaN not
+            raise ValueError(f"friction must be >= 0, got {self.friction}")
+        if int(self.fem_steps) != self.fem_steps or self.fem_steps < 1:
+            raise ValueError(f"fem_steps must be a positive whole number, got {self.fem_steps}")
         if self.timestep_s <= 0 or self.hold_s < self.force_filter.window_s:
             raise ValueError("timestep must be positive and the hold at least as long as the averaging window")
 

@@ -59,6 +59,21 @@ class TrainConfig:
     device: str = "auto"
     seed: int = 0
 
+    def __post_init__(self):
+        for name in ("image_size", "batch_size", "epochs"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"{name} must be a positive whole number, got {v!r}")
+        if not (np.isfinite(self.lr) and self.lr > 0) or not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise ValueError(f"lr must be positive and weight_decay >= 0, both finite; got {self.lr}, {self.weight_decay}")
+        if not 0 <= self.val_fraction < 1:  # NaN fails too
+            raise ValueError(f"val_fraction must lie in [0, 1), got {self.val_fraction}")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"lr_schedule must be 'constant' or 'cosine', got {self.lr_schedule!r}")
+        if self.split not in ("sample", "grasp", "object"):
+            raise ValueError(f"split must be 'sample', 'grasp' or 'object', got {self.split!r}")
+        self.noise  # validates the noise levels (SensorNoise)
+
     def replace(self, **changes) -> "TrainConfig":
         return dataclasses.replace(self, **changes)
 

@@ -1,0 +1,72 @@
+"""The command line: every bad input is one line naming it, exit code 2, nothing written; --debug shows the traceback."""
+import math
+import subprocess
+import sys
+
+import pytest
+
+from ymlab.dataset import DatasetConfig
+from ymlab.simulation import CameraConfig, SqueezeConfig
+from ymlab.training import TrainConfig
+
+
+def cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "ymlab", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+@pytest.mark.parametrize("args, match", [
+    (("generate", "{tmp}/ds", "--image-size", "0"), "camera width_px must be a whole number of pixels"),
+    (("generate", "{tmp}/ds", "--noise", "nan"), "force_noise_n must be a finite standard deviation"),
+    (("generate", "{tmp}/ds", "--E-max", "nan"), "E range must satisfy"),
+    (("generate", "{tmp}/ds", "--nu", "nan"), "Poisson's ratio must lie in"),
+    (("squeeze", "rectangle", "--nu", "0.4999999"), None),
+])
+def test_bad_options_fail_in_one_line_and_write_nothing(tmp_path, args, match):
+    r = cli(*(a.format(tmp=tmp_path) for a in args))
+    lines = r.stderr.strip().splitlines()
+    if match is None:  # whatever the cause, no traceback: one line naming it
+        assert r.returncode in (0, 2) and not any("Traceback" in line for line in lines)
+        return
+    assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: ") and match in lines[0], r.stderr
+    assert not (tmp_path / "ds").exists()  # the configuration is checked before anything is written
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    r = cli("--debug", "generate", str(tmp_path / "ds"), "--image-size", "0")
+    assert r.returncode != 0 and "Traceback" in r.stderr and "width_px" in r.stderr
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: CameraConfig(width_px=0), "width_px"),
+    (lambda: CameraConfig(fovy_deg=math.nan), "fovy_deg"),
+    (lambda: CameraConfig(near_m=0.5, far_m=0.1), "near < far"),
+    (lambda: SqueezeConfig(force_noise_n=math.nan), "force_noise_n"),
+    (lambda: SqueezeConfig(timestep_s=math.nan), "timestep_s"),
+    (lambda: SqueezeConfig(friction=math.nan), "friction"),
+    (lambda: DatasetConfig(E_range_pa=(2e4, math.nan)), "E range"),
+    (lambda: TrainConfig(lr=math.nan), "lr must be positive"),
+    (lambda: TrainConfig(epochs=0), "epochs must be a positive whole number"),
+    (lambda: TrainConfig(val_fraction=math.nan), "val_fraction"),
+    (lambda: TrainConfig(force_noise_n=math.nan), "force noise"),
+])
+def test_configurations_refuse_nan_and_nonsense_when_made(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
+def test_grasps_record_their_surface_and_refuse_another(tmp_path):
+    import trimesh
+
+    import ymlab
+    from ymlab.grasps import GraspSamplerConfig, load_grasps, sample_grasps, save_grasps
+
+    box = ymlab.make_object("rectangle")
+    path = save_grasps(sample_grasps(box, "rectangle", GraspSamplerConfig(n_grasps=2, seed=1)), tmp_path / "rect.h5")
+    grasps = load_grasps(path)
+    grasps.check_surface(box)  # the surface they were sampled on
+    other = trimesh.creation.box(extents=(0.09, 0.05, 0.03))
+    with pytest.raises(ValueError, match="sampled on another surface"):
+        grasps.check_surface(other, "other.stl")
+    other.export(tmp_path / "other.stl")
+    r = cli("simulate", str(path), "--object", str(tmp_path / "other.stl"), "--no-render")
+    assert r.returncode == 2 and "sampled on another surface than" in r.stderr, r.stderr
