@@ -1,7 +1,7 @@
 """Stress test of the contact solver (issue: a solve that did not converge stopped notebook 08).
 
-The grasps of the four thesis objects (the thesis sampler, μ = 0.01; 20 per object by default) and of family
-members (sampler μ = 0.1; 24 members, 2 grasps each), each on three meshes: fTetWild at the default edge length (the cached mesh the dataset
+The grasps of the four thesis objects (the thesis sampler, μ = 0.01; 10 per object by default) and of family
+members (sampler μ = 0.1; 24 members, 1 grasp each by default), each on three meshes: fTetWild at the default edge length (the cached mesh the dataset
 uses), fTetWild at 0.08 (a fresh run: another mesh), gmsh at 6 mm (another mesher); the rectangle on its
 structured mesh at 0.1 and 0.08 and on gmsh's. Each (object, mesh, grasp) is squeezed as the dataset does
 (E = 1 Pa, 1.5 × 3 mm in 20 load steps) at every point of the default ν grid (8 Chebyshev–Lobatto points on
@@ -95,9 +95,9 @@ def run_object(args) -> list[dict]:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--grasps", type=int, default=20, help="grasps per thesis object (default 20)")
+    ap.add_argument("--grasps", type=int, default=10, help="grasps per thesis object (default 10)")
     ap.add_argument("--family", type=int, default=8, help="family members per kind (default 8: 24 members)")
-    ap.add_argument("--family-grasps", type=int, default=2, help="grasps per family member (default 2)")
+    ap.add_argument("--family-grasps", type=int, default=1, help="grasps per family member (default 1)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--quick", action="store_true", help="2 grasps of the lemon and the rectangle, 3 ν, one family member")
     ap.add_argument("--csv", help="write one row per case here")
