@@ -187,3 +187,28 @@ def test_grasp_set_items_are_grasps_in_the_gripper_frame(grasp_set):
     assert set(g.squeeze_args()) == {"center_m", "closing", "approach"}
     with pytest.raises(IndexError, match=f"holds {len(grasp_set)} grasps"):
         grasp_set[len(grasp_set)]
+
+
+def test_grasps_sampled_with_the_fem_mesh_leave_a_node_under_each_pad():
+    """Regression: fTetWild's coarse flat face on superquadric-13 left one pad of grasp 2 over no node."""
+    from pathlib import Path
+
+    from ymlab.fem import pad_footprint_nodes
+    from ymlab.gripper import grasp_frame
+    from ymlab.meshes import TetMesh
+
+    mesh = TetMesh.load(Path(__file__).parent / "data" / "pads_touch_no_node" / "superquadric-13.npz")
+    surface = ymlab.make_object("superquadric-13")
+    config = GraspSamplerConfig(n_grasps=10, mu=0.1, seed=40, max_width_m=0.081)
+
+    def touching(gs):
+        return [bool(min((p == 0).sum(), (p == 1).sum())) for p in
+                (pad_footprint_nodes(mesh, g.center_m, grasp_frame(g.closing, g.approach)) for g in (gs[i] for i in range(len(gs))))]
+
+    blind = sample_grasps(surface, "superquadric-13", config)
+    assert touching(blind)[2] is False  # the grasp the dataset failed on
+    checked = sample_grasps(surface, "superquadric-13", config, tet_mesh=mesh)
+    assert all(touching(checked)) and checked.stats["pads_touch_no_node"] >= 1
+    np.testing.assert_array_equal(checked.center_m[:2], blind.center_m[:2])  # the grasps before it are the same
+    r = squeeze(mesh, squeeze_m=0.0045, material=Material(1.0, 0.3), friction=0.7, **checked[2].squeeze_args())
+    assert r.force_n > 0

@@ -285,12 +285,12 @@ def _prepare_object(folder: str, config_json: str, o: int, name: str) -> None:
         with atomic_path(mpath) as tmp:
             mesh.save(tmp)
     else:
-        store.mesh(name)
+        mesh = store.mesh(name)
     gpath = store.grasps_path(name)
     if not gpath.exists():
         sampler = GraspSamplerConfig(n_grasps=config.grasps_per_object, mu=config.grasp_mu, seed=config.seed * 1000 + o,
                                      max_width_m=max_grasp_width_m(config.squeeze))
-        save_grasps(sample_grasps(make_object(name), name, sampler, config.squeeze.gripper), gpath)
+        save_grasps(sample_grasps(make_object(name), name, sampler, config.squeeze.gripper, tet_mesh=mesh), gpath)
     elif len(store.grasps(name)) != config.grasps_per_object:
         raise ValueError(f"{gpath}: holds a different number of grasps than the configuration asks for")
 

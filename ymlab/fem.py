@@ -565,18 +565,12 @@ def squeeze(
     if center.shape != (3,) or not np.isfinite(center).all():
         raise ValueError("center_m must be a finite 3-vector (m)")
 
-    # which surface nodes lie within each pad's footprint, and on which side
     X = mesh.nodes
-    rel = X - center
-    surf = np.zeros(mesh.n_nodes, bool)
-    surf[mesh.surface_nodes] = True
-    inside = surf & (np.abs(rel @ a) <= pads.length_m / 2) & (np.abs(rel @ b) <= pads.width_m / 2)
-    side = rel @ c
-    pad_of_node = np.full(mesh.n_nodes, -1)
-    pad_of_node[inside & (side < 0)] = 0
-    pad_of_node[inside & (side > 0)] = 1
+    pad_of_node = pad_footprint_nodes(mesh, center, frame, pads)
     if not ((pad_of_node == 0).any() and (pad_of_node == 1).any()):
-        raise ValueError("the pads never touch the object: no surface node lies within a pad's footprint on both sides")
+        raise ValueError("the pads never touch the object: no surface node lies within a pad's footprint on both sides "
+                         f"({int((pad_of_node == 0).sum())} and {int((pad_of_node == 1).sum())} nodes); the mesh is too coarse "
+                         "there, or the grasp misses the object")
     h0 = float((X[pad_of_node == 0] @ c).min())
     h1 = float((X[pad_of_node == 1] @ c).max())
     width = h1 - h0
@@ -594,6 +588,22 @@ def squeeze(
     result = FEMSqueezeResult(mesh, material, pads, center, frame, float(friction), float(squeeze_m), width, steps, np.array([h0, h1]))
     result.seconds = time.perf_counter() - t0
     return result
+
+
+def pad_footprint_nodes(mesh: TetMesh, center_m, frame: np.ndarray, pads: PadGeometry = PadGeometry()) -> np.ndarray:
+    """For every node: 0 or 1 if it is a surface node within pad 0's or pad 1's footprint (the side of the grasp
+    centre along −c or +c), else −1. ``frame`` has rows (c, a, b) (:func:`ymlab.gripper.grasp_frame`). Node-based
+    contact needs at least one node on each side."""
+    c, a, b = frame
+    rel = mesh.nodes - np.asarray(center_m, float)
+    surf = np.zeros(mesh.n_nodes, bool)
+    surf[mesh.surface_nodes] = True
+    inside = surf & (np.abs(rel @ a) <= pads.length_m / 2) & (np.abs(rel @ b) <= pads.width_m / 2)
+    side = rel @ c
+    pad_of_node = np.full(mesh.n_nodes, -1)
+    pad_of_node[inside & (side < 0)] = 0
+    pad_of_node[inside & (side > 0)] = 1
+    return pad_of_node
 
 
 def _support_dofs(X: np.ndarray) -> np.ndarray:

@@ -162,7 +162,8 @@ def _perpendicular_basis(v: np.ndarray):
 class AntipodalSampler:
     """The sampler of Fig. 4.3 on one closed surface (m)."""
 
-    def __init__(self, surface: trimesh.Trimesh, gripper: GripperGeometry = GripperGeometry(), config: GraspSamplerConfig = GraspSamplerConfig()):
+    def __init__(self, surface: trimesh.Trimesh, gripper: GripperGeometry = GripperGeometry(), config: GraspSamplerConfig = GraspSamplerConfig(),
+                 tet_mesh=None):
         if not surface.is_watertight:
             raise ValueError("grasp sampling needs a closed (watertight) surface")
         self.mesh = surface
@@ -176,6 +177,18 @@ class AntipodalSampler:
         self.points = np.vstack([surface.vertices, pts])
         self.scale = float(np.linalg.norm(surface.extents))
         self.stats = {"p1": 0, "closing": 0, "not_antipodal": 0, "chord_leaves": 0, "width": 0, "approach": 0, "collision": 0}
+        self.tet_mesh = tet_mesh  # if given, a grasp must also leave mesh nodes under both pads (node-based contact)
+        if tet_mesh is not None:
+            self.stats["pads_touch_no_node"] = 0
+
+    def pads_touch_mesh(self, center, closing, approach) -> bool:
+        """Whether the FEM mesh has a surface node within each pad's footprint for this grasp (else the FEM's
+        node-based contact has nothing to push: fTetWild leaves large triangles on flat faces)."""
+        from .fem import pad_footprint_nodes
+        from .gripper import grasp_frame
+
+        pad_of = pad_footprint_nodes(self.tet_mesh, center, grasp_frame(closing, approach), self.gripper.pad)
+        return bool((pad_of == 0).any() and (pad_of == 1).any())
 
     def opposing_contact(self, p1: np.ndarray, c: np.ndarray):
         """(P2, face index, number of crossings beyond P1) for the ray from P1 along c; P2 is the farthest crossing."""
@@ -291,6 +304,9 @@ class AntipodalSampler:
                 if self.collides(center, c, a, width):
                     self.stats["collision"] += 1
                     continue
+                if self.tet_mesh is not None and not self.pads_touch_mesh(center, c, a):
+                    self.stats["pads_touch_no_node"] += 1
+                    continue
                 return {"center": center, "closing": c, "approach": a, "p1": p1, "p2": p2, "n1": n1, "n2": n2, "width": width}
         return None
 
@@ -301,9 +317,12 @@ def sample_grasps(
     object_name: str = "object",
     config: GraspSamplerConfig = GraspSamplerConfig(),
     gripper: GripperGeometry = GripperGeometry(),
+    tet_mesh=None,
 ) -> GraspSet:
-    """Sample ``config.n_grasps`` antipodal, collision-free grasps on a closed surface (see module docstring)."""
-    return AntipodalSampler(surface, gripper, config).sample(object_name)
+    """Sample ``config.n_grasps`` antipodal, collision-free grasps on a closed surface (see module docstring).
+
+    Given the FEM's ``tet_mesh`` of the surface, a grasp must also leave a mesh node under each pad."""
+    return AntipodalSampler(surface, gripper, config, tet_mesh).sample(object_name)
 
 
 # --------------------------------------------------------------------------------------------- HDF5 files
