@@ -28,6 +28,8 @@ import pandas as pd  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 NU_RANGE, NU_POINTS = (0.2, 0.45), 8
+COLUMNS = ["object", "mesh", "nodes", "grasp", "nu", "friction", "status", "force_per_pa", "max_step_iterations", "friction_band",
+           "seconds", "error"]
 FRICTIONS = (0.7, 0.0)
 GMSH_SIZE_M = 0.006
 
@@ -100,6 +102,7 @@ def main(argv=None):
     ap.add_argument("--family-grasps", type=int, default=1, help="grasps per family member (default 1)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--quick", action="store_true", help="2 grasps of the lemon and the rectangle, 3 ν, one family member")
+    ap.add_argument("--objects", nargs="+", help="only these objects (thesis names or family members)")
     ap.add_argument("--csv", help="write one row per case here")
     ap.add_argument("--summarize", help="only print the JSON line of a CSV an earlier run wrote")
     a = ap.parse_args(argv)
@@ -114,6 +117,8 @@ def main(argv=None):
     else:
         jobs = [(n, a.grasps, None) for n in ("banana", "lemon", "orange", "rectangle")]
         jobs += [(n, a.family_grasps, None) for n in family_names(a.family)]
+    if a.objects:
+        jobs = [j for j in jobs if j[0] in a.objects] or [(n, a.grasps, None) for n in a.objects]
     t0 = time.perf_counter()
     rows = []
     if a.csv and os.path.exists(a.csv):
@@ -124,7 +129,7 @@ def main(argv=None):
             part = fut.result()
             rows.extend(part)
             if a.csv:
-                pd.DataFrame(part).to_csv(a.csv, mode="a", header=not os.path.exists(a.csv), index=False)
+                pd.DataFrame(part, columns=COLUMNS).to_csv(a.csv, mode="a", header=not os.path.exists(a.csv), index=False)
     return report(rows, len(jobs), time.perf_counter() - t0, a.workers)
 
 

@@ -273,3 +273,18 @@ def test_free_modes_are_the_rigid_motions_no_constraint_blocks():
     G[0, 0], G[1, 3] = 1.0, -1.0  # nodes 0 and 1 held along x: every rigid mode moves them alike, one is blocked
     Q = cs._free_modes(G, np.zeros((4, 3)), False)
     assert Q.shape == (12, 5) and np.abs(G @ Q).max() < 1e-12
+
+
+def test_frictionless_contact_that_cycles_in_and_out_converges():
+    """Found by benchmarks/contact_stress.py: the orange on gmsh's 6 mm mesh, thesis-sampler grasp 9, friction 0,
+    cycled at load step 1 for 6 of the 9 ν; a band of 1e-8 on entering/leaving contact settles it."""
+    import ymlab
+    from ymlab.grasps import GraspSamplerConfig, sample_grasps
+    from ymlab.meshes import gmsh_tetrahedralize
+    from ymlab.simulation import SimObject, SqueezeConfig, grasp_response
+
+    obj = SimObject("orange", gmsh_tetrahedralize(ymlab.make_object("orange"), 0.006))
+    grasp = sample_grasps(ymlab.make_object("orange"), "orange", GraspSamplerConfig(n_grasps=10, mu=0.01, seed=0))[9]
+    g = [grasp_response(obj, grasp, nu, SqueezeConfig(friction=0.0), cache_dir=None) for nu in (0.2, 0.3, 0.45)]
+    f = [r.force_per_pa[-1].mean() for r in g]
+    assert f[0] < f[1] < f[2] and all(r.friction_band <= 1e-4 for r in g)

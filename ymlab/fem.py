@@ -229,7 +229,7 @@ class FEMSqueezeResult:
 
 # --------------------------------------------------------------------------------------------- contact
 FRICTION_BANDS = (1e-8, 1e-6, 1e-4)
-"""Relative stick/slip switching bands tried, in order, when the exact active-set iteration cycles."""
+"""Relative switching bands (stick/slip and in/out of contact) tried, in order, when the exact active set cycles."""
 
 
 class ContactConvergenceError(RuntimeError):
@@ -343,13 +343,16 @@ class _ContactSet:
 
         The exact active-set iteration runs first. A node whose stick force lies on the friction cone (its
         slip w → 0) can make it cycle between stick and slip, the slip direction's Newton update diverging as
-        |w| → 0. Then the iteration restarts from the same state with a switching band: a sticking node slips
-        only once |f_t| > μ f_n (1 + band), for bands in :data:`FRICTION_BANDS`; the accepted solution
-        violates the cone by at most that relative amount, at the nodes that sit on it. ``self.band`` records
-        the band used (0: exact). Raises :class:`ContactConvergenceError` if every band fails.
+        |w| → 0; a node with both gap and force ≈ 0 can cycle in and out of contact. Then the iteration
+        restarts from the same state with a switching band, for bands in :data:`FRICTION_BANDS`: a sticking
+        node slips only once |f_t| > μ f_n (1 + band), a node is released only under a tension above band × the
+        force scale and enters only past a penetration of band × the object's size. The accepted solution
+        violates the cone, or the contact conditions, by at most that relative amount, at the nodes that sit
+        on the boundary. ``self.band`` records the band used (0: exact). Raises
+        :class:`ContactConvergenceError` if every band fails.
         """
         saved = {k: np.copy(getattr(self, k)) for k in self._STATE}
-        bands = FRICTION_BANDS if self.has_friction_law else ()
+        bands = FRICTION_BANDS
         total = 0
         for band in (0.0, *bands):
             for k, v in saved.items():
@@ -361,7 +364,7 @@ class _ContactSet:
                 continue
             self.band = band
             return du, total + it
-        tried = f", nor with stick/slip bands {', '.join(f'{b:g}' for b in bands)}" if bands else ""
+        tried = f", nor with switching bands {', '.join(f'{b:g}' for b in bands)}" if bands else ""
         raise ContactConvergenceError(f"contact active set did not converge in {max_iter} iterations{tried}", total)
 
     def _iterate(self, S, r, u, pad_offsets, current_modes, max_iter, band):
@@ -371,7 +374,7 @@ class _ContactSet:
             sys_ = self._linearise(u, pad_offsets)
             Q = self._free_modes(sys_.G, u, current_modes)
             self._solve_kkt(sys_, S, r, u, Q)
-            new, new_dir, new_anchor = self._normal_update(sys_, u, pad_offsets)
+            new, new_dir, new_anchor = self._normal_update(sys_, u, pad_offsets, band)
             ft = self._friction_update(sys_, u, band, new, new_dir)
             new, new_dir = self._settle(sys_, new, new_dir, new_anchor, seen)
             changed = (new != self.status).any() or np.abs(new_dir - self.slip_dir).max(initial=0) > 1e-9
@@ -466,14 +469,16 @@ class _ContactSet:
         sys_.scale = max(np.abs(lam_n).max(initial=0), np.abs(r).max(initial=0), np.abs(S).max() * np.abs(sys_.target).max(initial=0), 1e-300)
         self.rigid_reaction = float(np.abs(sol[3 * n + m :]).max(initial=0) / sys_.scale)
 
-    def _normal_update(self, sys_: _Linearised, u, pad_offsets):
-        """Proposed status: release nodes in tension, add penetrating ones (anchored where they land)."""
+    def _normal_update(self, sys_: _Linearised, u, pad_offsets, band: float = 0.0):
+        """Proposed status: release nodes in tension, add penetrating ones (anchored where they land); with a
+        ``band``, a node is released only under a tension above ``band`` × the force scale and enters only past a
+        penetration of ``band`` × the object's size (a degenerate contact, force and gap both ≈ 0, can cycle)."""
         new = self.status.copy()
         new_dir = self.slip_dir.copy()
         lam_n = sys_.lam[: len(sys_.act)]
-        new[sys_.act[lam_n < -1e-10 * sys_.scale]] = NodeStatus.FREE
+        new[sys_.act[lam_n < -(1e-10 + band) * sys_.scale]] = NodeStatus.FREE
         g_new = self.gaps(self.X + u + sys_.du, pad_offsets)
-        entering = np.flatnonzero((self.status == NodeStatus.FREE) & (g_new < -self.tol_gap))
+        entering = np.flatnonzero((self.status == NodeStatus.FREE) & (g_new < -(self.tol_gap + band * self.length_scale)))
         new[entering] = NodeStatus.STICK
         # a node touching down mid-step sticks where it lands (not where it was at the start of the step)
         new_anchor = self.anchor.copy()
