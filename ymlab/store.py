@@ -185,7 +185,8 @@ class DatasetFolder:
         with self.open_shard(shard) as f:
             out = {}
             for key in DEPTH_KEYS:
-                stored = f[key][()] if rows is None else f[key][()][np.asarray(rows)]
+                # one image per chunk: read only the rows asked for, not the whole shard
+                stored = f[key][()] if rows is None else np.stack([f[key][int(r)] for r in np.asarray(rows)])
                 out[key] = stored.astype(np.float32) * np.float32(res)
         return out
 
