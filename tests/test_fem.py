@@ -288,3 +288,24 @@ def test_frictionless_contact_that_cycles_in_and_out_converges():
     g = [grasp_response(obj, grasp, nu, SqueezeConfig(friction=0.0), cache_dir=None) for nu in (0.2, 0.3, 0.45)]
     f = [r.force_per_pa[-1].mean() for r in g]
     assert f[0] < f[1] < f[2] and all(r.friction_band <= 1e-4 for r in g)
+
+
+def test_both_sparse_solvers_solve_the_stiffness_and_give_the_same_squeeze(lemon_mesh, monkeypatch):
+    from ymlab.fem import _support_dofs, linear_stiffness, sparse_spd_solver
+
+    K = linear_stiffness(lemon_mesh, Material(1e5, 0.3)).tocsr()
+    free = np.setdiff1d(np.arange(K.shape[0]), _support_dofs(lemon_mesh.nodes))
+    Kf = K[free][:, free]
+    B = np.random.default_rng(0).normal(size=(len(free), 7))
+    X = {b: sparse_spd_solver(Kf, b)(B) for b in ("cholmod", "superlu")}
+    for x in X.values():
+        assert np.abs(Kf @ x - B).max() < 1e-9 * np.abs(B).max()
+    assert np.abs(X["cholmod"] - X["superlu"]).max() < 1e-9 * np.abs(X["superlu"]).max()
+    with pytest.raises(ValueError, match="cholmod"):
+        sparse_spd_solver(Kf, "lapack")
+    forces = {}
+    for b in ("cholmod", "superlu"):
+        monkeypatch.setenv("YMLAB_SPARSE_SOLVER", b)
+        r = squeeze(lemon_mesh, [0, 0, 0], [0, 1, 0], [1, 0, 0], 0.003, Material(1e5, 0.3), friction=0.7, n_steps=5)
+        forces[b] = r.normal_forces_n
+    assert forces["cholmod"] == pytest.approx(forces["superlu"], rel=1e-9)

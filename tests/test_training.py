@@ -187,3 +187,15 @@ def test_run_dirs_differ_by_preset_split_and_experiment(tmp_path):
     assert run_dir(tmp_path, "cpu", "sample") == tmp_path / "training" / "cpu_sample"  # notebook 06's run, reused by 07 and 08
     names = {run_dir(tmp_path, p, s, pre, suf).name for p in ("cpu", "thesis") for s in ("sample", "grasp") for pre in ("", "09") for suf in ("", "s1")}
     assert len(names) == 16
+
+
+def test_training_and_the_dataset_load_neither_the_fem_nor_sapien():
+    import subprocess
+    import sys
+
+    code = ("import sys, ymlab.training, ymlab.dataset, ymlab; "
+            "print(sorted(m for m in ('ymlab.fem', 'ymlab.simulation', 'ymlab.meshes', 'sapien') if m in sys.modules)); "
+            "ymlab.Material; print('ymlab.fem' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split("\n")
+    assert out[0] == "[]"
+    assert out[1] == "True"  # the package's top-level names still work, loaded on first use

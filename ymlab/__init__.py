@@ -4,6 +4,7 @@ One module per pipeline stage; the numbered notebooks in ``notebooks/`` walk thr
 
 - :mod:`ymlab.objects`: the thesis's four synthetic objects, the procedural family, loading your own meshes
 - :mod:`ymlab.meshes`: tetrahedral meshes (fTetWild, gmsh), quality, the structured box mesh
+- :mod:`ymlab.configs`: the shared configurations (ν checks, camera, squeeze), light to import
 - :mod:`ymlab.gripper`: the thin gripper's pad geometry, the grasp frame and the gripper base's rotation
 - :mod:`ymlab.fem`: the quasi-static FEM squeeze with exact contact and Coulomb friction
 - :mod:`ymlab.grasps`: one :class:`Grasp` type, antipodal grasp sampling and grasp files (HDF5)
@@ -20,13 +21,28 @@ One module per pipeline stage; the numbered notebooks in ``notebooks/`` walk thr
 - :mod:`ymlab.vulkan`: a CPU Vulkan device (Mesa lavapipe) for SAPIEN's renderer
 - :mod:`ymlab.runner`: executing the notebooks with papermill
 """
-from .fem import FEMSqueezeResult, Material, SqueezeStep
-from .fem import squeeze as fem_squeeze
-from .gripper import PadGeometry, grasp_frame
-from .meshes import TetMesh, box_tet_mesh, object_mesh, tetrahedralize
-from .objects import OBJECT_NAMES, load_object, make_object, write_objects
-from .grasps import Grasp
-from .simulation import SimObject, SqueezeConfig, SqueezeResult, simulate_sample
+import importlib
+
+#: The top-level names and the module each comes from; imported on first use (PEP 562), so that
+#: ``import ymlab.training`` loads neither the FEM nor SAPIEN.
+_LAZY = {
+    "FEMSqueezeResult": "fem", "Material": "fem", "SqueezeStep": "fem", "fem_squeeze": ("fem", "squeeze"),
+    "PadGeometry": "gripper", "grasp_frame": "gripper",
+    "TetMesh": "meshes", "box_tet_mesh": "meshes", "object_mesh": "meshes", "tetrahedralize": "meshes",
+    "OBJECT_NAMES": "objects", "load_object": "objects", "make_object": "objects", "write_objects": "objects",
+    "Grasp": "grasps", "SqueezeConfig": "configs",
+    "SimObject": "simulation", "SqueezeResult": "simulation", "simulate_sample": "simulation",
+}
+
+
+def __getattr__(name):
+    if name not in _LAZY:
+        raise AttributeError(f"module 'ymlab' has no attribute {name!r}")
+    module, attr = _LAZY[name] if isinstance(_LAZY[name], tuple) else (_LAZY[name], name)
+    value = getattr(importlib.import_module(f".{module}", __name__), attr)
+    globals()[name] = value
+    return value
+
 
 __version__ = "0.1.0"
 

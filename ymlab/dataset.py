@@ -22,11 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .fem import check_nu, check_nu_range
+from .configs import CameraConfig, SqueezeConfig, check_nu, check_nu_range
 from .forces import ForceFilter
 from .gripper import GripperGeometry, PadGeometry
 from .objects import OBJECT_NAMES, is_mesh_file, is_object_name, object_key
-from .simulation import CameraConfig, SqueezeConfig
 from .store import FORMAT, LOCK, SCALARS, SHARD_FORMAT, DatasetFolder, atomic_path, file_sha256, is_temporary
 
 

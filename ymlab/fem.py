@@ -34,27 +34,12 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .configs import check_nu
 from .gripper import PadGeometry, grasp_frame
 from .meshes import TetMesh
 from .threads import limited_blas
 
 MODELS = ("linear", "neohookean")
-
-
-def check_nu(nu, what: str = "Poisson's ratio") -> float:
-    """ν as a float, if it lies in (−1, 1/2), where the isotropic linear solid is stable; else ValueError (NaN too)."""
-    value = float(nu)
-    if not -1.0 < value < 0.5:
-        raise ValueError(f"{what} must lie in (-1, 0.5), got {nu}")
-    return value
-
-
-def check_nu_range(nu_range, what: str = "the ν range") -> tuple[float, float]:
-    """(low, high) of a ν range with −1 < low < high < 1/2; else ValueError naming ``what``."""
-    lo, hi = (float(v) for v in nu_range)
-    if not -1.0 < lo < hi < 0.5:
-        raise ValueError(f"{what} must satisfy -1 < low < high < 0.5, got {tuple(nu_range)}")
-    return lo, hi
 
 
 @dataclass(frozen=True)
@@ -631,6 +616,44 @@ def _support_dofs(X: np.ndarray) -> np.ndarray:
     return np.array([3 * nodes[r // 3] + r % 3 for r in best])
 
 
+def sparse_spd_solver(A: sp.spmatrix, backend: str | None = None):
+    """A function X = A⁻¹ B (B: (n,) or (n, k)) for a sparse symmetric positive definite A, factorised once.
+
+    ``backend`` "cholmod": a supernodal sparse Cholesky (CHOLMOD, from the PyPI package ``cholespy``), whose
+    many-right-hand-side solves are 8-10 × faster than SuperLU's here (``benchmarks/fem_squeeze.py``);
+    "superlu": scipy's LU (COLAMD ordering). Default: ``$YMLAB_SPARSE_SOLVER`` if set, else CHOLMOD where
+    ``cholespy`` imports, else SuperLU. Both give the same solution to rounding (tested)."""
+    import os
+
+    backend = backend or os.environ.get("YMLAB_SPARSE_SOLVER") or ("cholmod" if _has_cholespy() else "superlu")
+    if backend == "superlu":
+        lu = spla.splu(sp.csc_matrix(A), permc_spec="COLAMD")
+        return lu.solve
+    if backend != "cholmod":
+        raise ValueError(f"sparse solver must be 'cholmod' or 'superlu', got {backend!r}")
+    from cholespy import CholeskySolverD, MatrixType
+
+    C = sp.coo_matrix(A)
+    n = A.shape[0]
+    chol = CholeskySolverD(n, C.row.astype(np.int32), C.col.astype(np.int32), C.data.astype(np.float64), MatrixType.COO)
+
+    def solve(B):
+        B = np.ascontiguousarray(B, dtype=np.float64)
+        X = np.zeros_like(B)
+        chol.solve(B, X)
+        return X
+
+    return solve
+
+
+def _has_cholespy() -> bool:
+    try:
+        import cholespy  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 class _Flexibility:
     """Columns of the flexibility C = K_f⁻¹ of the 3-2-1-supported stiffness, computed on demand.
 
@@ -644,8 +667,7 @@ class _Flexibility:
         free = np.ones(n, bool)
         free[self.s] = False
         self.free_dofs = np.flatnonzero(free)
-        Kf = K.tocsr()[self.free_dofs][:, self.free_dofs].tocsc()
-        self.lu = spla.splu(Kf, permc_spec="MMD_ATA")
+        self.solve = sparse_spd_solver(K.tocsr()[self.free_dofs][:, self.free_dofs])
         self.R = _rigid_modes(nodes)
         self.n = n
         self.cols = np.zeros((n, 0))
@@ -659,7 +681,7 @@ class _Flexibility:
         pos = np.searchsorted(self.free_dofs, new)
         E[pos, np.arange(len(new))] = 1.0
         block = np.zeros((self.n, len(new)))
-        block[self.free_dofs] = self.lu.solve(E)
+        block[self.free_dofs] = self.solve(E)
         for k, d in enumerate(new):
             self.col_of[d] = self.cols.shape[1] + k
         self.cols = np.hstack([self.cols, block])
