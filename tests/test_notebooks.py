@@ -58,6 +58,19 @@ def test_02_objects_and_meshes(quick_run):
     for row in r["convergence"]:
         assert row["n_tets"] > 300 and math.isfinite(row["relative_mean"]) and row["relative_mean"] > 0
     assert set(r["chosen_relative_to_finest"]) == set(params["CONVERGENCE_OBJECTS"])
+    # Hertz's ball: a(F) within 5 % on every level, the force above Hertz's and falling with refinement
+    hertz = r["hertz"]["rows"]
+    assert len(hertz) == params["HERTZ_LEVELS"]
+    assert all(abs(row["a_over_hertz"] - 1) < 0.05 for row in hertz)
+    forces = [row["force_over_hertz"] for row in hertz]
+    assert forces == sorted(forces, reverse=True) and forces[-1] > 1.0
+    assert r["hertz"]["monotone"] and 1.0 < r["hertz"]["extrapolated_force_over_hertz"] < forces[-1]
+    ref = r["reference_meshes"]
+    assert len(ref) == params["REFERENCE_GRASPS"] * len(params["REFERENCE_OBJECTS"])
+    for row in ref:
+        g = [row[f"g_level{k}"] for k in range(3)]
+        assert row["mesh_over_finest"] == pytest.approx(row["g_mesh"] / g[-1], rel=1e-12) and 0.5 < row["mesh_over_finest"] < 2
+        assert row["n_tets_level0"] < row["n_tets_level1"] < row["n_tets_level2"]
 
 
 def test_03_grasp_sampling(quick_run, tmp_path):

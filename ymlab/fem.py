@@ -647,11 +647,9 @@ def sparse_spd_solver(A: sp.spmatrix, backend: str | None = None):
 
 
 def _has_cholespy() -> bool:
-    try:
-        import cholespy  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    import importlib.util
+
+    return importlib.util.find_spec("cholespy") is not None
 
 
 class _Flexibility:

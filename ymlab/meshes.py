@@ -6,6 +6,7 @@ Coordinates are in metres. Tetrahedra are stored positively oriented (det[x1-x0,
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import os
 from dataclasses import dataclass
@@ -222,36 +223,56 @@ def _compact(nodes: np.ndarray, tets: np.ndarray) -> TetMesh:
     return TetMesh(nodes[used], remap[tets])
 
 
-def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float, threads: int = 1) -> TetMesh:
-    """Tetrahedralise a closed surface with gmsh (Delaunay, then optimised), target edge length ``size_m`` (m).
+@dataclass(frozen=True)
+class SizeField:
+    """A mesh size (m) graded away from points (e.g. a grasp's contacts): ``size_near_m`` within ``near_m`` of
+    the nearest point, growing by ``grade`` metres of size per metre of distance beyond, capped at ``size_far_m``.
 
-    The surface is classified into patches and reparametrised, so gmsh remeshes it at ``size_m`` too (edges
-    between ``size_m / 3`` and ``size_m``). An independent mesher from fTetWild, and deterministic for a
-    fixed thread count: used where a mesh must not be fTetWild's (stress and convergence studies).
-    """
+    h(x) = min(size_far, size_near + grade · max(0, d(x) − near)), d the distance to the nearest point. With no
+    points the size is ``size_far_m`` everywhere. ``scaled(s)`` is the field s · h(x) (both sizes and the grade
+    times s): one level of a refinement sequence that refines everywhere by the same factor."""
+
+    size_far_m: float
+    points_m: tuple = ()
+    size_near_m: float | None = None
+    near_m: float = 0.0
+    grade: float = 0.3
+
+    def __post_init__(self):
+        near = self.size_far_m if self.size_near_m is None else self.size_near_m
+        if not (np.isfinite(self.size_far_m) and 0 < near <= self.size_far_m and self.near_m >= 0 and self.grade > 0):
+            raise ValueError(f"a size field needs 0 < size_near <= size_far (m), near >= 0 and grade > 0, got {self}")
+        object.__setattr__(self, "points_m", tuple(tuple(float(v) for v in q) for q in np.reshape(self.points_m, (-1, 3))))
+
+    def scaled(self, factor: float) -> "SizeField":
+        near = None if self.size_near_m is None else self.size_near_m * factor
+        return dataclasses.replace(self, size_far_m=self.size_far_m * factor, size_near_m=near, grade=self.grade * factor)
+
+    def __call__(self, x) -> float:
+        if not self.points_m or self.size_near_m is None:
+            return self.size_far_m
+        d = float(np.sqrt(((np.asarray(self.points_m) - np.asarray(x, float)) ** 2).sum(axis=1)).min())
+        return min(self.size_far_m, self.size_near_m + self.grade * max(0.0, d - self.near_m))
+
+
+def _gmsh_volume_mesh(build, size: SizeField, threads: int) -> TetMesh:
+    """Run ``build()`` (which adds one volume to a fresh gmsh model and synchronises it), mesh it with the size
+    field (Delaunay, then optimised; deterministic for a fixed thread count) and return the tetrahedra."""
     import gmsh
 
-    if not surface.is_watertight:
-        raise ValueError("gmsh_tetrahedralize needs a closed (watertight) surface")
-    if not (np.isfinite(size_m) and size_m > 0):
-        raise ValueError(f"size_m must be positive (m), got {size_m}")
-    V = np.asarray(surface.vertices, float)
-    F = np.asarray(surface.faces, np.int64)
     gmsh.initialize(interruptible=False)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.option.setNumber("General.NumThreads", int(threads))
         gmsh.model.add("ymlab")
-        s = gmsh.model.addDiscreteEntity(2)
-        gmsh.model.mesh.addNodes(2, s, np.arange(1, len(V) + 1), V.ravel())
-        gmsh.model.mesh.addElementsByType(s, 2, [], (F + 1).ravel())
-        gmsh.model.mesh.classifySurfaces(np.pi, True, True, np.pi)
-        gmsh.model.mesh.createGeometry()
-        loop = gmsh.model.geo.addSurfaceLoop([t for _, t in gmsh.model.getEntities(2)])
-        gmsh.model.geo.addVolume([loop])
-        gmsh.model.geo.synchronize()
-        gmsh.option.setNumber("Mesh.MeshSizeMax", size_m)
-        gmsh.option.setNumber("Mesh.MeshSizeMin", size_m / 3)
+        build(gmsh)
+        if size.size_near_m is None or not size.points_m:  # uniform: edges between size / 3 and size
+            gmsh.option.setNumber("Mesh.MeshSizeMax", size.size_far_m)
+            gmsh.option.setNumber("Mesh.MeshSizeMin", size.size_far_m / 3)
+        else:
+            gmsh.model.mesh.setSizeCallback(lambda dim, tag, x, y, z, lc: size((x, y, z)))
+            for option in ("Mesh.MeshSizeExtendFromBoundary", "Mesh.MeshSizeFromPoints", "Mesh.MeshSizeFromCurvature"):
+                gmsh.option.setNumber(option, 0)
         gmsh.option.setNumber("Mesh.Algorithm3D", 1)
         gmsh.option.setNumber("Mesh.Optimize", 1)
         gmsh.model.mesh.generate(3)
@@ -264,6 +285,47 @@ def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float, threads: int = 
     index = np.full(int(tags.max()) + 1, -1)
     index[tags.astype(np.int64)] = np.arange(len(tags))
     return _compact(coords.reshape(-1, 3), index[conn.astype(np.int64).reshape(-1, 4)])
+
+
+def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float | SizeField, threads: int = 1) -> TetMesh:
+    """Tetrahedralise a closed surface with gmsh, target edge length ``size_m`` (m, or a :class:`SizeField`
+    that refines around points, e.g. a grasp's contacts).
+
+    The surface is classified into patches and reparametrised, so gmsh remeshes it at the target size too. An
+    independent mesher from fTetWild, and deterministic for a fixed thread count: used where a mesh must not be
+    fTetWild's (stress and convergence studies, references).
+    """
+    if not surface.is_watertight:
+        raise ValueError("gmsh_tetrahedralize needs a closed (watertight) surface")
+    size = size_m if isinstance(size_m, SizeField) else SizeField(float(size_m))
+    V = np.asarray(surface.vertices, float)
+    F = np.asarray(surface.faces, np.int64)
+
+    def build(gmsh):
+        s = gmsh.model.addDiscreteEntity(2)
+        gmsh.model.mesh.addNodes(2, s, np.arange(1, len(V) + 1), V.ravel())
+        gmsh.model.mesh.addElementsByType(s, 2, [], (F + 1).ravel())
+        gmsh.model.mesh.classifySurfaces(np.pi, True, True, np.pi)
+        gmsh.model.mesh.createGeometry()
+        loop = gmsh.model.geo.addSurfaceLoop([t for _, t in gmsh.model.getEntities(2)])
+        gmsh.model.geo.addVolume([loop])
+        gmsh.model.geo.synchronize()
+
+    return _gmsh_volume_mesh(build, size, threads)
+
+
+def gmsh_sphere(radius_m: float, size: float | SizeField, threads: int = 1) -> TetMesh:
+    """Tetrahedral mesh of the exact ball of ``radius_m`` (m) about the origin (gmsh's OpenCASCADE sphere, so
+    every surface node lies on the sphere: no facets under a contact), at ``size`` (m or a :class:`SizeField`)."""
+    if not (np.isfinite(radius_m) and radius_m > 0):
+        raise ValueError(f"radius_m must be positive (m), got {radius_m}")
+    size = size if isinstance(size, SizeField) else SizeField(float(size))
+
+    def build(gmsh):
+        gmsh.model.occ.addSphere(0.0, 0.0, 0.0, float(radius_m))
+        gmsh.model.occ.synchronize()
+
+    return _gmsh_volume_mesh(build, size, threads)
 
 
 def object_mesh(name: str, edge_length_r: float = DEFAULT_EDGE_LENGTH_R, cache_dir: str | Path | None = DEFAULT_CACHE) -> TetMesh:

@@ -1,0 +1,96 @@
+"""References the dataset's model did not make: Hertz's sphere on a graded exact-sphere mesh, Richardson
+extrapolation, the graded size field and the contacts of a grasp."""
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from ymlab.fem import Material, squeeze
+from ymlab.gripper import PadGeometry
+from ymlab.grasps import Grasp
+from ymlab.meshes import SizeField, gmsh_sphere
+from ymlab.references import (
+    contact_radius_from_forces,
+    grasp_contacts_m,
+    hertz_contact_radius_m,
+    hertz_force_n,
+    richardson,
+)
+
+R, E, NU = 0.025, 1e5, 0.3
+
+
+def test_richardson_recovers_a_known_limit_and_order():
+    h = np.array([2e-3, 2e-3 / math.sqrt(2), 1e-3, 1e-3 / math.sqrt(2)])
+    f = 2.0 + 0.5e3 * h ** 1.5
+    est = richardson(h, f)
+    assert est.monotone and est.order == pytest.approx(1.5, rel=1e-9) and est.value == pytest.approx(2.0, rel=1e-12)
+    assert est.relative_error(f[0]) == pytest.approx((f[0] - 2.0) / 2.0, rel=1e-9)
+    wobbly = richardson(h, [1.0, 0.9, 0.95, 0.93])  # the change flips sign: no extrapolation, the finest value
+    assert not wobbly.monotone and wobbly.value == 0.93 and math.isnan(wobbly.order)
+    assert not richardson(h, [1.0, 0.99, 0.97, 0.9]).monotone  # the change grows: not converging yet
+    with pytest.raises(ValueError, match="three levels"):
+        richardson(h[:2], f[:2])
+
+
+def test_size_field_grades_from_its_points_and_scales_everywhere():
+    field = SizeField(6e-3, [(0, 0, 0)], 1e-3, 2e-3, 0.5)
+    assert field((0, 0, 1e-3)) == 1e-3 and field((0, 0, 4e-3)) == pytest.approx(2e-3) and field((0, 0, 1.0)) == 6e-3
+    half = field.scaled(0.5)
+    for x in [(0, 0, 1e-3), (0, 3e-3, 3e-3), (0.01, 0, 0), (0, 0, 1.0)]:
+        assert half(x) == pytest.approx(0.5 * field(x))
+    assert SizeField(4e-3)((1, 2, 3)) == 4e-3
+    with pytest.raises(ValueError, match="size_near <= size_far"):
+        SizeField(1e-3, [(0, 0, 0)], 2e-3)
+
+
+@pytest.fixture(scope="module")
+def hertz_squeezes():
+    """A 25 mm ball between two large frictionless pads, 0.6 mm in total (δ = 0.3 mm per contact, a ≈ 2.7 mm),
+    on exact-sphere meshes graded around the poles, refined by √2 twice."""
+    delta = 0.3e-3
+    base = SizeField(6e-3, [(0, 0, -R), (0, 0, R)], 2e-3, 1.5 * math.sqrt(R * delta), 0.4)
+    out = []
+    for k in range(3):
+        mesh = gmsh_sphere(R, base.scaled(2 ** (-k / 2)))
+        out.append((mesh, squeeze(mesh, [0, 0, 0], [0, 0, 1], [1, 0, 0], 2 * delta, Material(E, NU), PadGeometry(0.04, 0.04, 0.002),
+                                  friction=0.0, n_steps=1)))
+    return delta, out
+
+
+def test_ball_mesh_is_the_exact_sphere_and_graded():
+    mesh = gmsh_sphere(R, SizeField(6e-3, [(0, 0, R)], 1e-3, 2e-3, 0.4))
+    r = np.linalg.norm(mesh.nodes[mesh.surface_nodes], axis=1)
+    assert np.abs(r - R).max() < 1e-9 * R
+    assert mesh.volumes.sum() == pytest.approx(4 / 3 * math.pi * R ** 3, rel=0.02)  # chords inside the sphere
+    edges = np.linalg.norm(mesh.nodes[mesh.tets[:, 0]] - mesh.nodes[mesh.tets[:, 1]], axis=1)
+    near = np.linalg.norm(mesh.nodes[mesh.tets[:, 0]] - (0, 0, R), axis=1) < 2e-3
+    far = mesh.nodes[mesh.tets[:, 0], 2] < -0.01
+    assert np.median(edges[near]) < 1.6e-3 < 4e-3 < np.median(edges[far])
+
+
+def test_hertz_contact_radius_and_the_force_converging_from_above(hertz_squeezes):
+    """Hertz's a(F) is local (a finite ball leaves it Hertzian), so it is checked within 5 % on every level
+    (measured: 1-4 %). The force converges from above, monotonically, as linear tetrahedra do: at these meshes
+    it lies 13-25 % above Hertz (the README's Hertz table has the finer levels and the extrapolation)."""
+    delta, runs = hertz_squeezes
+    ratios = []
+    for mesh, r in runs:
+        step = r.steps[-1]
+        assert step.normal_force_n[0] == pytest.approx(step.normal_force_n[1], rel=1e-6)
+        for k in range(2):
+            a = contact_radius_from_forces(mesh.nodes[step.contact_nodes[k]], step.contact_forces_n[k], [0, 0, 0], [0, 0, 1])
+            assert a == pytest.approx(hertz_contact_radius_m(E, NU, R, step.normal_force_n[k]), rel=0.05)
+        ratios.append(r.force_n / hertz_force_n(E, NU, R, delta))
+    assert ratios[0] > ratios[1] > ratios[2] > 1.0
+    est = richardson([2e-3 * 2 ** (-k / 2) for k in range(3)], ratios)
+    assert est.monotone and 1.0 < est.order < 3.0
+
+
+def test_grasp_contacts_are_where_the_axis_leaves_the_surface():
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=R)
+    p = grasp_contacts_m(ball, Grasp(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])))
+    assert p[0] == pytest.approx([0, 0, -R], abs=1e-9) and p[1] == pytest.approx([0, 0, R], abs=1e-9)
+    with pytest.raises(ValueError, match="does not meet"):
+        grasp_contacts_m(ball, Grasp(np.array([0.1, 0, 0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])))

@@ -1,0 +1,162 @@
+"""References the dataset's model did not make: Hertz's sphere, Richardson extrapolation over a refinement
+sequence, and the refinement study of one grasp on meshes graded around its contacts (gmsh, not fTetWild).
+
+Hertz (frictionless, δ ≪ R, per contact): with E* = E / (1 − ν²),
+
+    F = 4/3 · E* · √R · δ^{3/2},    a = (3 F R / (4 E*))^{1/3},    p(r) = p₀ √(1 − r²/a²),
+
+so the second moment of the contact pressure is ∫ r² p dA / F = 2 a² / 5. The contact radius a(F) is local: a
+finite body (a ball between two pads, not two half-spaces) adds a far-field compliance to the approach δ
+but leaves the pressure under the contact Hertzian, which is why the FEM is checked on a(F) as well as F(δ).
+
+Richardson: forces f₁, f₂, f₃ on meshes of sizes h, h/r, h/r² converging as f = f∞ + C hᵖ give the observed
+order p = ln((f₁ − f₂)/(f₂ − f₃)) / ln r and f∞ = f₃ + (f₃ − f₂)/(rᵖ − 1).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def effective_modulus_pa(E_pa: float, nu: float) -> float:
+    """E* = E / (1 − ν²) of an elastic body against a rigid flat (Pa)."""
+    return E_pa / (1.0 - nu * nu)
+
+
+def hertz_force_n(E_pa: float, nu: float, radius_m: float, approach_m: float) -> float:
+    """Hertz's force (N) of a sphere of ``radius_m`` pressed by ``approach_m`` (m, one contact) on a rigid flat."""
+    return 4.0 / 3.0 * effective_modulus_pa(E_pa, nu) * math.sqrt(radius_m) * approach_m ** 1.5
+
+
+def hertz_contact_radius_m(E_pa: float, nu: float, radius_m: float, force_n: float) -> float:
+    """Hertz's contact radius a = (3 F R / (4 E*))^{1/3} (m) for a force ``force_n`` (N)."""
+    return (3.0 * force_n * radius_m / (4.0 * effective_modulus_pa(E_pa, nu))) ** (1.0 / 3.0)
+
+
+def contact_radius_from_forces(points_m, forces_n, axis_point_m, axis) -> float:
+    """Contact radius (m) of a Hertzian pressure from nodal contact forces: a = √(5/2 · Σ fᵢ rᵢ² / Σ fᵢ), rᵢ the
+    distance of node i from the load axis (through ``axis_point_m`` along ``axis``), fᵢ its normal force."""
+    x = np.asarray(points_m, float) - np.asarray(axis_point_m, float)
+    n = np.asarray(axis, float) / np.linalg.norm(axis)
+    r2 = (x * x).sum(axis=1) - (x @ n) ** 2
+    f = np.abs(np.asarray(forces_n, float).reshape(len(x), -1) @ n) if np.ndim(forces_n) == 2 else np.abs(forces_n)
+    return math.sqrt(2.5 * float((f * r2).sum()) / float(f.sum()))
+
+
+@dataclass(frozen=True)
+class Richardson:
+    """What a refinement sequence says: the extrapolated value, the observed order, and whether the last three
+    levels converge monotonically (same sign of change, shrinking)."""
+
+    value: float
+    order: float
+    monotone: bool
+    ratio: float
+
+    def relative_error(self, f: float) -> float:
+        """(f − f∞) / f∞ of a value on some mesh."""
+        return (f - self.value) / self.value
+
+
+def richardson(sizes_m, values) -> Richardson:
+    """Richardson extrapolation from the three finest of ``values`` on meshes of ``sizes_m`` (a constant ratio
+    between levels is assumed; the ratio used is the geometric mean of the last two). Raises ValueError for
+    fewer than three levels; a non-monotone sequence gives ``monotone=False`` and the finest value."""
+    h = np.asarray(sizes_m, float)
+    f = np.asarray(values, float)
+    if len(h) < 3 or len(h) != len(f):
+        raise ValueError("Richardson extrapolation needs at least three levels, with a size for each value")
+    order = np.argsort(-h)
+    h, f = h[order][-3:], f[order][-3:]
+    r = math.sqrt(h[0] / h[2])
+    d1, d2 = f[0] - f[1], f[1] - f[2]
+    monotone = bool(d1 * d2 > 0 and abs(d2) < abs(d1))
+    if not monotone:
+        return Richardson(float(f[2]), float("nan"), False, r)
+    p = math.log(d1 / d2) / math.log(r)
+    return Richardson(float(f[2] - d2 / (r ** p - 1.0)), float(p), True, r)
+
+
+def grasp_contacts_m(surface, grasp) -> np.ndarray:
+    """(2, 3) the points where the grasp's closing axis leaves the surface on pad 0's side (−c) and pad 1's (+c)."""
+    c = np.asarray(grasp.closing, float) / np.linalg.norm(grasp.closing)
+    centre = np.asarray(grasp.center_m, float)
+    out = []
+    for sign in (-1.0, 1.0):
+        hits, _, _ = surface.ray.intersects_location([centre], [sign * c])
+        if not len(hits):
+            raise ValueError(f"grasp {grasp.label}: its closing axis does not meet the surface on the {'-+'[sign > 0]}c side")
+        out.append(hits[np.argmax((hits - centre) @ (sign * c))])
+    return np.array(out)
+
+
+@dataclass
+class RefinementStudy:
+    """g = F/E (N/Pa) of one grasp on a sequence of meshes graded around its contacts, finest last, and what the
+    sequence says (:class:`Richardson`). ``rows``: one dict per level (scale, size_near_m, n_tets, g_n_per_pa,
+    seconds)."""
+
+    rows: list
+    estimate: Richardson
+
+    def relative_error(self, g_n_per_pa: float) -> float:
+        """(g − g∞)/g∞ of a force per pascal on another mesh (the dataset's, say)."""
+        return self.estimate.relative_error(g_n_per_pa)
+
+
+def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ratio: float = math.sqrt(2.0), nu: float = 0.3,
+                     friction: float = 0.7, pads=None, mesher=None, progress=None) -> RefinementStudy:
+    """Squeeze ``grasp`` by ``squeeze_m`` (m) on ``levels`` gmsh meshes of ``surface`` whose size field is ``base``
+    (a :class:`ymlab.meshes.SizeField`, re-centred on the grasp's contacts) scaled by 1, 1/ratio, 1/ratio², …,
+    and extrapolate g = F/E (N/Pa). ``mesher(surface, size_field)`` defaults to gmsh
+    (:func:`ymlab.meshes.gmsh_tetrahedralize`); ``progress(row)`` is called after each level."""
+    import dataclasses
+    import time
+
+    from .fem import Material, squeeze
+    from .gripper import PadGeometry
+    from .meshes import gmsh_tetrahedralize
+
+    mesher = mesher or gmsh_tetrahedralize
+    pads = pads or PadGeometry()
+    field = dataclasses.replace(base, points_m=tuple(map(tuple, grasp_contacts_m(surface, grasp))))
+    E = 1e5
+    rows = []
+    for k in range(levels):
+        scale = ratio ** -k
+        level = field.scaled(scale)
+        t = time.perf_counter()
+        mesh = mesher(surface, level)
+        r = squeeze(mesh, squeeze_m=squeeze_m, material=Material(E, nu), pads=pads, friction=friction, **grasp.squeeze_args())
+        rows.append(dict(scale=scale, size_near_m=level.size_near_m, n_tets=mesh.n_tets, g_n_per_pa=r.force_n / E,
+                         seconds=time.perf_counter() - t))
+        if progress:
+            progress(rows[-1])
+    return RefinementStudy(rows, richardson([row["size_near_m"] for row in rows], [row["g_n_per_pa"] for row in rows]))
+
+
+def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, levels: int = 4, friction: float = 0.7, progress=None):
+    """One row per grasp: g = F/E (N/Pa) on ``mesh`` (the dataset's, say) and on each level of
+    :func:`refinement_study`, the extrapolation, and ``mesh / finest`` and ``mesh / extrapolated``: the factor by
+    which ``mesh`` overstates the force (and a model-based estimate inverting with it understates E)."""
+    import pandas as pd
+
+    from .fem import Material, squeeze
+
+    rows = []
+    for grasp in grasps:
+        on_mesh = squeeze(mesh, squeeze_m=squeeze_m, material=Material(1e5, 0.3), friction=friction, **grasp.squeeze_args()).force_n / 1e5
+        study = refinement_study(surface, grasp, squeeze_m, base, levels=levels, friction=friction)
+        row = dict(object=name, grasp=grasp.index, g_mesh=on_mesh, n_tets_mesh=mesh.n_tets)
+        for k, level in enumerate(study.rows):
+            row[f"g_level{k}"] = level["g_n_per_pa"]
+            row[f"n_tets_level{k}"] = level["n_tets"]
+            row[f"seconds_level{k}"] = level["seconds"]
+        row.update(g_extrapolated=study.estimate.value, order=study.estimate.order, monotone=study.estimate.monotone,
+                   mesh_over_finest=on_mesh / study.rows[-1]["g_n_per_pa"], mesh_over_extrapolated=on_mesh / study.estimate.value)
+        rows.append(row)
+        if progress:
+            progress(row)
+    return pd.DataFrame(rows)
