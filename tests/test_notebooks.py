@@ -71,6 +71,10 @@ def test_02_objects_and_meshes(quick_run):
         g = [row[f"g_level{k}"] for k in range(3)]
         assert row["mesh_over_finest"] == pytest.approx(row["g_mesh"] / g[-1], rel=1e-12) and 0.5 < row["mesh_over_finest"] < 2
         assert row["n_tets_level0"] < row["n_tets_level1"] < row["n_tets_level2"]
+        assert 1.0 < row["neohookean_over_linear"] < 1.2  # finite strain stiffens a 3 mm squeeze by a few per cent
+    spread = r["reference_spread"]
+    assert spread["per_object"]["all"]["count"] == params["REFERENCE_SPREAD_GRASPS"] * len(params["REFERENCE_OBJECTS"])
+    assert 0 < spread["abs_error_95_pct"] < 50
 
 
 def test_03_grasp_sampling(quick_run, tmp_path):

@@ -95,11 +95,11 @@ def grasp_contacts_m(surface, grasp) -> np.ndarray:
 @dataclass
 class RefinementStudy:
     """g = F/E (N/Pa) of one grasp on a sequence of meshes graded around its contacts, finest last, and what the
-    sequence says (:class:`Richardson`). ``rows``: one dict per level (scale, size_near_m, n_tets, g_n_per_pa,
-    seconds)."""
+    sequence says (:class:`Richardson`; None for fewer than three levels). ``rows``: one dict per level (scale,
+    size_near_m, n_tets, g_n_per_pa, seconds)."""
 
     rows: list
-    estimate: Richardson
+    estimate: Richardson | None
 
     def relative_error(self, g_n_per_pa: float) -> float:
         """(g − g∞)/g∞ of a force per pascal on another mesh (the dataset's, say)."""
@@ -107,10 +107,10 @@ class RefinementStudy:
 
 
 def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ratio: float = math.sqrt(2.0), nu: float = 0.3,
-                     friction: float = 0.7, pads=None, mesher=None, progress=None) -> RefinementStudy:
+                     friction: float = 0.7, pads=None, mesher=None, progress=None, first_level: int = 0) -> RefinementStudy:
     """Squeeze ``grasp`` by ``squeeze_m`` (m) on ``levels`` gmsh meshes of ``surface`` whose size field is ``base``
     (a :class:`ymlab.meshes.SizeField`, re-centred on the grasp's contacts) scaled by 1, 1/ratio, 1/ratio², …,
-    and extrapolate g = F/E (N/Pa). ``mesher(surface, size_field)`` defaults to gmsh
+    and extrapolate g = F/E (N/Pa) from three levels or more; ``first_level`` skips the coarsest. ``mesher(surface, size_field)`` defaults to gmsh
     (:func:`ymlab.meshes.gmsh_tetrahedralize`); ``progress(row)`` is called after each level."""
     import dataclasses
     import time
@@ -124,7 +124,9 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
     field = dataclasses.replace(base, points_m=tuple(map(tuple, grasp_contacts_m(surface, grasp))))
     E = 1e5
     rows = []
-    for k in range(levels):
+    if levels < 1:
+        raise ValueError(f"a refinement study needs at least one level, got {levels}")
+    for k in range(first_level, first_level + levels):
         scale = ratio ** -k
         level = field.scaled(scale)
         t = time.perf_counter()
@@ -134,13 +136,18 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
                          seconds=time.perf_counter() - t))
         if progress:
             progress(rows[-1])
+    if len(rows) < 3:
+        return RefinementStudy(rows, None)
     return RefinementStudy(rows, richardson([row["size_near_m"] for row in rows], [row["g_n_per_pa"] for row in rows]))
 
 
-def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, levels: int = 4, friction: float = 0.7, progress=None):
+def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, levels: int = 4, friction: float = 0.7,
+                    neohookean: bool = False, progress=None, first_level: int = 0):
     """One row per grasp: g = F/E (N/Pa) on ``mesh`` (the dataset's, say) and on each level of
     :func:`refinement_study`, the extrapolation, and ``mesh / finest`` and ``mesh / extrapolated``: the factor by
-    which ``mesh`` overstates the force (and a model-based estimate inverting with it understates E)."""
+    which ``mesh`` overstates the force (and a model-based estimate inverting with it understates E). With
+    ``neohookean``, also g of the Neo-Hookean solid on ``mesh`` and ``neohookean_over_linear``: the linear model's
+    own error at this squeeze (finite strain and rotation), on the same mesh."""
     import pandas as pd
 
     from .fem import Material, squeeze
@@ -148,14 +155,19 @@ def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, le
     rows = []
     for grasp in grasps:
         on_mesh = squeeze(mesh, squeeze_m=squeeze_m, material=Material(1e5, 0.3), friction=friction, **grasp.squeeze_args()).force_n / 1e5
-        study = refinement_study(surface, grasp, squeeze_m, base, levels=levels, friction=friction)
+        study = refinement_study(surface, grasp, squeeze_m, base, levels=levels, friction=friction, first_level=first_level)
         row = dict(object=name, grasp=grasp.index, g_mesh=on_mesh, n_tets_mesh=mesh.n_tets)
-        for k, level in enumerate(study.rows):
+        for k, level in enumerate(study.rows, start=first_level):
             row[f"g_level{k}"] = level["g_n_per_pa"]
             row[f"n_tets_level{k}"] = level["n_tets"]
             row[f"seconds_level{k}"] = level["seconds"]
-        row.update(g_extrapolated=study.estimate.value, order=study.estimate.order, monotone=study.estimate.monotone,
-                   mesh_over_finest=on_mesh / study.rows[-1]["g_n_per_pa"], mesh_over_extrapolated=on_mesh / study.estimate.value)
+        row["mesh_over_finest"] = on_mesh / study.rows[-1]["g_n_per_pa"]
+        if study.estimate is not None:
+            row.update(g_extrapolated=study.estimate.value, order=study.estimate.order, monotone=study.estimate.monotone,
+                       mesh_over_extrapolated=on_mesh / study.estimate.value)
+        if neohookean:
+            nh = squeeze(mesh, squeeze_m=squeeze_m, material=Material(1e5, 0.3, "neohookean"), friction=friction, **grasp.squeeze_args())
+            row.update(g_neohookean=nh.force_n / 1e5, neohookean_over_linear=nh.force_n / 1e5 / on_mesh)
         rows.append(row)
         if progress:
             progress(row)

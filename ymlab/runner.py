@@ -19,7 +19,7 @@ QUICK_PARAMETERS: dict[str, dict] = {
     "01_linear_elasticity": {"BLOCK_DIVISIONS": 3, "E_VALUES_PA": [2e4, 1e5, 5e5], "NH_STRAINS": [0.05, 0.15]},
     "02_objects_and_meshes": {"EDGE_LENGTHS_R": [0.2, 0.14, 0.1], "CONVERGENCE_OBJECTS": ["lemon"], "CONVERGENCE_GRASPS": 2,
                               "HERTZ_LEVELS": 3, "REFERENCE_OBJECTS": ["lemon"], "REFERENCE_GRASPS": 1, "REFERENCE_SIZE_NEAR_M": 4e-3,
-                              "REFERENCE_SIZE_FAR_M": 8e-3},
+                              "REFERENCE_SIZE_FAR_M": 8e-3, "REFERENCE_SPREAD_GRASPS": 2},
     "03_grasp_sampling": {"N_GRASPS": 6},
     "05_dataset": {"SAMPLES_PER_OBJECT": 4, "GRASPS_PER_OBJECT": 2, "IMAGE_SIZE": 96, "WORKERS": 1},
     "06_training": {"EPOCHS": 2, "IMAGE_SIZE": 32},
