@@ -129,3 +129,54 @@ def json_line(stdout):
     import json
 
     return json.loads(stdout.strip().splitlines()[-1])
+
+
+def test_estimate_checks_declared_conventions_and_flags_what_training_never_saw(trained, measurement, tmp_path):
+    from ymlab.store import DatasetFolder as Folder
+    from ymlab.training import load_model, run_conventions
+
+    folder, row = measurement
+    args = dict(depth_initial=folder / "d0.npy", depth_final=folder / "d1.npy", force=row.force_n, distance_final_m=row.distance_final_m,
+                distance_initial_m=row.distance_initial_m)
+    conv = run_conventions(trained)
+    import json
+
+    data_cfg = Folder(json.loads((trained / "config.json").read_text())["dataset"]["folder"]).config()
+    assert conv["camera_r_m"] == data_cfg.squeeze.camera.r_m and conv["squeeze_m"] == data_cfg.squeeze.squeeze_m
+    assert conv["camera_fovy_deg"] == data_cfg.squeeze.camera.fovy_deg and conv["units"]["depth"] == "m"
+    ok = estimate(trained, camera_r_m=conv["camera_r_m"], camera_fovy_deg=conv["camera_fovy_deg"], squeeze_m=conv["squeeze_m"],
+                  approach_gap_m=conv["approach_gap_m"], **args)
+    assert ok["warnings"] == [] and ok["out_of_distribution"] is False and ok["conventions"] == conv
+    with pytest.raises(ValueError, match=r"camera distance \(m\) 0.25 where .* was trained at 0.05"):
+        estimate(trained, camera_r_m=0.25, **args)
+    with pytest.raises(ValueError, match=r"field of view.*; squeeze \(m\) 0.006"):
+        estimate(trained, camera_fovy_deg=60.0, squeeze_m=0.006, **args)
+    # a squeeze twice the dataset's (distances of a different protocol) is flagged, not refused
+    norm = load_model(trained)[1]
+    wider = estimate(trained, **{**args, "distance_initial_m": row.distance_initial_m + conv["squeeze_m"]})
+    assert wider["out_of_distribution"] and any(w.startswith("squeeze") for w in wider["warnings"])
+    assert norm.log_squeeze_std < 0.2
+    # an image that sees almost nothing, or sees it from 20 cm, is flagged
+    d0 = np.load(folder / "d0.npy")
+    empty = np.zeros_like(d0)
+    empty[0, 0] = 0.05
+    np.save(tmp_path / "empty.npy", empty)
+    blind = estimate(trained, **{**args, "depth_initial": tmp_path / "empty.npy"})
+    assert any("hardly in view" in w for w in blind["warnings"])
+    np.save(tmp_path / "far.npy", np.where(d0 > 0, d0 + 0.15, 0.0))
+    assert any("median depth" in w for w in estimate(trained, **{**args, "depth_initial": tmp_path / "far.npy"})["warnings"])
+
+
+def test_an_ensemble_reports_its_spread(tiny_dataset, trained, measurement, tmp_path):
+    folder, row = measurement
+    other = tmp_path / "cpu_seed1"
+    train(tiny_dataset, preset("cpu", epochs=1, image_size=32, seed=1), other, progress=False)
+    args = dict(depth_initial=folder / "d0.npy", depth_final=folder / "d1.npy", force=row.force_n, distance_final_m=row.distance_final_m,
+                distance_initial_m=row.distance_initial_m)
+    one, two = estimate(trained, **args)["E_pa"], estimate(other, **args)["E_pa"]
+    both = estimate([trained, other], **args)
+    assert both["E_members_pa"] == pytest.approx([one, two], rel=1e-6)
+    assert both["E_pa"] == pytest.approx(np.sqrt(one * two), rel=1e-6)
+    assert both["E_spread_rel"] == pytest.approx(abs(np.log(one / two)) / np.sqrt(2), rel=1e-6) and both["E_spread_rel"] > 0
+    with pytest.raises(ValueError, match="at least one"):
+        estimate([], **args)

@@ -202,7 +202,9 @@ def _cmd_estimate(args):
         force = float(force)
     except ValueError:
         pass
-    r = estimate(args.model, args.depth_initial, args.depth_final, force, args.distance, args.distance_initial, rate_hz=args.rate)
+    r = estimate(args.model if len(args.model) > 1 else args.model[0], args.depth_initial, args.depth_final, force, args.distance,
+                 args.distance_initial, rate_hz=args.rate, camera_r_m=args.camera_distance, camera_fovy_deg=args.camera_fov,
+                 squeeze_m=args.squeeze, approach_gap_m=args.approach_gap)
     print(json.dumps(r))
     for w in r["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
@@ -336,13 +338,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser("estimate", help="estimate E from your own measurements with a trained model")
-    p.add_argument("--model", required=True, help="training folder (data/training/<preset>_<split>)")
+    p.add_argument("--model", required=True, nargs="+", help="training folder (data/training/<preset>_<split>), or several: an "
+                   "ensemble (e.g. seeds), whose spread is reported as E_spread_rel")
     p.add_argument("--depth-initial", required=True, help="16-bit PNG (mm) or .npy (m)")
     p.add_argument("--depth-final", required=True, help="16-bit PNG (mm) or .npy (m)")
     p.add_argument("--force", required=True, help="N, or a CSV trace with a header: time_s (optional; else --rate), and force_n or pad0_n/pad1_n (N)")
     p.add_argument("--distance", type=float, required=True, help="final distance between the pads (m)")
     p.add_argument("--distance-initial", type=float, required=True, help="initial distance between the pads (m)")
     p.add_argument("--rate", type=float, help="sampling rate of a force CSV without a time_s column (Hz)")
+    for flag, what in (("--camera-distance", "camera distance to the contact (m)"), ("--camera-fov", "camera vertical field of view (deg)"),
+                       ("--squeeze", "commanded squeeze (m)"), ("--approach-gap", "pad-to-contact gap before the squeeze (m)")):
+        p.add_argument(flag, type=float, help=f"the measurement's {what}: checked against the model's (optional)")
     p.set_defaults(func=_cmd_estimate)
 
     p = sub.add_parser("notebooks", help="run the numbered notebooks in order with papermill")

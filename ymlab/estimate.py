@@ -142,17 +142,69 @@ def _check_distance(d, name):
     return d
 
 
-def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: float, distance_initial_m: float, rate_hz: float | None = None) -> dict:
-    """E (Pa) from one squeeze with the best model of a training folder (``data/training/<preset>_<split>``);
-    ν too where the model predicts it (else ``"nu": None``)."""
+#: relative tolerance within which a declared convention (camera distance, field of view, squeeze, gap) must match
+CONVENTION_TOLERANCE = 0.02
+_DECLARED = {"camera_r_m": "camera distance (m)", "camera_fovy_deg": "camera vertical field of view (deg)", "squeeze_m": "squeeze (m)",
+             "approach_gap_m": "approach gap (m)"}
+
+
+def check_conventions(model_conventions: dict, declared: dict, model: str = "the model") -> None:
+    """ValueError naming every declared convention of a measurement (``camera_r_m``, ``camera_fovy_deg``,
+    ``squeeze_m``, ``approach_gap_m``; None: not declared) that differs from the model's by more than
+    :data:`CONVENTION_TOLERANCE` (relative). A model trained at one camera distance or squeeze measures nothing at
+    another: the depth images and the force mean something else there."""
+    bad = []
+    for key, value in declared.items():
+        if value is None:
+            continue
+        if key not in _DECLARED:
+            raise ValueError(f"unknown convention {key!r}; choose from {sorted(_DECLARED)}")
+        ref = model_conventions.get(key)
+        if ref is None:
+            continue  # a run made before the conventions were recorded does not know it
+        if not (np.isfinite(float(value)) and abs(float(value) - ref) <= CONVENTION_TOLERANCE * abs(ref)):
+            bad.append(f"{_DECLARED[key]} {value} where {model} was trained at {ref}")
+    if bad:
+        raise ValueError("measurement: " + "; ".join(bad))
+
+
+def depth_warnings(depth_m: np.ndarray, camera_r_m: float, name: str = "depth_initial") -> list[str]:
+    """Warnings for a depth image unlike the camera's view in training: almost nothing seen (< 1 % of the
+    pixels), or the median seen depth off the camera distance by more than a factor of two (the camera looks
+    at the contact from ``camera_r_m``)."""
+    seen = depth_m[depth_m > 0]
+    if seen.size < 0.01 * depth_m.size:
+        return [f"{name}: only {seen.size} of {depth_m.size} pixels hold a depth; the object is hardly in view"]
+    median = float(np.median(seen))
+    if not 0.5 * camera_r_m <= median <= 2.0 * camera_r_m:
+        return [f"{name}: the median depth {median:.4g} m is far from the {camera_r_m:.4g} m the camera was at in training"]
+    return []
+
+
+def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: float, distance_initial_m: float, rate_hz: float | None = None,
+             camera_r_m: float | None = None, camera_fovy_deg: float | None = None, squeeze_m: float | None = None,
+             approach_gap_m: float | None = None) -> dict:
+    """E (Pa) from one squeeze with the best model of a training folder (``data/training/<preset>_<split>``), or
+    with several (an ensemble, e.g. the seeds of one configuration): then E is their geometric mean and
+    ``E_spread_rel`` the standard deviation of their log E, a lower bound on the uncertainty. ν too where the
+    models predict it (else ``"nu": None``).
+
+    Declare the measurement's conventions (``camera_r_m``, ``camera_fovy_deg``, ``squeeze_m``,
+    ``approach_gap_m``) to have them checked against the model's (:func:`check_conventions`); the result lists the
+    model's under ``"conventions"``. ``"warnings"`` (and ``"out_of_distribution": True``) flag inputs unlike the
+    training data: force, final distance or squeeze far from the training's (:func:`out_of_training_range`), a
+    contact whose implied g = F/E the training never saw, a depth image unlike the camera's (:func:`depth_warnings`)."""
     import torch
 
     from .model import predict_E, predict_nu
-    from .training import _resize, load_model
+    from .training import _resize, load_model, run_conventions
 
-    model_dir = Path(model_dir)
-    if not (model_dir / "best.pt").is_file() or not (model_dir / "config.json").is_file():
-        raise FileNotFoundError(f"model: {model_dir} holds no trained model (best.pt and config.json)")
+    dirs = [Path(model_dir)] if isinstance(model_dir, (str, Path)) else [Path(d) for d in model_dir]
+    if not dirs:
+        raise ValueError("model: give at least one training folder")
+    for d in dirs:
+        if not (d / "best.pt").is_file() or not (d / "config.json").is_file():
+            raise FileNotFoundError(f"model: {d} holds no trained model (best.pt and config.json)")
     d0 = read_depth(depth_initial, "depth_initial")
     d1 = read_depth(depth_final, "depth_final")
     if d0.shape != d1.shape:
@@ -165,32 +217,61 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
     dist0 = _check_distance(distance_initial_m, "distance_initial")
     if dist1 >= dist0:
         raise ValueError(f"distance: the final distance {dist1} m must be smaller than the initial {dist0} m")
-    model, norm, cfg = load_model(model_dir)
-    imgs = [norm.images(_resize(torch.from_numpy(d)[None, None], cfg.image_size)) for d in (d0, d1)]
-    Ft = torch.tensor([F], dtype=torch.float32)
-    scal = norm.scalars(Ft, torch.tensor([dist0], dtype=torch.float32), torch.tensor([dist1], dtype=torch.float32))
-    with torch.no_grad():
-        out = model(imgs[0], imgs[1], scal)
-    nu = predict_nu(norm, out)
-    E = float(predict_E(model, norm, out, Ft)[0])
-    if not (np.isfinite(E) and E > 0) or (nu is not None and not np.isfinite(float(nu[0]))):
-        raise ValueError(f"model: {model_dir} returned a non-finite estimate (E = {E} Pa); was it trained on a dataset with NaN in it?")
-    return {"E_pa": E, "nu": None if nu is None else float(nu[0]), "force_n": F, "model": str(model_dir),
-            "warnings": out_of_training_range(norm, F, dist1)}
+    declared = {"camera_r_m": camera_r_m, "camera_fovy_deg": camera_fovy_deg, "squeeze_m": squeeze_m, "approach_gap_m": approach_gap_m}
+    conv = run_conventions(dirs[0])
+    for d in dirs:
+        other = run_conventions(d)
+        if any(abs(other.get(k, v) - v) > 1e-12 for k, v in conv.items() if isinstance(v, (int, float))):
+            raise ValueError(f"model: {d} was trained with other conventions than {dirs[0]}; an ensemble needs one camera and squeeze")
+        check_conventions(other, declared, str(d))
+    Es, nus, warnings = [], [], []
+    for d in dirs:
+        model, norm, cfg = load_model(d)
+        imgs = [norm.images(_resize(torch.from_numpy(x)[None, None], cfg.image_size)) for x in (d0, d1)]
+        Ft = torch.tensor([F], dtype=torch.float32)
+        scal = norm.scalars(Ft, torch.tensor([dist0], dtype=torch.float32), torch.tensor([dist1], dtype=torch.float32))
+        with torch.no_grad():
+            out = model(imgs[0], imgs[1], scal)
+        nu = predict_nu(norm, out)
+        E = float(predict_E(model, norm, out, Ft)[0])
+        if not (np.isfinite(E) and E > 0) or (nu is not None and not np.isfinite(float(nu[0]))):
+            raise ValueError(f"model: {d} returned a non-finite estimate (E = {E} Pa); was it trained on a dataset with NaN in it?")
+        Es.append(E)
+        nus.append(None if nu is None else float(nu[0]))
+        for w in out_of_training_range(norm, F, dist1, dist0, implied_g_n_per_pa=F / E):
+            if w not in warnings:
+                warnings.append(w)
+    for w in depth_warnings(d0, conv["camera_r_m"]):
+        warnings.append(w)
+    logE = np.log(Es)
+    result = {"E_pa": float(np.exp(logE.mean())), "nu": None if nus[0] is None else float(np.mean(nus)), "force_n": F,
+              "model": str(dirs[0]) if len(dirs) == 1 else [str(d) for d in dirs], "conventions": conv, "warnings": warnings,
+              "out_of_distribution": bool(warnings)}
+    if len(dirs) > 1:
+        result.update(E_members_pa=Es, E_spread_rel=float(logE.std(ddof=1)))
+    return result
 
 
 #: how many training standard deviations an input may lie from the training mean before it is flagged
 OUT_OF_RANGE_SIGMAS = 4.0
 
 
-def out_of_training_range(norm, force_n: float, distance_final_m: float) -> list[str]:
-    """Warnings for inputs the model never saw the like of: the force (log scale) or the final distance more than
-    :data:`OUT_OF_RANGE_SIGMAS` training standard deviations from the training mean. An estimate there is an
+def out_of_training_range(norm, force_n: float, distance_final_m: float, distance_initial_m: float | None = None,
+                          implied_g_n_per_pa: float | None = None) -> list[str]:
+    """Warnings for inputs the model never saw the like of, more than :data:`OUT_OF_RANGE_SIGMAS` training standard
+    deviations from the training mean: the force (log scale), the final distance, the squeeze s = d₀ − d₁ − 2·gap
+    (log scale; the dataset squeezes by one fixed distance, so its spread is small), and the implied force per
+    pascal g = F/E (log scale; a contact geometry unlike the training grasps'). An estimate there is an
     extrapolation, not a measurement."""
+    checks = [("force", (np.log(force_n) - norm.log_force_mean) / norm.log_force_std, f"{force_n:.4g} N"),
+              ("distance", (distance_final_m - norm.distance_mean_m) / norm.distance_std_m, f"{distance_final_m:.4g} m")]
+    if distance_initial_m is not None:
+        s = max(distance_initial_m - distance_final_m - 2 * norm.approach_gap_m, 1e-9)
+        checks.append(("squeeze", (np.log(s) - norm.log_squeeze_mean) / norm.log_squeeze_std, f"{s:.4g} m"))
+    if implied_g_n_per_pa is not None:
+        checks.append(("implied g = F/E", (np.log(implied_g_n_per_pa) - norm.log_g_mean) / norm.log_g_std, f"{implied_g_n_per_pa:.4g} N/Pa"))
     out = []
-    z_force = (np.log(force_n) - norm.log_force_mean) / norm.log_force_std
-    z_dist = (distance_final_m - norm.distance_mean_m) / norm.distance_std_m
-    for label, z, value in (("force", z_force, f"{force_n:.4g} N"), ("distance", z_dist, f"{distance_final_m:.4g} m")):
+    for label, z, value in checks:
         if abs(z) > OUT_OF_RANGE_SIGMAS:
             out.append(f"{label} {value} lies {abs(z):.1f} standard deviations from the training data's; the estimate extrapolates")
     return out

@@ -319,7 +319,8 @@ def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, pro
     history, batch_losses, best, start = _resume(ckpt, config, model, opt, sched, device)
     out.mkdir(parents=True, exist_ok=True)  # only once the inputs are checked: a failed start leaves no folder
     dataset = {"folder": str(folder), "config_hash": config_hash(data_config), "samples": len(index)}
-    (out / "config.json").write_text(json.dumps({"train": asdict(config), "normalizer": norm.to_dict(), "dataset": dataset}, indent=2))
+    (out / "config.json").write_text(json.dumps({"train": asdict(config), "normalizer": norm.to_dict(), "dataset": dataset,
+                                                 "conventions": conventions(data_config)}, indent=2))
     bar = tqdm(range(start, config.epochs), disable=not progress, desc=f"train {config.backbone}/{config.head}", initial=start, total=config.epochs)
     done_here = 0
     for epoch in bar:
@@ -355,6 +356,31 @@ def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, pro
     predictions = pd.concat(tables, ignore_index=True)
     predictions.to_csv(out / "predictions.csv", index=False, float_format="%.9g")
     return TrainResult(hist, batches, predictions, int(best[1]), time.perf_counter() - t0, out)
+
+
+def conventions(data_config) -> dict:
+    """What a measurement must match for a model trained on a dataset of this configuration: the camera
+    (distance in m, angles in degrees, field of view, pixels), the squeeze and the approach gap (m), and the
+    units of the inputs. Written into a run's ``config.json``; :func:`ymlab.estimate.estimate` checks them."""
+    sq = data_config.squeeze
+    cam = sq.camera
+    return {"camera_r_m": cam.r_m, "camera_theta_deg": cam.theta_deg, "camera_phi_deg": cam.phi_deg, "camera_fovy_deg": cam.fovy_deg,
+            "image_width_px": cam.width_px, "image_height_px": cam.height_px, "squeeze_m": sq.squeeze_m,
+            "approach_gap_m": sq.approach_gap_m, "units": {"depth": "m", "force": "N", "distance": "m", "E": "Pa"}}
+
+
+def run_conventions(out_dir: str | Path) -> dict:
+    """The conventions of a training run (:func:`conventions`); for a run made before they were recorded, those
+    of its dataset folder where it still exists, else only the camera distance and approach gap its normaliser
+    holds."""
+    meta = json.loads((Path(out_dir) / "config.json").read_text())
+    if "conventions" in meta:
+        return meta["conventions"]
+    folder = Path(meta.get("dataset", {}).get("folder", ""))
+    if (folder / "dataset.json").is_file():
+        return conventions(DatasetFolder(folder).config())
+    norm = meta["normalizer"]
+    return {"camera_r_m": norm["camera_r_m"], "approach_gap_m": norm["approach_gap_m"]}
 
 
 def run_config(out_dir: str | Path) -> TrainConfig:
