@@ -173,3 +173,22 @@ def test_09_generalisation(quick_run):
         assert row["model-based 95 % (%)"] < 1.0  # the sensor-noise floor (precision, its own FEM)
         assert row["samples"] > 0 and row["grasps"] > 0
     assert [row["split"] for row in r["summary"]] == ["sample", "grasp"] and all(row["seeds"] == len(p["SEEDS"]) for row in r["summary"])
+
+
+def test_10_sensors(quick_run):
+    r = quick_run[0]["10_sensors"]["results"]
+    table = {(row["split"], row["source"]): row for row in r["error_sources"]}
+    assert set(table) == {(s, src) for s in ("sample", "grasp") for src in r["sources"]}
+    for split in ("sample", "grasp"):
+        ideal, gain = table[(split, "none (ideal)")], table[(split, "force gain")]
+        assert ideal["model-based 95 % (%)"] < 1.0  # the precision floor: its own FEM, ideal sensors
+        # a 2 % gain error reaches E one-to-one: the 95 % level of |N(0, 2 %)| is 3.9 %
+        assert 1.0 < gain["model-based 95 % (%)"] < 8.0
+        assert table[(split, "encoder")]["model-based 95 % (%)"] > ideal["model-based 95 % (%)"]
+        assert table[(split, "all together")]["model-based 95 % (%)"] > gain["model-based 95 % (%)"] * 0.8
+        assert table[(split, "depth camera")]["model-based 95 % (%)"] == pytest.approx(ideal["model-based 95 % (%)"], rel=1e-9)
+        assert all(math.isfinite(row["learned 95 % (%)"]) for row in r["error_sources"])
+    assert 0 < r["depth_camera"]["lost_pixels"] < r["depth_camera"]["seen_pixels"]
+    assert 0 < r["depth_camera"]["noise_std_mm"] < 0.5
+    assert {(row["model"], row["test"]) for row in r["shortcut"]} == {
+        (m, t) for m in ("trained ideal", "trained with encoder noise") for t in ("ideal distances", "encoder distances")}

@@ -133,3 +133,33 @@ def test_stereo_camera_noise_range_and_edges():
     assert D405_LIKE["depth_sigma_z2_per_m"] == pytest.approx(0.0099, rel=0.02)
     with pytest.raises(ValueError, match="depth_edge_px"):
         SensorNoise(depth_edge_px=-1)
+
+
+def test_error_sources_one_at_a_time_and_together():
+    from ymlab.sensors import ROBOT_SENSORS, error_sources
+
+    sources = error_sources(seed=4, without=("depth_min_range_m",))
+    assert sources["force gain"].force_gain_sigma == ROBOT_SENSORS["force_gain_sigma"] and not sources["force gain"].touches_distance
+    assert sources["encoder"].touches_distance and not sources["encoder"].touches_force and not sources["encoder"].touches_depth
+    assert sources["depth camera"].depth_min_range_m == 0 and sources["depth camera"].depth_sigma_z2_per_m > 0
+    together = sources["all together"]
+    assert together.touches_force and together.touches_distance and together.touches_depth and together.seed == 4
+    assert together.depth_min_range_m == 0 and together.force_gain_sigma == ROBOT_SENSORS["force_gain_sigma"]
+
+
+def test_model_based_estimate_under_each_sensor(tiny_dataset):
+    from ymlab.analysis import model_based_predictions, model_based_with_sensors, with_errors
+    from ymlab.dataset import load_index
+    from ymlab.sensors import SensorNoise
+
+    index = load_index(tiny_dataset)
+    ideal = with_errors(model_based_with_sensors(tiny_dataset, index, SensorNoise()))
+    assert np.allclose(ideal.E_pred_pa, model_based_predictions(index).E_pred_pa, rtol=1e-12)
+    # a gain error propagates one-to-one into E: E'/E_ideal = 1 + σ z per episode
+    gain = model_based_with_sensors(tiny_dataset, index, SensorNoise(force_gain_sigma=0.05, seed=1))
+    ratio = gain.E_pred_pa.to_numpy() / ideal.E_pred_pa.to_numpy()
+    assert 0.01 < np.std(ratio) < 0.1 and np.abs(ratio - 1).max() < 0.25
+    # encoder noise: g is read at the measured squeeze, so E moves, by about its share of the 3 mm squeeze
+    enc = model_based_with_sensors(tiny_dataset, index, SensorNoise(distance_sigma_m=1e-4, seed=1))
+    rel = enc.E_pred_pa.to_numpy() / ideal.E_pred_pa.to_numpy() - 1
+    assert 0.01 < np.abs(rel).max() < 0.5 and np.std(rel) > 0.005

@@ -196,15 +196,18 @@ def mean_g_predictions(index: pd.DataFrame, train_rows, rows) -> pd.DataFrame:
                          "E_true_pa": sub.E_pa.to_numpy(), "E_pred_pa": sub.force_n.to_numpy() / g_bar})
 
 
-def fem_force_per_pa(folder: str | Path, index, nu: float) -> np.ndarray:
-    """g: the FEM's mean pad force per pascal of E (N/Pa) at each row's final squeeze, for Poisson's ratio ``nu``,
-    from the dataset's own meshes and grasps (one FEM solve per grasp, cached): what a model-based estimator
-    that assumes ``nu`` divides the force by."""
+def fem_force_per_pa(folder: str | Path, index, nu: float, squeeze_m=None) -> np.ndarray:
+    """g: the FEM's mean pad force per pascal of E (N/Pa) at each row's final squeeze (or at ``squeeze_m``, one per
+    row: e.g. the squeeze measured by an encoder), for Poisson's ratio ``nu``, from the dataset's own meshes and
+    grasps (one FEM solve per grasp, cached): what a model-based estimator that assumes ``nu`` divides the force by."""
     from .simulation import SimObject, grasp_response
     from .store import DatasetFolder
 
     store = DatasetFolder(folder)
     config = store.config()
+    squeeze = index.squeeze_final_m.to_numpy() if squeeze_m is None else np.asarray(squeeze_m, float)
+    if squeeze.shape != (len(index),):
+        raise ValueError(f"squeeze_m needs one squeeze per row ({len(index)}), got shape {squeeze.shape}")
     g = np.full(len(index), np.nan)
     for name, rows in index.groupby("object").groups.items():
         obj = SimObject(name, store.mesh(name))
@@ -213,5 +216,21 @@ def fem_force_per_pa(folder: str | Path, index, nu: float) -> np.ndarray:
         for gid, r in sub.groupby("grasp_id").groups.items():
             resp = grasp_response(obj, grasps[int(gid)], nu, config.squeeze)
             pos = index.index.get_indexer(r)
-            g[pos] = resp.force_n(1.0, index.squeeze_final_m.to_numpy()[pos]).mean(axis=1)
+            g[pos] = resp.force_n(1.0, squeeze[pos]).mean(axis=1)
     return g
+
+
+def model_based_with_sensors(folder: str | Path, index: pd.DataFrame, noise, nu: float = 0.3) -> pd.DataFrame:
+    """The model-based estimate E = F' / g(δ') of every row of ``index`` with the sensors of ``noise`` (a
+    :class:`ymlab.sensors.SensorNoise`): F' the force sensor's reading (:func:`ymlab.sensors.measured_forces`),
+    δ' = d₀' − d₁' − 2·gap the squeeze from the encoder's readings (:func:`ymlab.sensors.measured_distances`), g
+    the dataset's FEM at δ' (:func:`fem_force_per_pa`). The images play no part."""
+    from .sensors import measured_distances, measured_forces
+    from .store import DatasetFolder
+
+    gap = DatasetFolder(folder).config().squeeze.approach_gap_m
+    F = measured_forces(folder, index, noise) if noise.touches_force else index.force_n.to_numpy()
+    d0, d1 = measured_distances(index.distance_initial_m.to_numpy(), index.distance_final_m.to_numpy(), index["sample"].to_numpy(), noise)
+    g = fem_force_per_pa(folder, index, nu, squeeze_m=np.maximum(d0 - d1 - 2 * gap, 1e-6)) if noise.touches_distance else (
+        index.static_force_n / index.E_pa).to_numpy()
+    return model_based_predictions(index, force_n=F, g_per_pa=g)

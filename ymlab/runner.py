@@ -29,6 +29,7 @@ QUICK_PARAMETERS: dict[str, dict] = {
         "DEPTH_NOISE_M": [0.0, 5e-4], "WORKERS": 1,
     },
     "09_generalisation": {"EPOCHS": 2, "IMAGE_SIZE": 32, "SEEDS": [0, 1], "N_BOOT": 200},
+    "10_sensors": {"EPOCHS": 2, "IMAGE_SIZE": 32},  # as in 09, whose seed-0 runs 10 reuses
 }
 
 

@@ -110,8 +110,34 @@ D405_LIKE = {"depth_sigma_z2_per_m": round(0.08 / (424 / np.tan(np.radians(43.5)
 #: 0.05 mm encoder noise and 0.1 mm steps; the D405-like camera
 ROBOT_SENSORS = {"force_sigma_n": 0.1, "force_gain_sigma": 0.02, "force_offset_sigma_n": 0.05, "force_drift_sigma_n_s": 0.05,
                  "force_quantum_n": 0.01, "distance_sigma_m": 5e-5, "distance_quantum_m": 1e-4, **D405_LIKE}
+#: the gripper's encoder of :data:`ROBOT_SENSORS` alone (noise and step on both tip-distance readings)
+ENCODER = {"distance_sigma_m": 5e-5, "distance_quantum_m": 1e-4}
 #: named sensor models (``TrainConfig.sensors``, ``--sensors``)
-SENSOR_PRESETS = {"ideal": {}, "robot": ROBOT_SENSORS, "d405": D405_LIKE}
+SENSOR_PRESETS = {"ideal": {}, "robot": ROBOT_SENSORS, "d405": D405_LIKE, "encoder": ENCODER}
+
+#: the error sources of :data:`ROBOT_SENSORS`, each as the fields it sets (for :func:`error_sources`)
+ERROR_SOURCES = {
+    "force white noise": ("force_sigma_n",),
+    "force gain": ("force_gain_sigma",),
+    "force offset": ("force_offset_sigma_n",),
+    "force drift": ("force_drift_sigma_n_s",),
+    "force steps": ("force_quantum_n",),
+    "encoder": ("distance_sigma_m", "distance_quantum_m"),
+    "depth camera": ("depth_sigma_z2_per_m", "depth_min_range_m", "depth_edge_px", "depth_quantum_m"),
+}
+
+
+def error_sources(levels: dict = ROBOT_SENSORS, seed: int = 0, without: tuple = ()) -> dict[str, SensorNoise]:
+    """One :class:`SensorNoise` per error source of :data:`ERROR_SOURCES` at ``levels``, each on its own, and
+    ``"all together"``; fields named in ``without`` are left ideal everywhere (e.g. ``depth_min_range_m`` for a
+    camera closer than a real one's minimum range)."""
+    out = {}
+    for name, fields in ERROR_SOURCES.items():
+        own = {f: levels[f] for f in fields if f in levels and f not in without}
+        if own:
+            out[name] = SensorNoise(**own, seed=seed)
+    out["all together"] = SensorNoise(**{k: v for k, v in levels.items() if k not in without}, seed=seed)
+    return out
 
 
 def sensor_noise(preset: str = "ideal", seed: int = 0, **overrides) -> SensorNoise:
