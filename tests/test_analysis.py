@@ -113,7 +113,8 @@ def test_mean_g_baseline_and_quantile_rows():
     index["force_n"] = index.E_pa * g
     p = mean_g_predictions(index, train_rows=[0, 1, 4], rows=[2, 3, 5])
     assert np.allclose(p.E_pred_pa, [1e5, 1e5, 1e5])  # lemon: mean of 1 and 3 is 2; orange: 5
-    unseen = mean_g_predictions(index, train_rows=[0, 1], rows=[4])
+    unseen = mean_g_predictions(index, train_rows=[0, 1], rows=[4], split_name="test")
+    assert (p.split == "validation").all() and (unseen.split == "test").all()
     assert unseen.E_pred_pa.item() == pytest.approx(2.5e5)  # an object never trained on gets the overall mean g
     q = quantiles(np.arange(1001) / 10)
     assert q == {"68 %": pytest.approx(68.0), "95 %": pytest.approx(95.0), "99.7 %": pytest.approx(99.7)}

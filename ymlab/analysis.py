@@ -183,16 +183,17 @@ def model_based_predictions(index: pd.DataFrame, force_n=None, g_per_pa=None) ->
                          "E_true_pa": index.E_pa, "E_pred_pa": F / g, "nu_true": index["nu"] if "nu" in index else np.nan})
 
 
-def mean_g_predictions(index: pd.DataFrame, train_rows, rows) -> pd.DataFrame:
+def mean_g_predictions(index: pd.DataFrame, train_rows, rows, split_name: str = "validation") -> pd.DataFrame:
     """A baseline that knows the object but nothing of the grasp: E = F / ḡ, with ḡ the mean measured force per
     pascal (F / E) of the training samples of the same object, or of all training samples for an object never
-    trained on. What a learned estimator must beat to have learned anything about the contact."""
+    trained on. What a learned estimator must beat to have learned anything about the contact. The rows are
+    labelled ``split_name`` (the part ``rows`` come from)."""
     g = (index.force_n / index.E_pa).to_numpy()
     train_rows, rows = np.asarray(train_rows), np.asarray(rows)
     per_object = pd.Series(g[train_rows]).groupby(index.object.to_numpy()[train_rows]).mean()
     sub = index.iloc[rows]
     g_bar = sub.object.map(per_object).fillna(float(g[train_rows].mean())).to_numpy()
-    return pd.DataFrame({"split": "validation", "object": sub.object.to_numpy(), "grasp_id": sub.grasp_id.to_numpy(), "sample": sub["sample"].to_numpy(),
+    return pd.DataFrame({"split": split_name, "object": sub.object.to_numpy(), "grasp_id": sub.grasp_id.to_numpy(), "sample": sub["sample"].to_numpy(),
                          "E_true_pa": sub.E_pa.to_numpy(), "E_pred_pa": sub.force_n.to_numpy() / g_bar})
 
 
