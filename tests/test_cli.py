@@ -70,3 +70,17 @@ def test_grasps_record_their_surface_and_refuse_another(tmp_path):
     other.export(tmp_path / "other.stl")
     r = cli("simulate", str(path), "--object", str(tmp_path / "other.stl"), "--no-render")
     assert r.returncode == 2 and "sampled on another surface than" in r.stderr, r.stderr
+
+
+def test_squeeze_refined_around_the_grasp_gives_a_lower_force_than_the_dataset_mesh(tmp_path):
+    """The dataset's fTetWild mesh overstates the force (notebook 02); a gmsh mesh graded around the grasp's
+    contacts, finer under the footprint, gives less, and a bad element size is one line."""
+    import json
+
+    args = ("squeeze", "orange", "--closing", "0,0,1", "--approach", "1,0,0", "--squeeze", "0.003")
+    default = json.loads(cli(*args).stdout)
+    refined = json.loads(cli(*args, "--refine", "0.0015").stdout)
+    assert refined["n_tets"] > default["n_tets"] and min(refined["contact_nodes"]) > 2 * max(default["contact_nodes"])
+    assert 0.6 < refined["force_n"] / default["force_n"] < 0.95  # measured: 0.83
+    bad = cli(*args, "--refine", "0.2")
+    assert bad.returncode == 2 and "--refine must be an element size" in bad.stderr

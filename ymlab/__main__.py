@@ -39,7 +39,19 @@ def _vec(text: str):
 def _cmd_squeeze(args):
     from .fem import Material, squeeze
 
-    mesh = _mesh(args)
+    if args.refine is None:
+        mesh = _mesh(args)
+    else:
+        import numpy as np
+
+        from .grasps import Grasp
+        from .objects import load_surface
+        from .references import graded_mesh
+
+        if not 0 < args.refine < 0.05:
+            raise ValueError(f"--refine must be an element size in (0, 0.05) m, got {args.refine}")
+        grasp = Grasp(np.asarray(args.center, float), np.asarray(args.closing, float), np.asarray(args.approach, float))
+        mesh = graded_mesh(load_surface(args.object, args.scale), grasp, args.refine)
     friction = math.inf if args.friction == "bonded" else float(args.friction)
     r = squeeze(
         mesh, args.center, args.closing, args.approach, args.squeeze, Material(args.E, args.nu, args.model), friction=friction, n_steps=args.steps
@@ -52,6 +64,7 @@ def _cmd_squeeze(args):
                 "initial_gap_m": r.initial_gap_m,
                 "final_gap_m": r.steps[-1].gap_m,
                 "contact_nodes": [len(n) for n in r.steps[-1].contact_nodes],
+                "n_tets": mesh.n_tets,
                 "seconds": round(r.seconds, 4),
             }
         )
@@ -250,6 +263,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default="linear", choices=["linear", "neohookean"])
     p.add_argument("--friction", default="0.7", help="Coulomb coefficient, or 'bonded'")
     p.add_argument("--steps", type=int, default=20, help="load steps")
+    p.add_argument("--refine", type=float, default=None, metavar="SIZE_M",
+                   help="mesh with gmsh, SIZE_M (m) under the pads' footprint, graded to 3 x SIZE_M: e.g. 0.0014 gives forces a few "
+                        "per cent above the converged (README, 'Forces in absolute terms'), where the default fTetWild mesh gives 10-35 %%")
     p.set_defaults(func=_cmd_squeeze)
 
     p = sub.add_parser("grasps", help="sample antipodal grasps on an object and write them to HDF5")

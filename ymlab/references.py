@@ -92,6 +92,22 @@ def grasp_contacts_m(surface, grasp) -> np.ndarray:
     return np.array(out)
 
 
+def graded_mesh(surface, grasp, size_near_m: float, near_m: float | None = None, size_far_m: float | None = None, grade: float = 0.4,
+                pads=None):
+    """A gmsh mesh of ``surface`` graded around ``grasp``'s contacts (:func:`grasp_contacts_m`): ``size_near_m`` (m)
+    within ``near_m`` of them (default: the pads' half-diagonal, so the whole footprint is fine), growing by
+    ``grade`` per metre to ``size_far_m`` (default 3 × ``size_near_m``). What ``python -m ymlab squeeze --refine``
+    meshes with."""
+    from .gripper import PadGeometry
+    from .meshes import SizeField, gmsh_tetrahedralize
+
+    pads = pads or PadGeometry()
+    near = 0.5 * math.hypot(pads.length_m, pads.width_m) if near_m is None else near_m
+    far = 3.0 * size_near_m if size_far_m is None else size_far_m
+    field = SizeField(far, tuple(map(tuple, grasp_contacts_m(surface, grasp))), size_near_m, near, grade)
+    return gmsh_tetrahedralize(surface, field)
+
+
 @dataclass
 class RefinementStudy:
     """g = F/E (N/Pa) of one grasp on a sequence of meshes graded around its contacts, finest last, and what the
