@@ -27,6 +27,7 @@ def test_richardson_recovers_a_known_limit_and_order():
     est = richardson(h, f)
     assert est.monotone and est.order == pytest.approx(1.5, rel=1e-9) and est.value == pytest.approx(2.0, rel=1e-12)
     assert est.relative_error(f[0]) == pytest.approx((f[0] - 2.0) / 2.0, rel=1e-9)
+    assert est.reliable and not richardson(h, [1.0, 0.9, 0.81, 0.8]).reliable  # an order of 6.6: not yet asymptotic
     wobbly = richardson(h, [1.0, 0.9, 0.95, 0.93])  # the change flips sign: no extrapolation, the finest value
     assert not wobbly.monotone and wobbly.value == 0.93 and math.isnan(wobbly.order)
     assert not richardson(h, [1.0, 0.99, 0.97, 0.9]).monotone  # the change grows: not converging yet

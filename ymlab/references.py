@@ -59,6 +59,12 @@ class Richardson:
         """(f − f∞) / f∞ of a value on some mesh."""
         return (f - self.value) / self.value
 
+    @property
+    def reliable(self) -> bool:
+        """Monotone with an observed order in [0.5, 4]: outside it the levels are not yet in the asymptotic range
+        (an order near 0 extrapolates far beyond the data), and f∞ is not to be trusted."""
+        return self.monotone and 0.5 <= self.order <= 4.0
+
 
 def richardson(sizes_m, values) -> Richardson:
     """Richardson extrapolation from the three finest of ``values`` on meshes of ``sizes_m`` (a constant ratio
@@ -180,7 +186,7 @@ def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, le
         row["mesh_over_finest"] = on_mesh / study.rows[-1]["g_n_per_pa"]
         if study.estimate is not None:
             row.update(g_extrapolated=study.estimate.value, order=study.estimate.order, monotone=study.estimate.monotone,
-                       mesh_over_extrapolated=on_mesh / study.estimate.value)
+                       reliable=study.estimate.reliable, mesh_over_extrapolated=on_mesh / study.estimate.value)
         if neohookean:
             nh = squeeze(mesh, squeeze_m=squeeze_m, material=Material(1e5, 0.3, "neohookean"), friction=friction, **grasp.squeeze_args())
             row.update(g_neohookean=nh.force_n / 1e5, neohookean_over_linear=nh.force_n / 1e5 / on_mesh)
