@@ -84,3 +84,5 @@ def test_squeeze_refined_around_the_grasp_gives_a_lower_force_than_the_dataset_m
     assert 0.6 < refined["force_n"] / default["force_n"] < 0.95  # measured: 0.83
     bad = cli(*args, "--refine", "0.2")
     assert bad.returncode == 2 and "--refine must be an element size" in bad.stderr
+    both = cli(*args, "--refine", "0.0015", "--edge-length-r", "0.1")
+    assert both.returncode == 2 and "give one of them" in both.stderr

@@ -12,6 +12,7 @@ from ymlab.grasps import Grasp
 from ymlab.meshes import SizeField, gmsh_sphere
 from ymlab.references import (
     contact_radius_from_forces,
+    finite_ball_force_ratio,
     grasp_contacts_m,
     hertz_contact_radius_m,
     hertz_force_n,
@@ -73,8 +74,8 @@ def test_ball_mesh_is_the_exact_sphere_and_graded():
 
 def test_hertz_contact_radius_and_the_force_converging_from_above(hertz_squeezes):
     """Hertz's a(F) is local (a finite ball leaves it Hertzian), so it is checked within 5 % on every level
-    (measured: 1-4 %). The force converges from above, monotonically, as linear tetrahedra do: at these meshes
-    it lies 13-25 % above Hertz (the README's Hertz table has the finer levels and the extrapolation)."""
+    (measured: 1-4 %). The force falls monotonically with refinement and stays above Hertz's: a finite ball is
+    stiffer than Hertz's half-spaces (14 % to first order at this squeeze), and linear tetrahedra are stiff."""
     delta, runs = hertz_squeezes
     ratios = []
     for mesh, r in runs:
@@ -87,6 +88,8 @@ def test_hertz_contact_radius_and_the_force_converging_from_above(hertz_squeezes
     assert ratios[0] > ratios[1] > ratios[2] > 1.0
     est = richardson([2e-3 * 2 ** (-k / 2) for k in range(3)], ratios)
     assert est.monotone and 1.0 < est.order < 3.0
+    assert finite_ball_force_ratio(E, NU, R, delta) == pytest.approx(1.139, abs=0.001)  # first-order finite-ball estimate
+    assert finite_ball_force_ratio(E, NU, R, 1e-9) == pytest.approx(1.0, abs=0.005)  # Hertz in the limit δ/R → 0
 
 
 def test_grasp_contacts_are_where_the_axis_leaves_the_surface():

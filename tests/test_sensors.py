@@ -155,6 +155,10 @@ def test_model_based_estimate_under_each_sensor(tiny_dataset):
     index = load_index(tiny_dataset)
     ideal = with_errors(model_based_with_sensors(tiny_dataset, index, SensorNoise()))
     assert np.allclose(ideal.E_pred_pa, model_based_predictions(index).E_pred_pa, rtol=1e-12)
+    # the encoder branch reads g from the FEM's response at the measured squeeze: with a vanishing encoder error it
+    # must give the sample's own g back (the response curve, at the dataset's ν)
+    tiny = model_based_with_sensors(tiny_dataset, index, SensorNoise(distance_sigma_m=1e-12, seed=1))
+    assert np.allclose(tiny.E_pred_pa, ideal.E_pred_pa, rtol=1e-4)  # d0 - d1 - 2 gap matches the stored squeeze to ~1e-5
     # a gain error propagates one-to-one into E: E'/E_ideal = 1 + σ z per episode
     gain = model_based_with_sensors(tiny_dataset, index, SensorNoise(force_gain_sigma=0.05, seed=1))
     ratio = gain.E_pred_pa.to_numpy() / ideal.E_pred_pa.to_numpy()

@@ -35,6 +35,10 @@ _LAZY = {
 }
 
 
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
+
 def __getattr__(name):
     if name not in _LAZY:
         raise AttributeError(f"module 'ymlab' has no attribute {name!r}")

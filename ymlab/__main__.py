@@ -50,6 +50,8 @@ def _cmd_squeeze(args):
 
         if not 0 < args.refine < 0.05:
             raise ValueError(f"--refine must be an element size in (0, 0.05) m, got {args.refine}")
+        if args.edge_length_r_given:
+            raise ValueError("--refine meshes with gmsh around the grasp; --edge-length-r sets fTetWild's mesh: give one of them")
         grasp = Grasp(np.asarray(args.center, float), np.asarray(args.closing, float), np.asarray(args.approach, float))
         mesh = graded_mesh(load_surface(args.object, args.scale), grasp, args.refine)
     friction = math.inf if args.friction == "bonded" else float(args.friction)
@@ -378,6 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
+    args.edge_length_r_given = getattr(args, "edge_length_r", None) is not None
     if getattr(args, "edge_length_r", "unset") is None:
         from .meshes import DEFAULT_EDGE_LENGTH_R
 

@@ -221,17 +221,24 @@ def fem_force_per_pa(folder: str | Path, index, nu: float, squeeze_m=None) -> np
     return g
 
 
-def model_based_with_sensors(folder: str | Path, index: pd.DataFrame, noise, nu: float = 0.3) -> pd.DataFrame:
+def model_based_with_sensors(folder: str | Path, index: pd.DataFrame, noise, nu: float | None = None) -> pd.DataFrame:
     """The model-based estimate E = F' / g(δ') of every row of ``index`` with the sensors of ``noise`` (a
     :class:`ymlab.sensors.SensorNoise`): F' the force sensor's reading (:func:`ymlab.sensors.measured_forces`),
     δ' = d₀' − d₁' − 2·gap the squeeze from the encoder's readings (:func:`ymlab.sensors.measured_distances`), g
-    the dataset's FEM at δ' (:func:`fem_force_per_pa`). The images play no part."""
+    the dataset's FEM at δ' (:func:`fem_force_per_pa`) for Poisson's ratio ``nu``. Without encoder errors g is the
+    sample's own (at the true squeeze); ``nu`` defaults to the dataset's one ν, and a dataset that draws ν per
+    sample needs it given (then g is at that assumed ν in both cases). The images play no part."""
     from .sensors import measured_distances, measured_forces
     from .store import DatasetFolder
 
     gap = DatasetFolder(folder).config().squeeze.approach_gap_m
+    nus = np.unique(index.nu.to_numpy())
+    if nu is None and len(nus) > 1:
+        raise ValueError("this dataset draws ν per sample: give the ν the model-based estimator assumes (nu=...)")
     F = measured_forces(folder, index, noise) if noise.touches_force else index.force_n.to_numpy()
-    d0, d1 = measured_distances(index.distance_initial_m.to_numpy(), index.distance_final_m.to_numpy(), index["sample"].to_numpy(), noise)
-    g = fem_force_per_pa(folder, index, nu, squeeze_m=np.maximum(d0 - d1 - 2 * gap, 1e-6)) if noise.touches_distance else (
-        index.static_force_n / index.E_pa).to_numpy()
+    if noise.touches_distance or (nu is not None and not np.allclose(nus, nu, rtol=0, atol=1e-12)):
+        d0, d1 = measured_distances(index.distance_initial_m.to_numpy(), index.distance_final_m.to_numpy(), index["sample"].to_numpy(), noise)
+        g = fem_force_per_pa(folder, index, float(nus[0]) if nu is None else nu, squeeze_m=np.maximum(d0 - d1 - 2 * gap, 1e-6))
+    else:
+        g = (index.static_force_n / index.E_pa).to_numpy()
     return model_based_predictions(index, force_n=F, g_per_pa=g)

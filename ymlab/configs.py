@@ -1,6 +1,7 @@
 """Configurations every stage shares, light enough to import anywhere: the checks of Poisson's ratio, the
-depth camera and the squeeze (SI units). ``ymlab.simulation`` and ``ymlab.fem`` re-export them; the dataset and
-training modules import them from here, so loading a dataset for training pulls in neither the FEM nor SAPIEN.
+depth camera and the squeeze (SI units). ``ymlab.simulation`` still offers ``CameraConfig``, ``SqueezeConfig``,
+``check_nu`` and ``check_nu_range`` (it imports them), ``ymlab.fem`` offers ``check_nu``; the dataset and training
+modules import them from here, so loading a dataset for training pulls in neither the FEM nor SAPIEN.
 """
 
 from __future__ import annotations

@@ -192,8 +192,9 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
     Declare the measurement's conventions (``camera_r_m``, ``camera_fovy_deg``, ``squeeze_m``,
     ``approach_gap_m``) to have them checked against the model's (:func:`check_conventions`); the result lists the
     model's under ``"conventions"``. ``"warnings"`` (and ``"out_of_distribution": True``) flag inputs unlike the
-    training data: force, final distance or squeeze far from the training's (:func:`out_of_training_range`), a
-    contact whose implied g = F/E the training never saw, a depth image unlike the camera's (:func:`depth_warnings`)."""
+    training data: force, final distance or squeeze far from the training's (:func:`out_of_training_range`), an
+    implied g = F/E (the model's reading of the contact) unlike any training grasp's, a depth image unlike the
+    camera's (:func:`depth_warnings`)."""
     import torch
 
     from .model import predict_E, predict_nu
@@ -241,8 +242,10 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
         for w in out_of_training_range(norm, F, dist1, dist0, implied_g_n_per_pa=F / E):
             if w not in warnings:
                 warnings.append(w)
-    for w in depth_warnings(d0, conv["camera_r_m"]):
-        warnings.append(w)
+    for image, name in ((d0, "depth_initial"), (d1, "depth_final")):
+        warnings.extend(depth_warnings(image, conv["camera_r_m"], name))
+    if len({nu is None for nu in nus}) > 1:
+        raise ValueError("model: an ensemble's members must all predict ν, or none of them")
     logE = np.log(Es)
     result = {"E_pa": float(np.exp(logE.mean())), "nu": None if nus[0] is None else float(np.mean(nus)), "force_n": F,
               "model": str(dirs[0]) if len(dirs) == 1 else [str(d) for d in dirs], "conventions": conv, "warnings": warnings,
@@ -261,8 +264,9 @@ def out_of_training_range(norm, force_n: float, distance_final_m: float, distanc
     """Warnings for inputs the model never saw the like of, more than :data:`OUT_OF_RANGE_SIGMAS` training standard
     deviations from the training mean: the force (log scale), the final distance, the squeeze s = d₀ − d₁ − 2·gap
     (log scale; the dataset squeezes by one fixed distance, so its spread is small), and the implied force per
-    pascal g = F/E (log scale; a contact geometry unlike the training grasps'). An estimate there is an
-    extrapolation, not a measurement."""
+    pascal g = F/E (log scale): the model's own reading of the contact, so a g unlike any training grasp's says the
+    model saw something it does not know, or misread it. An estimate there is an extrapolation, not a
+    measurement."""
     checks = [("force", (np.log(force_n) - norm.log_force_mean) / norm.log_force_std, f"{force_n:.4g} N"),
               ("distance", (distance_final_m - norm.distance_mean_m) / norm.distance_std_m, f"{distance_final_m:.4g} m")]
     if distance_initial_m is not None:

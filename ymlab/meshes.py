@@ -315,8 +315,9 @@ def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float | SizeField, thr
 
 
 def gmsh_sphere(radius_m: float, size: float | SizeField, threads: int = 1) -> TetMesh:
-    """Tetrahedral mesh of the exact ball of ``radius_m`` (m) about the origin (gmsh's OpenCASCADE sphere, so
-    every surface node lies on the sphere: no facets under a contact), at ``size`` (m or a :class:`SizeField`)."""
+    """Tetrahedral mesh of the exact ball of ``radius_m`` (m) about the origin (gmsh's OpenCASCADE sphere: every
+    surface node lies on the sphere, its faces are the flat triangles between them, so the geometry converges
+    with the mesh and no input facets lie under a contact), at ``size`` (m or a :class:`SizeField`)."""
     if not (np.isfinite(radius_m) and radius_m > 0):
         raise ValueError(f"radius_m must be positive (m), got {radius_m}")
     size = size if isinstance(size, SizeField) else SizeField(float(size))

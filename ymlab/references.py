@@ -5,9 +5,12 @@ Hertz (frictionless, δ ≪ R, per contact): with E* = E / (1 − ν²),
 
     F = 4/3 · E* · √R · δ^{3/2},    a = (3 F R / (4 E*))^{1/3},    p(r) = p₀ √(1 − r²/a²),
 
-so the second moment of the contact pressure is ∫ r² p dA / F = 2 a² / 5. The contact radius a(F) is local: a
-finite body (a ball between two pads, not two half-spaces) adds a far-field compliance to the approach δ
-but leaves the pressure under the contact Hertzian, which is why the FEM is checked on a(F) as well as F(δ).
+so the second moment of the contact pressure is ∫ r² p dA / F = 2 a² / 5. The contact radius a(F) is local and
+stays Hertzian on a finite body. The force at a given approach does not: Hertz's δ counts the compliance of
+half-spaces reaching to infinity, while a ball ends at its centre, a distance R behind each contact, so a ball
+between two pads is *stiffer* than Hertz's estimate. To first order (Boussinesq's displacement at depth R,
+F(1+ν)(3−2ν)/(2πER), subtracted from the approach; :func:`finite_ball_force_ratio`) by 14 % at δ/R = 0.012
+and 6 % at δ/R = 0.003 for ν = 0.3. That is why the FEM is checked on a(F), and F(δ) is read against both.
 
 Richardson: forces f₁, f₂, f₃ on meshes of sizes h, h/r, h/r² converging as f = f∞ + C hᵖ give the observed
 order p = ln((f₁ − f₂)/(f₂ − f₃)) / ln r and f∞ = f₃ + (f₃ − f₂)/(rᵖ − 1).
@@ -28,6 +31,19 @@ def effective_modulus_pa(E_pa: float, nu: float) -> float:
 def hertz_force_n(E_pa: float, nu: float, radius_m: float, approach_m: float) -> float:
     """Hertz's force (N) of a sphere of ``radius_m`` pressed by ``approach_m`` (m, one contact) on a rigid flat."""
     return 4.0 / 3.0 * effective_modulus_pa(E_pa, nu) * math.sqrt(radius_m) * approach_m ** 1.5
+
+
+def finite_ball_force_ratio(E_pa: float, nu: float, radius_m: float, approach_m: float) -> float:
+    """F/F_Hertz of a ball of ``radius_m`` squeezed by ``approach_m`` (m) per contact between rigid flats, to first
+    order in the finite size: the approach is Hertz's minus Boussinesq's displacement at depth R below a point
+    load, δ = δ_H(F) − F (1+ν)(3−2ν) / (2π E R). An estimate, not an exact solution (Tatara's treats the sphere
+    exactly); it says how far from Hertz a converged FEM may lie."""
+    from scipy.optimize import brentq
+
+    c = (1 + nu) * (3 - 2 * nu) / (2 * math.pi * E_pa * radius_m)
+    F_h = hertz_force_n(E_pa, nu, radius_m, approach_m)
+    approach_of = lambda F: (9 * F * F / (16 * effective_modulus_pa(E_pa, nu) ** 2 * radius_m)) ** (1 / 3) - c * F  # noqa: E731
+    return brentq(lambda F: approach_of(F) - approach_m, 1e-12 * F_h, 100 * F_h) / F_h
 
 
 def hertz_contact_radius_m(E_pa: float, nu: float, radius_m: float, force_n: float) -> float:
@@ -124,7 +140,10 @@ class RefinementStudy:
     estimate: Richardson | None
 
     def relative_error(self, g_n_per_pa: float) -> float:
-        """(g − g∞)/g∞ of a force per pascal on another mesh (the dataset's, say)."""
+        """(g − g∞)/g∞ of a force per pascal on another mesh (the dataset's, say); ValueError without an estimate
+        (fewer than three levels)."""
+        if self.estimate is None:
+            raise ValueError("this study has fewer than three levels: no extrapolated value to compare with")
         return self.estimate.relative_error(g_n_per_pa)
 
 
@@ -185,8 +204,10 @@ def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, le
             row[f"seconds_level{k}"] = level["seconds"]
         row["mesh_over_finest"] = on_mesh / study.rows[-1]["g_n_per_pa"]
         if study.estimate is not None:
-            row.update(g_extrapolated=study.estimate.value, order=study.estimate.order, monotone=study.estimate.monotone,
-                       reliable=study.estimate.reliable, mesh_over_extrapolated=on_mesh / study.estimate.value)
+            est = study.estimate  # the extrapolated value only where the sequence is in its asymptotic range
+            row.update(order=est.order, monotone=est.monotone, reliable=est.reliable,
+                       g_extrapolated=est.value if est.reliable else float("nan"),
+                       mesh_over_extrapolated=on_mesh / est.value if est.reliable else float("nan"))
         if neohookean:
             nh = squeeze(mesh, squeeze_m=squeeze_m, material=Material(1e5, 0.3, "neohookean"), friction=friction, **grasp.squeeze_args())
             row.update(g_neohookean=nh.force_n / 1e5, neohookean_over_linear=nh.force_n / 1e5 / on_mesh)
