@@ -192,3 +192,7 @@ def test_10_sensors(quick_run):
     assert 0 < r["depth_camera"]["noise_std_mm"] < 0.5
     assert {(row["model"], row["test"]) for row in r["shortcut"]} == {
         (m, t) for m in ("trained ideal", "trained with encoder noise") for t in ("ideal distances", "encoder distances")}
+    trained = r["trained_with_sensors"]
+    assert {(row["split"], row["model"], row["test"]) for row in trained} == {
+        (s, m, t) for s in ("sample", "grasp") for m in ("trained ideal", "trained with the sensors") for t in ("ideal sensors", "all together")}
+    assert all(math.isfinite(row["95 % (%)"]) and 0 <= row["within x1.1"] <= 1 for row in trained)

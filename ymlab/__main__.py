@@ -339,7 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth-quantum", type=float, help="training-time depth step (m)")
     p.add_argument("--device", help="cpu, cuda, or auto (default)")
     p.add_argument("--seed", type=int)
-    p.add_argument("--sensors", help="a named training-time sensor model (ideal, robot, d405: ymlab.sensors.SENSOR_PRESETS)")
+    p.add_argument("--sensors", help="a named training-time sensor model (ideal, robot, robot_close, d405, encoder: ymlab.sensors.SENSOR_PRESETS)")
     p.add_argument("--test-split", action="store_true", help="hold out a test set too (train/validation/test; see dataset.split_three)")
     p.add_argument("--out", help="training folder (default data/training/<preset>_<split>)")
     p.set_defaults(func=_cmd_train)
@@ -351,7 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rows to evaluate (default all; test needs a run trained with a test split)")
     p.add_argument("--force-noise", type=float, help="test-time force noise sigma (N) added to the recorded forces")
     p.add_argument("--depth-noise", type=float, help="test-time depth noise sigma (m)")
-    p.add_argument("--sensors", default="ideal", help="a named sensor model at test time (ideal, robot, d405: ymlab.sensors.SENSOR_PRESETS)")
+    p.add_argument("--sensors", default="ideal", help="a named sensor model at test time (ideal, robot, robot_close, d405, encoder: ymlab.sensors.SENSOR_PRESETS)")
     p.add_argument("--seed", type=int, default=0, help="seed of the test-time noise")
     p.set_defaults(func=_cmd_evaluate)
 

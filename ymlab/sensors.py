@@ -112,8 +112,11 @@ ROBOT_SENSORS = {"force_sigma_n": 0.1, "force_gain_sigma": 0.02, "force_offset_s
                  "force_quantum_n": 0.01, "distance_sigma_m": 5e-5, "distance_quantum_m": 1e-4, **D405_LIKE}
 #: the gripper's encoder of :data:`ROBOT_SENSORS` alone (noise and step on both tip-distance readings)
 ENCODER = {"distance_sigma_m": 5e-5, "distance_quantum_m": 1e-4}
+#: :data:`ROBOT_SENSORS` without the camera's minimum range: for a camera nearer than a real one's 7 cm (the
+#: thesis's 5 cm), which would otherwise see nothing
+ROBOT_SENSORS_CLOSE = {k: v for k, v in ROBOT_SENSORS.items() if k != "depth_min_range_m"}
 #: named sensor models (``TrainConfig.sensors``, ``--sensors``)
-SENSOR_PRESETS = {"ideal": {}, "robot": ROBOT_SENSORS, "d405": D405_LIKE, "encoder": ENCODER}
+SENSOR_PRESETS = {"ideal": {}, "robot": ROBOT_SENSORS, "robot_close": ROBOT_SENSORS_CLOSE, "d405": D405_LIKE, "encoder": ENCODER}
 
 #: the error sources of :data:`ROBOT_SENSORS`, each as the fields it sets (for :func:`error_sources`)
 ERROR_SOURCES = {
