@@ -199,3 +199,11 @@ def test_training_and_the_dataset_load_neither_the_fem_nor_sapien():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split("\n")
     assert out[0] == "[]"
     assert out[1] == "True"  # the package's top-level names still work, loaded on first use
+
+
+def test_protocol_config_is_the_preset_under_the_test_protocol():
+    from ymlab.training import protocol_config
+
+    c = protocol_config("cpu", "grasp", 2, 0.2, epochs=3, sensors="encoder")
+    assert c == preset("cpu", epochs=3, split="grasp", seed=2, val_fraction=0.2, test_split=True, sensors="encoder")
+    assert protocol_config("cpu", "sample", 0, 0.2).epochs == preset("cpu").epochs  # None keeps the preset's

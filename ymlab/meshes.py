@@ -243,6 +243,8 @@ class SizeField:
         if not (np.isfinite(self.size_far_m) and 0 < near <= self.size_far_m and self.near_m >= 0 and self.grade > 0):
             raise ValueError(f"a size field needs 0 < size_near <= size_far (m), near >= 0 and grade > 0, got {self}")
         object.__setattr__(self, "points_m", tuple(tuple(float(v) for v in q) for q in np.reshape(self.points_m, (-1, 3))))
+        # gmsh calls the field once per candidate vertex: the array is built once, not per call
+        object.__setattr__(self, "_points", np.asarray(self.points_m, float).reshape(-1, 3))
 
     def scaled(self, factor: float) -> "SizeField":
         near = None if self.size_near_m is None else self.size_near_m * factor
@@ -251,7 +253,7 @@ class SizeField:
     def __call__(self, x) -> float:
         if not self.points_m or self.size_near_m is None:
             return self.size_far_m
-        d = float(np.sqrt(((np.asarray(self.points_m) - np.asarray(x, float)) ** 2).sum(axis=1)).min())
+        d = float(np.sqrt(((self._points - np.asarray(x, float)) ** 2).sum(axis=1)).min())
         return min(self.size_far_m, self.size_near_m + self.grade * max(0.0, d - self.near_m))
 
 

@@ -271,6 +271,15 @@ def _train_epoch(model, opt, norm, data: "_Batches", epoch: int, config: TrainCo
     return losses
 
 
+def protocol_config(preset_name: str, split: str, seed: int, val_fraction: float, epochs: int | None = None, image_size: int | None = None,
+                    **changes) -> TrainConfig:
+    """A preset under the test protocol of notebooks 09-10: train / validation / test by ``split``
+    (``test_split=True``), ``seed`` and ``val_fraction``; ``epochs`` and ``image_size`` only where given (None:
+    the preset's), then ``changes``."""
+    sizes = {k: v for k, v in {"epochs": epochs, "image_size": image_size}.items() if v is not None}
+    return preset(preset_name, **sizes, split=split, seed=seed, val_fraction=val_fraction, test_split=True, **changes)
+
+
 def run_dir(data_dir: str | Path, preset_name: str, split: str = "sample", prefix: str = "", suffix: str = "") -> Path:
     """Where a training run lives: ``<data_dir>/training/[<prefix>_]<preset>_<split>[_<suffix>]``, so runs of
     different presets, splits or experiments never share a checkpoint."""
