@@ -104,6 +104,25 @@ def test_tetrahedralize_lemon_quality_and_cache(tmp_path):
     assert TetMesh.load(files[0]).n_nodes == remeshed.n_nodes  # and written back
 
 
+def test_ftetwild_past_its_time_limit_is_stopped_and_started_again(monkeypatch):
+    import trimesh
+
+    from ymlab import meshes
+
+    surf = trimesh.creation.icosphere(2, radius=0.02)
+    with pytest.warns(RuntimeWarning, match=r"ran past 0.001 s") as record:
+        with pytest.raises(RuntimeError, match="in each of 2 attempts"):
+            meshes._ftetwild(surf, 0.1, 1e-3, 10.0, timeout_s=1e-3, attempts=2)
+    messages = [str(w.message) for w in record if "ran past" in str(w.message)]
+    assert messages == ["fTetWild ran past 0.001 s (attempt 1 of 2); starting it again", "fTetWild ran past 0.001 s (attempt 2 of 2); giving up"]
+    monkeypatch.setenv("YMLAB_FTETWILD_TIMEOUT_S", "soon")
+    with pytest.raises(ValueError, match="YMLAB_FTETWILD_TIMEOUT_S must be a positive number"):
+        meshes.tetrahedralize(surf, cache_dir=None)
+    monkeypatch.setenv("YMLAB_FTETWILD_TIMEOUT_S", "120")
+    m = meshes.tetrahedralize(surf, cache_dir=None)  # in the child, within the limit
+    assert m.volumes.min() > 0 and m.volumes.sum() == pytest.approx(surf.volume, rel=0.03)
+
+
 def test_shape_family_members_are_reproducible_closed_and_graspable():
     from ymlab.objects import FAMILY_KINDS, family_names, family_parameters, is_object_name
 

@@ -27,7 +27,7 @@ from .forces import ForceFilter
 from .gripper import GripperGeometry, PadGeometry
 from .objects import OBJECT_NAMES, is_mesh_file, is_object_name, object_key
 from .store import FORMAT, LOCK, SCALARS, SHARD_FORMAT, DatasetFolder, atomic_path, file_sha256, is_temporary
-
+from .threads import die_with_parent
 
 
 @dataclass(frozen=True)
@@ -314,7 +314,7 @@ def _prepare(folder: Path, config: DatasetConfig, workers: int = 1) -> None:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_die_with_parent, initargs=(os.getpid(),)) as ex:
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=die_with_parent, initargs=(os.getpid(),)) as ex:
             list(ex.map(_prepare_object, *zip(*args)))
     else:
         for a in args:
@@ -402,35 +402,10 @@ def _run_shards(folder: Path, config_json: str, todo: list, n_local: int, client
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ProcessPoolExecutor(n_local, mp_context=mp.get_context("spawn"), initializer=_die_with_parent, initargs=(os.getpid(),)) as ex:
+        with ProcessPoolExecutor(n_local, mp_context=mp.get_context("spawn"), initializer=die_with_parent, initargs=(os.getpid(),)) as ex:
             futures = {ex.submit(run_shard, str(folder), config_json, t): t for t in todo}
             for fut in as_completed(futures):
                 collect(futures[fut], fut.result)
-
-
-def _die_with_parent(parent_pid: int) -> None:
-    """In a worker process: be killed when the process that started it dies (Linux ``PR_SET_PDEATHSIG``), so a
-    killed ``generate`` leaves no workers behind writing shards; elsewhere, a thread that watches the parent."""
-    import signal
-
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        if libc.prctl(1, signal.SIGKILL) != 0:  # PR_SET_PDEATHSIG
-            raise OSError(ctypes.get_errno(), "prctl")
-    except (OSError, AttributeError):
-        import threading
-
-        def watch():
-            while True:
-                time.sleep(1.0)
-                if os.getppid() != parent_pid:
-                    os._exit(1)
-
-        threading.Thread(target=watch, daemon=True).start()
-    if os.getppid() != parent_pid:  # the parent died before the request took effect
-        os._exit(1)
 
 
 class ShardError(RuntimeError):

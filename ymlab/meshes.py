@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import os
 from dataclasses import dataclass
@@ -17,6 +18,7 @@ import numpy as np
 import trimesh
 
 from .store import CACHE_ROOT, cached
+from .threads import die_with_parent
 
 #: fTetWild's target edge length as a fraction of the bounding-box diagonal used for every dataset.
 #: Chosen by the convergence study of notebook 02 (a ~5k-tet lemon).
@@ -203,16 +205,76 @@ def tetrahedralize(
                   lambda mesh, path: mesh.save(path))
 
 
-def _ftetwild(surface: trimesh.Trimesh, edge_length_r: float, epsilon: float, stop_quality: float) -> TetMesh:
+#: fTetWild's wall-clock limit per attempt (s; ``$YMLAB_FTETWILD_TIMEOUT_S`` overrides) and the attempts made.
+#: A meshing of a dataset object takes 2–10 s here, but now and then one runs for tens of minutes in fTetWild's
+#: edge swapping (its result and run time vary between runs), so a run past the limit is stopped and redone.
+FTETWILD_TIMEOUT_S = 180.0
+FTETWILD_ATTEMPTS = 3
+
+
+def _ftetwild_timeout_s() -> float:
+    raw = os.environ.get("YMLAB_FTETWILD_TIMEOUT_S")
+    if raw is None:
+        return FTETWILD_TIMEOUT_S
+    try:
+        value = float(raw)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"YMLAB_FTETWILD_TIMEOUT_S must be a positive number of seconds, got {raw!r}")
+    return value
+
+
+def _ftetwild(surface: trimesh.Trimesh, edge_length_r: float, epsilon: float, stop_quality: float,
+              timeout_s: float | None = None, attempts: int = FTETWILD_ATTEMPTS) -> TetMesh:
+    """fTetWild in a child process, stopped after ``timeout_s`` (default :data:`FTETWILD_TIMEOUT_S`) and
+    started again, at most ``attempts`` times; a child that fails names fTetWild's last words."""
+    import subprocess
+    import sys
+    import tempfile
+    import warnings
+
+    timeout_s = _ftetwild_timeout_s() if timeout_s is None else float(timeout_s)
+    package_root = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH", "")) if p)}
+    with tempfile.TemporaryDirectory(prefix="ymlab-ftetwild-") as tmp:
+        np.savez(Path(tmp) / "surface.npz", vertices=np.asarray(surface.vertices, float), faces=np.asarray(surface.faces, np.int32),
+                 params=np.array([edge_length_r, epsilon, stop_quality]))
+        for attempt in range(1, attempts + 1):
+            child = subprocess.Popen([sys.executable, "-c", "import sys; from ymlab.meshes import _ftetwild_child; _ftetwild_child(sys.argv[1])", tmp],
+                                     cwd=tmp, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                     preexec_fn=functools.partial(die_with_parent, os.getpid(), False))
+            try:
+                _, err = child.communicate(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.communicate()
+                warnings.warn(f"fTetWild ran past {timeout_s:g} s (attempt {attempt} of {attempts}); "
+                              f"{'starting it again' if attempt < attempts else 'giving up'}", RuntimeWarning, stacklevel=3)
+                continue
+            if child.returncode != 0:
+                last = err.decode(errors="replace").strip().splitlines()[-3:]
+                raise RuntimeError(f"fTetWild failed (exit {child.returncode}): {' | '.join(last)}")
+            with np.load(Path(tmp) / "tets.npz") as out:
+                return _compact(out["nodes"], out["tets"])
+    raise RuntimeError(f"fTetWild ran past {timeout_s:g} s in each of {attempts} attempts; raise YMLAB_FTETWILD_TIMEOUT_S or mesh with gmsh")
+
+
+def _ftetwild_child(folder: str) -> None:
+    """The child's side of :func:`_ftetwild`: ``surface.npz`` in ``folder`` → ``tets.npz``."""
     import wildmeshing
 
+    folder = Path(folder)
+    with np.load(folder / "surface.npz") as inp:
+        vertices, faces, (edge_length_r, epsilon, stop_quality) = inp["vertices"], inp["faces"], inp["params"]
     with _quiet_stdout(), _in_temporary_directory():  # fTetWild drops a __tracked_surface.stl in the cwd
-        tz = wildmeshing.Tetrahedralizer(stop_quality=stop_quality, edge_length_r=edge_length_r, epsilon=epsilon)
+        tz = wildmeshing.Tetrahedralizer(stop_quality=float(stop_quality), edge_length_r=float(edge_length_r), epsilon=float(epsilon))
         tz.set_log_level(6)
-        tz.set_mesh(np.asarray(surface.vertices, float), np.asarray(surface.faces, np.int32))
+        tz.set_mesh(vertices, faces)
         tz.tetrahedralize()
-        out = tz.get_tet_mesh()
-    return _compact(np.asarray(out[0], float), np.asarray(out[1], np.int64))
+        nodes, tets = tz.get_tet_mesh()[:2]
+    np.savez(folder / "tets.npz.tmp.npz", nodes=np.asarray(nodes, float), tets=np.asarray(tets, np.int64))
+    os.replace(folder / "tets.npz.tmp.npz", folder / "tets.npz")
 
 
 def _compact(nodes: np.ndarray, tets: np.ndarray) -> TetMesh:

@@ -1,4 +1,5 @@
-"""How many threads BLAS may use inside ymlab's small dense and sparse solves.
+"""How many threads BLAS may use inside ymlab's small dense and sparse solves; child processes that die with
+their parent (:func:`die_with_parent`).
 
 The FEM's matrices are small (a few hundred to a few thousand unknowns after condensation), so OpenBLAS's
 threads cost more in start-up and contention than they save: with another busy process on a 2-core machine a
@@ -63,3 +64,31 @@ def limited_blas(func):
             return func(*args, **kwargs)
 
     return wrapper
+
+
+def die_with_parent(parent_pid: int, watch: bool = True) -> None:
+    """In a child process (a dataset worker, the fTetWild child): be killed when the process that started it
+    dies (Linux ``PR_SET_PDEATHSIG``), so a killed run leaves nothing behind; elsewhere, with ``watch``, a
+    thread that watches the parent (a thread does not survive ``exec``: the fTetWild child passes False)."""
+    import signal
+
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        if libc.prctl(1, signal.SIGKILL) != 0:  # PR_SET_PDEATHSIG
+            raise OSError(ctypes.get_errno(), "prctl")
+    except (OSError, AttributeError):
+        if watch:
+            import threading
+            import time
+
+            def watching():
+                while True:
+                    time.sleep(1.0)
+                    if os.getppid() != parent_pid:
+                        os._exit(1)
+
+            threading.Thread(target=watching, daemon=True).start()
+    if os.getppid() != parent_pid:  # the parent died before the request took effect
+        os._exit(1)
