@@ -122,3 +122,73 @@ def test_mean_g_baseline_and_quantile_rows():
     assert list(t.experiment) == ["a", "b"] and t["thesis 95 % (%)"].iloc[0] == 2.0 and np.isnan(t["thesis 95 % (%)"].iloc[1])
     with pytest.raises(ValueError):
         quantiles([])
+
+
+def test_power_law_fit_recovers_a_known_curve_and_refuses_a_flat_one():
+    from ymlab.analysis import power_law_fit
+
+    rng = np.random.default_rng(0)
+    n = np.repeat([15, 30, 60, 120, 240, 480], 3)
+    e = 80.0 * n ** -0.5 * np.exp(rng.normal(0, 0.05, len(n)))  # 3 seeds per size, 5 % log scatter
+    fit = power_law_fit(n, e, target_pct=5.0)
+    assert fit["alpha"] == pytest.approx(0.5, abs=0.05) and fit["a"] == pytest.approx(80.0, rel=0.25)
+    assert fit["n_at_target"] == pytest.approx((fit["a"] / 5.0) ** (1 / fit["alpha"]), rel=1e-12)
+    assert 150 < fit["n_at_target"] < 400 and 0.01 < fit["log10_scatter"] < 0.04  # exact: 256; 0.05 / ln 10 = 0.022
+    assert power_law_fit([10, 100], [7.0, 7.0], 5.0)["n_at_target"] == np.inf  # no gain with more data
+    with pytest.raises(ValueError, match="two or more different"):
+        power_law_fit([10, 10], [5.0, 4.0])
+    with pytest.raises(ValueError, match="positive, finite"):
+        power_law_fit([10, 20], [5.0, 0.0])
+
+
+def test_equal_step_epochs():
+    from ymlab.training import equal_step_epochs
+
+    assert equal_step_epochs(40, 3840, 3840, 160) == 40
+    assert equal_step_epochs(40, 960, 3840, 160) == 160  # a quarter of the data: four times the epochs
+    assert equal_step_epochs(40, 1000, 3840, 160) == 154  # ⌈40 · 3.84⌉
+    assert equal_step_epochs(40, 120, 3840, 160) == 160  # capped
+    assert equal_step_epochs(40, 8000, 3840, 160) == 40  # never fewer than the preset's
+    with pytest.raises(ValueError, match="equal_step_epochs needs"):
+        equal_step_epochs(40, 0, 3840, 160)
+
+
+def test_principal_curvatures_of_a_sphere_a_cylinder_and_a_box():
+    import trimesh
+
+    from ymlab.analysis import principal_curvatures
+
+    def fitted(mesh, p, n, **kw):
+        points, faces = trimesh.sample.sample_surface(mesh, 40000, seed=0)
+        return principal_curvatures(points, mesh.face_normals[faces], p, n, **kw)
+
+    k1, k2 = fitted(trimesh.creation.icosphere(4, radius=0.025), [0, 0, 0.025], [0, 0, 1], radius_m=0.004)
+    assert k1 == pytest.approx(40.0, rel=0.03) and k2 == pytest.approx(40.0, rel=0.03)  # 1/R
+    k1, k2 = fitted(trimesh.creation.cylinder(radius=0.02, height=0.1, sections=256), [0.02, 0, 0], [1, 0, 0], radius_m=0.004)
+    assert k1 == pytest.approx(50.0, rel=0.03) and abs(k2) < 0.5  # across and along the axis
+    box = trimesh.creation.box([0.08, 0.05, 0.03])
+    assert np.allclose(fitted(box, [0.04, 0.02, 0.01], [1, 0, 0]), 0.0, atol=1e-6)  # near an edge: the other faces left out
+    assert fitted(box, [0.04, 0.0, 0.0], [1, 0, 0], radius_m=1e-5) == (0.0, 0.0)  # too few points
+
+
+def test_geometry_baseline_recovers_E_where_g_is_hertz_times_a_constant():
+    import pandas as pd
+
+    from ymlab.analysis import geometry_predictions, with_errors
+
+    rng = np.random.default_rng(1)
+    n = 60
+    geom = pd.DataFrame({"sample": np.arange(n), "width_m": rng.uniform(0.03, 0.07, n), "R1_m": rng.uniform(0.02, 0.1, n),
+                         "R2_m": rng.uniform(0.02, 0.1, n), "squeeze_m": np.full(n, 0.003), **{c: rng.uniform(5, 50, n) for c in
+                         ("kappa1_1_per_m", "kappa2_1_per_m", "kappa1_2_per_m", "kappa2_2_per_m")}})
+    geom["g_hertz_per_pa"] = (0.003 / (geom.R1_m ** (-1 / 3) + geom.R2_m ** (-1 / 3))) ** 1.5
+    E = rng.uniform(2e4, 5e5, n)
+    index = pd.DataFrame({"sample": np.arange(n), "object": "a", "grasp_id": np.arange(n), "E_pa": E, "force_n": 0.8 * geom.g_hertz_per_pa * E})
+    tr, te = np.arange(40), np.arange(40, 60)
+    exact = with_errors(geometry_predictions(index, geom, tr, te, hertz_only=True))
+    assert exact.error_pct.max() < 1e-9 and np.allclose(exact.log_g_pred, exact.log_g_true)
+    index["force_n"] *= np.exp(rng.normal(0, 0.1, n))  # g no longer Hertz's: the one-factor fit is off, the regression too
+    noisy = with_errors(geometry_predictions(index, geom, tr, te, hertz_only=True))
+    assert 3 < np.percentile(noisy.error_pct, 95) < 40
+    with pytest.raises(ValueError, match="one row per row of the index"):
+        geometry_predictions(index, geom.iloc[::-1], tr, te)

@@ -366,6 +366,33 @@ def test_three_way_splits_never_share_a_grasp_or_an_object():
         split_three(index[index.object.isin(["a", "b"]) & (index.grasp_id < 2)], "grasp", 0.45)  # 4 grasps: 2 + 2 + 0
 
 
+def test_fewer_training_grasps_are_nested_per_object_and_leave_validation_and_test_alone():
+    import pandas as pd
+
+    from ymlab.training import fewer_grasps, preset, split_rows
+
+    objects, grasps, per = ("a", "b", "c"), 20, 3
+    index = pd.DataFrame([{"sample": i, "object": o, "grasp_id": g} for i, (o, g, _) in
+                          enumerate((o, g, k) for o in objects for g in range(grasps) for k in range(per))])
+    key = lambda rows: set(zip(index.object[rows], index.grasp_id[rows]))  # noqa: E731
+    full = split_rows(index, preset("cpu", split="grasp", val_fraction=0.2, test_split=True, seed=5))
+    kept = {}
+    for n in (1, 3, 6, 100):
+        tr, va, te = split_rows(index, preset("cpu", split="grasp", val_fraction=0.2, test_split=True, seed=5, train_grasps_per_object=n))
+        np.testing.assert_array_equal(va, full[1])
+        np.testing.assert_array_equal(te, full[2])
+        assert key(tr) <= key(full[0])
+        per_object = pd.Series([o for o, _ in key(tr)]).value_counts()
+        available = pd.Series([o for o, _ in key(full[0])]).value_counts()
+        assert (per_object == np.minimum(n, available[per_object.index])).all() and set(per_object.index) == set(objects)
+        assert len(tr) == per * len(key(tr))  # every sample of a kept grasp
+        kept[n] = key(tr)
+    assert kept[1] < kept[3] < kept[6] <= kept[100] == key(full[0])  # nested
+    assert key(fewer_grasps(index, full[0], 3, seed=6)) != kept[3]  # another seed, another draw
+    with pytest.raises(ValueError, match="train_grasps_per_object must be a positive whole number"):
+        preset("cpu", train_grasps_per_object=0)
+
+
 def test_generate_on_a_users_mesh_file(tmp_path):
     """`generate --objects my_part.obj --scale 1e-3` makes a dataset of a user's mesh (in millimetres), named by
     its stem; without the scale the file is refused before anything is written."""

@@ -173,6 +173,23 @@ def test_09_generalisation(quick_run):
         assert row["model-based 95 % (%)"] < 1.0  # the sensor-noise floor (precision, its own FEM)
         assert row["samples"] > 0 and row["grasps"] > 0
     assert [row["split"] for row in r["summary"]] == ["sample", "grasp"] and all(row["seeds"] == len(p["SEEDS"]) for row in r["summary"])
+    v = r["variety"]  # section 3: grasp variety and the scaling curve
+    assert v["samples"] == 4 * p["VARIETY_SAMPLES_PER_OBJECT"] and v["grasp_mu"] == 0.3
+    assert [(row["train grasps per object"], row["seed"]) for row in v["runs"]] == [(n, s) for s in p["SCALING_SEEDS"] for n in p["SCALING_GRASPS"]]
+    for seed in p["SCALING_SEEDS"]:
+        runs = [row for row in v["runs"] if row["seed"] == seed]
+        assert [row["train grasps"] for row in runs] == sorted(row["train grasps"] for row in runs)  # nested: more or equal
+        assert all(row["train grasps"] <= 4 * row["train grasps per object"] for row in runs)
+        assert all(row["epochs"] <= p["SCALING_MAX_EPOCHS"] and row["samples"] == runs[0]["samples"] for row in runs)  # one test part
+        assert all(math.isfinite(row["95 % (%)"]) and row["model-based 95 % (%)"] < 1.0 for row in runs)
+    assert [row["train grasps per object"] for row in v["curve"]] == p["SCALING_GRASPS"]
+    assert math.isfinite(v["power_law"]["alpha"]) and v["power_law"]["target_pct"] == 5.0
+    assert 0 < v["thesis_dataset_by_grasp"]["train grasps per object"] <= 2  # the quick thesis dataset has 2 grasps per object
+    gb = r["geometry_baseline"]  # section 4: the physics-feature baseline on the same test parts
+    estimators = ["Hertz x one fitted factor", "geometry regression", "learned (sections 1 and 3)", "mean-g (object known)"]
+    assert [(row["dataset"], row["estimator"]) for row in gb["summary"]] == [(d, e) for d in ("variety", "thesis") for e in estimators]
+    assert all(math.isfinite(row["95 % (%)"]) and row["95 % (%)"] > 0 for row in gb["summary"])
+    assert len(gb["runs"]) == len(estimators) * (len(p["SCALING_SEEDS"]) + len(p["SEEDS"]))
 
 
 def test_10_sensors(quick_run):

@@ -78,6 +78,22 @@ def accuracy_summary(predictions: pd.DataFrame) -> dict:
             **within_factor(p.E_true_pa, p.E_pred_pa)}
 
 
+def power_law_fit(n, error_pct, target_pct: float | None = None) -> dict:
+    """Least-squares fit of a data-scaling curve in log-log: error ≈ a · n^(−α) (n training grasps, shapes or
+    samples; error in %). Returns ``a``, ``alpha``, the residual scatter in log10 and, with ``target_pct``,
+    ``n_at_target`` = (a / target)^(1/α), the n the fit predicts for that error (inf when α ≤ 0: no gain)."""
+    n, e = np.asarray(n, float), np.asarray(error_pct, float)
+    if len(n) < 2 or len(np.unique(n)) < 2 or (n <= 0).any() or (e <= 0).any() or not (np.isfinite(n).all() and np.isfinite(e).all()):
+        raise ValueError("a power-law fit needs positive, finite errors at two or more different positive n")
+    slope, intercept = np.polyfit(np.log(n), np.log(e), 1)
+    resid = np.log10(e) - (intercept + slope * np.log(n)) / np.log(10)
+    out = {"a": float(np.exp(intercept)), "alpha": float(-slope), "log10_scatter": float(np.sqrt(np.mean(resid ** 2)))}
+    if target_pct is not None:
+        out["target_pct"] = float(target_pct)
+        out["n_at_target"] = float((out["a"] / target_pct) ** (1 / out["alpha"])) if out["alpha"] > 0 else float("inf")
+    return out
+
+
 def quantile_table(named: dict, thesis: dict | None = None) -> pd.DataFrame:
     """Table 5.1-style rows, one per experiment: ``named`` maps a label to a predictions table (its
     ``error_pct`` taken, see :func:`with_errors`); ``thesis`` maps labels to the thesis's (q68, q95, q99.7)."""
@@ -195,6 +211,103 @@ def mean_g_predictions(index: pd.DataFrame, train_rows, rows, split_name: str = 
     g_bar = sub.object.map(per_object).fillna(float(g[train_rows].mean())).to_numpy()
     return pd.DataFrame({"split": split_name, "object": sub.object.to_numpy(), "grasp_id": sub.grasp_id.to_numpy(), "sample": sub["sample"].to_numpy(),
                          "E_true_pa": sub.E_pa.to_numpy(), "E_pred_pa": sub.force_n.to_numpy() / g_bar})
+
+
+def principal_curvatures(points_m, normals, p_m, n, radius_m: float = 0.008, max_angle_deg: float = 60.0) -> tuple[float, float]:
+    """(κ₁ ≥ κ₂) in 1/m, convex > 0, of a surface at point ``p_m`` with outward normal ``n``: the quadric
+    h = A u² + B uv + C v² + D u + E v + F (h along n, u and v across it) fitted by least squares to the
+    surface ``points_m`` within ``radius_m`` whose ``normals`` lie within ``max_angle_deg`` of n (so a box's
+    other faces are left out); κ are the eigenvalues of −[[2A, B], [B, 2C]]. (0, 0) with fewer than 6 points."""
+    n = np.asarray(n, float) / np.linalg.norm(n)
+    t1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    d = np.asarray(points_m, float) - np.asarray(p_m, float)
+    near = (np.einsum("ij,ij->i", d, d) <= radius_m ** 2) & (np.asarray(normals, float) @ n >= np.cos(np.radians(max_angle_deg)))
+    if near.sum() < 6:
+        return 0.0, 0.0
+    u, v, h = d[near] @ t1, d[near] @ t2, d[near] @ n
+    (A, B, C, *_), *_ = np.linalg.lstsq(np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)], axis=1), h, rcond=None)
+    k = np.linalg.eigvalsh(-np.array([[2 * A, B], [B, 2 * C]]))
+    return float(k[1]), float(k[0])
+
+
+#: The flattest curvature the geometry baseline uses (1/m): a flat face counts as a radius of 0.5 m.
+FLAT_CURVATURE_PER_M = 2.0
+
+
+def contact_geometry(folder: str | Path, index: pd.DataFrame, radius_m: float = 0.008, n_points: int = 40000, seed: int = 0) -> pd.DataFrame:
+    """Per row of a dataset's index, the local geometry of its grasp's two contacts, from the FEM mesh's surface:
+    the width (m; the initial tip distance less the approach gaps), the principal curvatures (1/m) at each
+    contact (:func:`principal_curvatures` on ``n_points`` points sampled on the surface, seeded), each contact's
+    Gaussian radius R = (κ₁κ₂)^(−1/2) with κ at least :data:`FLAT_CURVATURE_PER_M`, and Hertz's force per
+    pascal of the two contacts in series at the sample's squeeze s (the pads flat and rigid):
+    F = (s / Σᵢ kᵢ^(−2/3))^(3/2), kᵢ = 4/3 · E*/E · √Rᵢ. Geometry only: no FEM solve, no image."""
+    import trimesh
+
+    from .store import DatasetFolder
+
+    data = DatasetFolder(folder)
+    gap = data.config().squeeze.approach_gap_m
+    per_grasp = {}
+    for name in sorted(set(index.object.astype(str))):
+        surface = data.mesh(name).surface()
+        points, faces = trimesh.sample.sample_surface(surface, n_points, seed=seed)
+        normals = surface.face_normals[faces]
+        grasps = data.grasps(name)
+        for gid in sorted(set(index.grasp_id[index.object == name])):
+            kappa = [principal_curvatures(points, normals, grasps.p1_m[gid], grasps.normal1[gid], radius_m),
+                     principal_curvatures(points, normals, grasps.p2_m[gid], grasps.normal2[gid], radius_m)]
+            per_grasp[(name, gid)] = [v for k in kappa for v in k]
+    k = np.array([per_grasp[(o, g)] for o, g in zip(index.object.astype(str), index.grasp_id)])
+    kc = np.maximum(k, FLAT_CURVATURE_PER_M)
+    R1, R2 = 1 / np.sqrt(kc[:, 0] * kc[:, 1]), 1 / np.sqrt(kc[:, 2] * kc[:, 3])
+    s = np.maximum(index.distance_initial_m.to_numpy() - index.distance_final_m.to_numpy() - 2 * gap, 1e-9)
+    nu = index["nu"].to_numpy() if "nu" in index else np.full(len(index), 0.3)
+    stiff = lambda R: 4.0 / 3.0 / (1 - nu * nu) * np.sqrt(R)  # noqa: E731  (per pascal)
+    g_hertz = (s / (stiff(R1) ** (-2 / 3) + stiff(R2) ** (-2 / 3))) ** 1.5
+    return pd.DataFrame({"sample": index["sample"].to_numpy(), "width_m": index.distance_initial_m.to_numpy() - 2 * gap,
+                         "kappa1_1_per_m": k[:, 0], "kappa2_1_per_m": k[:, 1], "kappa1_2_per_m": k[:, 2], "kappa2_2_per_m": k[:, 3],
+                         "R1_m": R1, "R2_m": R2, "squeeze_m": s, "g_hertz_per_pa": g_hertz})
+
+
+def _geometry_design(geom: pd.DataFrame, hertz_only: bool) -> np.ndarray:
+    one = np.ones(len(geom))
+    if hertz_only:
+        return one[:, None]
+    kc = np.maximum(geom[["kappa1_1_per_m", "kappa2_1_per_m", "kappa1_2_per_m", "kappa2_2_per_m"]].to_numpy(), FLAT_CURVATURE_PER_M)
+    lr1, lr2 = np.log(geom.R1_m.to_numpy()), np.log(geom.R2_m.to_numpy())
+    flat = (kc[:, 0] <= FLAT_CURVATURE_PER_M).astype(float) + (kc[:, 2] <= FLAT_CURVATURE_PER_M)  # contacts on a flat face
+    return np.stack([one, np.log(geom.g_hertz_per_pa.to_numpy()), np.log(geom.width_m.to_numpy()), lr1 + lr2, np.abs(lr1 - lr2),
+                     np.log(kc[:, 0] / kc[:, 1]) + np.log(kc[:, 2] / kc[:, 3]), flat], axis=1)
+
+
+def geometry_predictions(index: pd.DataFrame, geom: pd.DataFrame, train_rows, rows, split_name: str = "test", hertz_only: bool = False) -> pd.DataFrame:
+    """The physics-feature baseline (in the spirit of Burgess et al. 2024): log g of a sample from its contacts'
+    local geometry (:func:`contact_geometry`), fitted by least squares on the training rows' measured
+    log(F/E) (standardised features, ridge penalty of one sample's weight), then E = F / g. ``hertz_only``: Hertz's g times one fitted factor; otherwise a linear model in
+    log g_Hertz, log width, log R₁ + log R₂, |log R₁ − log R₂|, the contacts' log κ₁/κ₂ and how many of them
+    are flat (where Hertz does not hold: a pad pressed on a face). Geometry from the
+    mesh, not from images: an upper bound on what local geometry seen by a camera explains of g."""
+    train_rows, rows = np.asarray(train_rows), np.asarray(rows)
+    if not np.array_equal(geom["sample"].to_numpy(), index["sample"].to_numpy()):
+        raise ValueError("geom must hold one row per row of the index, in its order (contact_geometry(folder, index))")
+    log_g = np.log((index.force_n / index.E_pa).to_numpy())
+    X = _geometry_design(geom, hertz_only)
+    offset = np.log(geom.g_hertz_per_pa.to_numpy()) if hertz_only else np.zeros(len(geom))
+    y = log_g[train_rows] - offset[train_rows]
+    # standardised features with a ridge penalty of one sample's weight: negligible for thousands of rows, and it
+    # keeps a fit on a few grasps (fewer than the features) from extrapolating wildly
+    mu, sd = X[train_rows, 1:].mean(axis=0), X[train_rows, 1:].std(axis=0)
+    sd[sd == 0] = 1.0
+    Z = lambda r: (X[r, 1:] - mu) / sd  # noqa: E731
+    A = np.vstack([Z(train_rows), np.eye(X.shape[1] - 1)])
+    coef = np.linalg.lstsq(A, np.concatenate([y - y.mean(), np.zeros(X.shape[1] - 1)]), rcond=None)[0] if X.shape[1] > 1 else np.zeros(0)
+    sub = index.iloc[rows]
+    g = np.exp(y.mean() + Z(rows) @ coef + offset[rows])
+    return pd.DataFrame({"split": split_name, "object": sub.object.to_numpy(), "grasp_id": sub.grasp_id.to_numpy(), "sample": sub["sample"].to_numpy(),
+                         "E_true_pa": sub.E_pa.to_numpy(), "E_pred_pa": sub.force_n.to_numpy() / g, "log_g_pred": np.log(g),
+                         "log_g_true": log_g[rows]})
 
 
 def fem_force_per_pa(folder: str | Path, index, nu: float, squeeze_m=None) -> np.ndarray:

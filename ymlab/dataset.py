@@ -551,6 +551,12 @@ def _grasp_keys(index):
     return (index.object.astype(str) + "/" + index.grasp_id.astype(str)).to_numpy()
 
 
+def grasp_count(index, rows=None) -> int:
+    """How many distinct (object, grasp) pairs the ``rows`` of an index table hold (default: all rows)."""
+    keys = _grasp_keys(index)
+    return int(len(np.unique(keys if rows is None else keys[np.asarray(rows, int)])))
+
+
 def _split_groups(keys, fraction: float, rng, test: bool):
     """Boolean (validation, test) masks over rows grouped by ``keys``: a random ``fraction`` of the groups for
     validation, the next ``fraction`` for test (``test``)."""

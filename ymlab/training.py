@@ -56,6 +56,7 @@ class TrainConfig:
     val_fraction: float = 0.2
     holdout_object: str | tuple | None = None  # one object's name or several (split "object")
     test_split: bool = False  # hold out a test set too (dataset.split_three); False: the thesis's train/validation
+    train_grasps_per_object: int | None = None  # train on this many of each object's training grasps (nested; None: all)
     predict_nu: bool = False
     force_noise_n: float | None = None  # training-time force noise σ (N); None: the dataset's
     depth_noise_m: float = 0.0  # training-time depth noise σ (m)
@@ -67,8 +68,10 @@ class TrainConfig:
     seed: int = 0
 
     def __post_init__(self):
-        for name in ("image_size", "batch_size", "epochs"):
+        for name in ("image_size", "batch_size", "epochs", "train_grasps_per_object"):
             v = getattr(self, name)
+            if name == "train_grasps_per_object" and v is None:
+                continue
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name} must be a positive whole number, got {v!r}")
         if not (np.isfinite(self.lr) and self.lr > 0) or not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
@@ -280,6 +283,15 @@ def protocol_config(preset_name: str, split: str, seed: int, val_fraction: float
     return preset(preset_name, **sizes, split=split, seed=seed, val_fraction=val_fraction, test_split=True, **changes)
 
 
+def equal_step_epochs(base_epochs: int, n_samples: int, n_reference: int, max_epochs: int) -> int:
+    """Epochs that give a run on ``n_samples`` training samples about as many optimiser steps as ``base_epochs``
+    on ``n_reference`` (so on a data-scaling curve a small training set is not also under-trained), at least
+    ``base_epochs`` and at most ``max_epochs``: min(max, max(base, ⌈base · n_reference / n_samples⌉))."""
+    if n_samples < 1 or n_reference < 1 or base_epochs < 1 or max_epochs < base_epochs:
+        raise ValueError(f"equal_step_epochs needs positive sample counts and 1 <= base_epochs <= max_epochs; got {n_samples}, {n_reference}, {base_epochs}, {max_epochs}")
+    return int(min(max_epochs, max(base_epochs, -(-base_epochs * n_reference // n_samples))))
+
+
 def run_dir(data_dir: str | Path, preset_name: str, split: str = "sample", prefix: str = "", suffix: str = "") -> Path:
     """Where a training run lives: ``<data_dir>/training/[<prefix>_]<preset>_<split>[_<suffix>]``, so runs of
     different presets, splits or experiments never share a checkpoint."""
@@ -288,12 +300,33 @@ def run_dir(data_dir: str | Path, preset_name: str, split: str = "sample", prefi
 
 def split_rows(index, config: TrainConfig):
     """(train, validation, test rows) of a dataset's index for a training configuration (test empty unless
-    ``config.test_split``): the one place a run's split is made, so ``evaluate`` can remake it."""
+    ``config.test_split``): the one place a run's split is made, so ``evaluate`` can remake it. With
+    ``train_grasps_per_object`` the training rows keep only that many grasps of each object
+    (:func:`fewer_grasps`); validation and test are unchanged."""
     args = (index, config.split, config.val_fraction, config.seed, config.holdout_object)
     if config.test_split:
-        return split_three(*args)
-    tr, va = split_indices(*args)
-    return tr, va, np.array([], int)
+        tr, va, te = split_three(*args)
+    else:
+        (tr, va), te = split_indices(*args), np.array([], int)
+    if config.train_grasps_per_object is not None:
+        tr = fewer_grasps(index, tr, config.train_grasps_per_object, config.seed)
+    return tr, va, te
+
+
+def fewer_grasps(index, rows, grasps_per_object: int, seed: int = 0) -> np.ndarray:
+    """The ``rows`` of at most ``grasps_per_object`` grasps of each object (all of an object's rows of a kept
+    grasp), the grasps drawn in a seeded order: for one seed, fewer grasps are a subset of more (a nested
+    data-scaling curve)."""
+    rows = np.asarray(rows, int)
+    obj = index.object.astype(str).to_numpy()[rows]
+    gid = index.grasp_id.to_numpy()[rows]
+    keep = np.zeros(len(rows), bool)
+    rng = np.random.default_rng([seed, 7919])  # a stream of its own: the split's draws are unchanged
+    for name in sorted(set(obj)):
+        grasps = np.unique(gid[obj == name])
+        chosen = rng.permutation(grasps)[:grasps_per_object]
+        keep |= (obj == name) & np.isin(gid, chosen)
+    return rows[keep]
 
 
 def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, progress: bool = True, stop_after_epochs: int | None = None) -> TrainResult:
