@@ -190,6 +190,11 @@ def test_09_generalisation(quick_run):
     assert [(row["dataset"], row["estimator"]) for row in gb["summary"]] == [(d, e) for d in ("variety", "thesis") for e in estimators]
     assert all(math.isfinite(row["95 % (%)"]) and row["95 % (%)"] > 0 for row in gb["summary"])
     assert len(gb["runs"]) == len(estimators) * (len(p["SCALING_SEEDS"]) + len(p["SEEDS"]))
+    o = r["objects"]  # section 5: one object held out as the test set
+    assert [(row["held out"], row["estimator"]) for row in o["summary"]] == [
+        (h, e) for h in p["OBJECT_HOLDOUTS"] for e in ("learned", "mean-g (training objects)", "geometry regression")]
+    assert all(row["seeds"] == len(p["OBJECT_SEEDS"]) and math.isfinite(row["95 % (%) mean"]) for row in o["summary"])
+    assert all(row["grasps"] == 2 for row in o["runs"])  # every grasp of the held-out object (the quick dataset: 2 per object)
 
 
 def test_10_sensors(quick_run):
