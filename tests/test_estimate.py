@@ -45,6 +45,40 @@ def test_estimate_matches_the_model_on_a_dataset_sample(trained, measurement):
     assert from_trace["force_n"] == pytest.approx(row.force_n, rel=5e-3)
 
 
+def test_png_round_trip_at_the_camera_noise(trained, tiny_dataset, measurement, tmp_path):
+    """A depth image as the D405-like camera gives it (noise σ = c·z², 0.1 mm steps; no minimum range, the tiny
+    dataset's camera is at 5 cm) survives a 16-bit PNG at 0.1 mm per count exactly, and the estimate with it;
+    a PNG in millimetres rounds the depth by ten times the camera's noise."""
+    from ymlab.__main__ import main
+    from ymlab.estimate import read_depth, save_depth_png
+    from ymlab.sensors import camera_depth, sensor_noise
+
+    folder, row = measurement
+    noise = sensor_noise("robot_close", 0)
+    rng = np.random.default_rng(3)
+    d0, d1 = (camera_depth(np.load(folder / f"{k}.npy"), noise, rng) for k in ("d0", "d1"))
+    seen = d0 > 0
+    sigma = noise.depth_sigma_z2_per_m * float(np.median(d0[seen])) ** 2
+    assert 1e-5 < sigma < 5e-5  # 0.025 mm at the thesis's 5 cm
+    for name, d in (("c0", d0), ("c1", d1)):
+        save_depth_png(d, tmp_path / f"{name}.png", unit_m=1e-4)
+        save_depth_png(d, tmp_path / f"{name}_mm.png")
+    back = read_depth(tmp_path / "c0.png", unit_m=1e-4)
+    assert np.abs(back - d0).max() < 1e-7  # the camera's own 0.1 mm steps: nothing lost
+    mm = read_depth(tmp_path / "c0_mm.png")
+    assert np.sqrt(np.mean((mm[seen] - d0[seen]) ** 2)) > 5 * sigma  # 1 mm rounding: ~0.29 mm RMS
+    args = (row.force_n, row.distance_final_m, row.distance_initial_m)
+    direct = estimate(trained, d0, d1, *args)["E_pa"]
+    assert estimate(trained, tmp_path / "c0.png", tmp_path / "c1.png", *args, depth_unit_m=1e-4)["E_pa"] == pytest.approx(direct, rel=1e-6)
+    assert main(["estimate", "--model", str(trained), "--depth-initial", str(tmp_path / "c0.png"), "--depth-final", str(tmp_path / "c1.png"),
+                 "--force", str(row.force_n), "--distance", str(row.distance_final_m), "--distance-initial", str(row.distance_initial_m),
+                 "--depth-unit", "1e-4"]) in (0, 3)
+    with pytest.raises(ValueError, match="PNG depth unit must lie in"):
+        read_depth(tmp_path / "c0.png", unit_m=0.0)
+    with pytest.raises(ValueError, match="under 6.5535 m"):
+        save_depth_png(np.full((8, 8), 7.0), tmp_path / "far.png", unit_m=1e-4)
+
+
 def test_estimate_errors_name_the_input(trained, measurement, tmp_path):
     folder, row = measurement
     args = dict(depth_initial=folder / "d0.npy", depth_final=folder / "d1.npy", force=row.force_n,

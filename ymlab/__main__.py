@@ -219,7 +219,7 @@ def _cmd_estimate(args):
         pass
     r = estimate(args.model if len(args.model) > 1 else args.model[0], args.depth_initial, args.depth_final, force, args.distance,
                  args.distance_initial, rate_hz=args.rate, camera_r_m=args.camera_distance, camera_fovy_deg=args.camera_fov,
-                 squeeze_m=args.squeeze, approach_gap_m=args.approach_gap)
+                 squeeze_m=args.squeeze, approach_gap_m=args.approach_gap, depth_unit_m=args.depth_unit)
     print(json.dumps(r))
     for w in r["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
@@ -358,8 +358,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("estimate", help="estimate E from your own measurements with a trained model")
     p.add_argument("--model", required=True, nargs="+", help="training folder (data/training/<preset>_<split>), or several: an "
                    "ensemble (e.g. seeds), whose spread is reported as E_spread_rel")
-    p.add_argument("--depth-initial", required=True, help="16-bit PNG (mm) or .npy (m)")
-    p.add_argument("--depth-final", required=True, help="16-bit PNG (mm) or .npy (m)")
+    p.add_argument("--depth-initial", required=True, help="16-bit PNG (--depth-unit m per count) or .npy (m)")
+    p.add_argument("--depth-final", required=True, help="16-bit PNG (--depth-unit m per count) or .npy (m)")
+    p.add_argument("--depth-unit", type=float, default=1e-3, help="m per count of the depth PNGs; default 0.001 (mm; 1e-4 keeps a "
+                   "close-range camera's sub-millimetre depth)")
     p.add_argument("--force", required=True, help="N, or a CSV trace with a header: time_s (optional; else --rate), and force_n or pad0_n/pad1_n (N)")
     p.add_argument("--distance", type=float, required=True, help="final distance between the pads (m)")
     p.add_argument("--distance-initial", type=float, required=True, help="initial distance between the pads (m)")

@@ -18,8 +18,16 @@ PLAUSIBLE_FORCE_N = (1e-4, 1e3)
 PLAUSIBLE_DISTANCE_M = (1e-3, 0.5)
 
 
-def read_depth(source, name: str = "depth") -> np.ndarray:
-    """Depth (H, W) float32 in m from a 16-bit PNG (mm), a .npy (m) or an array (m)."""
+#: The depth unit of a 16-bit PNG unless told otherwise (m per count): 1 mm, as many depth cameras write. At close
+#: range a camera's noise is finer than that (the D405-like model's is 0.025 mm at 5 cm; its step 0.1 mm): write
+#: and read such images with ``unit_m=1e-4`` (``--depth-unit 1e-4``), or a .npy in metres.
+PNG_DEPTH_UNIT_M = 1e-3
+
+
+def read_depth(source, name: str = "depth", unit_m: float = PNG_DEPTH_UNIT_M) -> np.ndarray:
+    """Depth (H, W) float32 in m from a 16-bit PNG (``unit_m`` metres per count), a .npy (m) or an array (m)."""
+    if not (np.isfinite(unit_m) and 0 < unit_m <= 0.01):
+        raise ValueError(f"{name}: the PNG depth unit must lie in (0, 0.01] m per count, got {unit_m}")
     if isinstance(source, (str, Path)):
         path = Path(source)
         if not path.is_file():
@@ -29,12 +37,12 @@ def read_depth(source, name: str = "depth") -> np.ndarray:
 
             with Image.open(path) as im:
                 if im.mode not in ("I;16", "I;16B", "I;16L", "I"):
-                    raise ValueError(f"{name}: {path} is a {im.mode} PNG; a depth PNG must be 16-bit, in millimetres")
-                d = np.asarray(im, dtype=np.float64) / 1000.0
+                    raise ValueError(f"{name}: {path} is a {im.mode} PNG; a depth PNG must be 16-bit ({unit_m:g} m per count)")
+                d = np.asarray(im, dtype=np.float64) * unit_m
         elif path.suffix.lower() == ".npy":
             d = np.load(path).astype(np.float64)
         else:
-            raise ValueError(f"{name}: {path} must be a 16-bit .png (mm) or a .npy (m)")
+            raise ValueError(f"{name}: {path} must be a 16-bit .png or a .npy (m)")
     else:
         d = np.asarray(source, dtype=np.float64)
     if d.ndim == 3 and d.shape[-1] == 1:
@@ -52,16 +60,18 @@ def read_depth(source, name: str = "depth") -> np.ndarray:
     return d.astype(np.float32)
 
 
-def save_depth_png(depth_m: np.ndarray, path) -> Path:
-    """Write a depth image (m; 0 where nothing is seen) as a 16-bit PNG in millimetres, the format of many
-    consumer depth cameras and of :func:`read_depth` (rounds to 1 mm)."""
+def save_depth_png(depth_m: np.ndarray, path, unit_m: float = PNG_DEPTH_UNIT_M) -> Path:
+    """Write a depth image (m; 0 where nothing is seen) as a 16-bit PNG of ``unit_m`` metres per count (default
+    1 mm, the format of many consumer depth cameras), rounded to that unit; :func:`read_depth` reads it back."""
     from PIL import Image
 
+    if not (np.isfinite(unit_m) and 0 < unit_m <= 0.01):
+        raise ValueError(f"the PNG depth unit must lie in (0, 0.01] m per count, got {unit_m}")
     d = np.asarray(depth_m, float)
-    if d.ndim != 2 or not np.isfinite(d).all() or (d < 0).any() or d.max() * 1000 > 65535:
-        raise ValueError("a depth image must be a finite, non-negative 2-D array under 65.5 m")
+    if d.ndim != 2 or not np.isfinite(d).all() or (d < 0).any() or d.max() / unit_m > 65535:
+        raise ValueError(f"a depth image must be a finite, non-negative 2-D array under {65535 * unit_m:g} m ({unit_m:g} m per count)")
     path = Path(path)
-    Image.fromarray(np.round(d * 1000).astype(np.uint16)).save(path)
+    Image.fromarray(np.round(d / unit_m).astype(np.uint16)).save(path)
     return path
 
 
@@ -183,11 +193,11 @@ def depth_warnings(depth_m: np.ndarray, camera_r_m: float, name: str = "depth_in
 
 def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: float, distance_initial_m: float, rate_hz: float | None = None,
              camera_r_m: float | None = None, camera_fovy_deg: float | None = None, squeeze_m: float | None = None,
-             approach_gap_m: float | None = None) -> dict:
+             approach_gap_m: float | None = None, depth_unit_m: float = PNG_DEPTH_UNIT_M) -> dict:
     """E (Pa) from one squeeze with the best model of a training folder (``data/training/<preset>_<split>``), or
     with several (an ensemble, e.g. the seeds of one configuration): then E is their geometric mean and
     ``E_spread_rel`` the standard deviation of their log E, a lower bound on the uncertainty. ν too where the
-    models predict it (else ``"nu": None``).
+    models predict it (else ``"nu": None``). Depth PNGs are read at ``depth_unit_m`` metres per count.
 
     Declare the measurement's conventions (``camera_r_m``, ``camera_fovy_deg``, ``squeeze_m``,
     ``approach_gap_m``) to have them checked against the model's (:func:`check_conventions`); the result lists the
@@ -206,8 +216,8 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
     for d in dirs:
         if not (d / "best.pt").is_file() or not (d / "config.json").is_file():
             raise FileNotFoundError(f"model: {d} holds no trained model (best.pt and config.json)")
-    d0 = read_depth(depth_initial, "depth_initial")
-    d1 = read_depth(depth_final, "depth_final")
+    d0 = read_depth(depth_initial, "depth_initial", depth_unit_m)
+    d1 = read_depth(depth_final, "depth_final", depth_unit_m)
     if d0.shape != d1.shape:
         raise ValueError(f"depth_final: shape {d1.shape} differs from depth_initial's {d0.shape}")
     if d0.shape[0] != d0.shape[1]:
