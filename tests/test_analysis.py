@@ -168,7 +168,7 @@ def test_principal_curvatures_of_a_sphere_a_cylinder_and_a_box():
     assert k1 == pytest.approx(50.0, rel=0.03) and abs(k2) < 0.5  # across and along the axis
     box = trimesh.creation.box([0.08, 0.05, 0.03])
     assert np.allclose(fitted(box, [0.04, 0.02, 0.01], [1, 0, 0]), 0.0, atol=1e-6)  # near an edge: the other faces left out
-    assert fitted(box, [0.04, 0.0, 0.0], [1, 0, 0], radius_m=1e-5) == (0.0, 0.0)  # too few points
+    assert np.isnan(fitted(box, [0.04, 0.0, 0.0], [1, 0, 0], radius_m=1e-5)).all()  # too few points: unknown, not flat
 
 
 def test_geometry_baseline_recovers_E_where_g_is_hertz_times_a_constant():

@@ -115,6 +115,8 @@ def test_ftetwild_past_its_time_limit_is_stopped_and_started_again(monkeypatch):
             meshes._ftetwild(surf, 0.1, 1e-3, 10.0, timeout_s=1e-3, attempts=2)
     messages = [str(w.message) for w in record if "ran past" in str(w.message)]
     assert messages == ["fTetWild ran past 0.001 s (attempt 1 of 2); starting it again", "fTetWild ran past 0.001 s (attempt 2 of 2); giving up"]
+    with pytest.raises(ValueError, match="at least one attempt"):
+        meshes._ftetwild(surf, 0.1, 1e-3, 10.0, timeout_s=10.0, attempts=0)
     monkeypatch.setenv("YMLAB_FTETWILD_TIMEOUT_S", "soon")
     with pytest.raises(ValueError, match="YMLAB_FTETWILD_TIMEOUT_S must be a positive number"):
         meshes.tetrahedralize(surf, cache_dir=None)

@@ -360,7 +360,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "ensemble (e.g. seeds), whose spread is reported as E_spread_rel")
     p.add_argument("--depth-initial", required=True, help="16-bit PNG (--depth-unit m per count) or .npy (m)")
     p.add_argument("--depth-final", required=True, help="16-bit PNG (--depth-unit m per count) or .npy (m)")
-    p.add_argument("--depth-unit", type=float, default=1e-3, help="m per count of the depth PNGs; default 0.001 (mm; 1e-4 keeps a "
+    from .estimate import PNG_DEPTH_UNIT_M  # light: numpy and the force filter
+
+    p.add_argument("--depth-unit", type=float, default=PNG_DEPTH_UNIT_M, help="m per count of the depth PNGs; default 0.001 (mm; 1e-4 keeps a "
                    "close-range camera's sub-millimetre depth)")
     p.add_argument("--force", required=True, help="N, or a CSV trace with a header: time_s (optional; else --rate), and force_n or pad0_n/pad1_n (N)")
     p.add_argument("--distance", type=float, required=True, help="final distance between the pads (m)")

@@ -217,7 +217,7 @@ def principal_curvatures(points_m, normals, p_m, n, radius_m: float = 0.008, max
     """(κ₁ ≥ κ₂) in 1/m, convex > 0, of a surface at point ``p_m`` with outward normal ``n``: the quadric
     h = A u² + B uv + C v² + D u + E v + F (h along n, u and v across it) fitted by least squares to the
     surface ``points_m`` within ``radius_m`` whose ``normals`` lie within ``max_angle_deg`` of n (so a box's
-    other faces are left out); κ are the eigenvalues of −[[2A, B], [B, 2C]]. (0, 0) with fewer than 6 points."""
+    other faces are left out); κ are the eigenvalues of −[[2A, B], [B, 2C]]. (NaN, NaN) with fewer than 6 points."""
     n = np.asarray(n, float) / np.linalg.norm(n)
     t1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     t1 /= np.linalg.norm(t1)
@@ -225,7 +225,7 @@ def principal_curvatures(points_m, normals, p_m, n, radius_m: float = 0.008, max
     d = np.asarray(points_m, float) - np.asarray(p_m, float)
     near = (np.einsum("ij,ij->i", d, d) <= radius_m ** 2) & (np.asarray(normals, float) @ n >= np.cos(np.radians(max_angle_deg)))
     if near.sum() < 6:
-        return 0.0, 0.0
+        return float("nan"), float("nan")
     u, v, h = d[near] @ t1, d[near] @ t2, d[near] @ n
     (A, B, C, *_), *_ = np.linalg.lstsq(np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)], axis=1), h, rcond=None)
     k = np.linalg.eigvalsh(-np.array([[2 * A, B], [B, 2 * C]]))
@@ -259,6 +259,9 @@ def contact_geometry(folder: str | Path, index: pd.DataFrame, radius_m: float = 
             kappa = [principal_curvatures(points, normals, grasps.p1_m[gid], grasps.normal1[gid], radius_m),
                      principal_curvatures(points, normals, grasps.p2_m[gid], grasps.normal2[gid], radius_m)]
             per_grasp[(name, gid)] = [v for k in kappa for v in k]
+            if not np.isfinite(per_grasp[(name, gid)]).all():
+                raise ValueError(f"{name} grasp {gid}: fewer than 6 surface points within {radius_m} m of a contact; "
+                                 "raise n_points or radius_m")
     k = np.array([per_grasp[(o, g)] for o, g in zip(index.object.astype(str), index.grasp_id)])
     kc = np.maximum(k, FLAT_CURVATURE_PER_M)
     R1, R2 = 1 / np.sqrt(kc[:, 0] * kc[:, 1]), 1 / np.sqrt(kc[:, 2] * kc[:, 3])

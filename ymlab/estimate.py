@@ -1,6 +1,6 @@
 """Estimating E from your own measurements with a trained model.
 
-Inputs: the initial and final depth images (a 16-bit PNG in millimetres, a ``.npy`` in metres, or an array in
+Inputs: the initial and final depth images (a 16-bit PNG, in millimetres unless told otherwise, a ``.npy`` in metres, or an array in
 metres; 0 where nothing is seen), the squeeze force (a number in N, or a CSV trace of one or two pads' normal
 forces, then filtered as in the simulation), and the distances between the pads at the initial and the final
 state (m). Everything is checked first; an error names the input it is about.

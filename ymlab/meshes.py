@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import functools
 import hashlib
 import os
 from dataclasses import dataclass
@@ -227,41 +226,57 @@ def _ftetwild_timeout_s() -> float:
 
 def _ftetwild(surface: trimesh.Trimesh, edge_length_r: float, epsilon: float, stop_quality: float,
               timeout_s: float | None = None, attempts: int = FTETWILD_ATTEMPTS) -> TetMesh:
-    """fTetWild in a child process, stopped after ``timeout_s`` (default :data:`FTETWILD_TIMEOUT_S`) and
-    started again, at most ``attempts`` times; a child that fails names fTetWild's last words."""
+    """fTetWild in a child process, stopped after ``timeout_s`` (default :data:`FTETWILD_TIMEOUT_S`) or killed by
+    a signal (a crash), and started again, at most ``attempts`` times; a child that exits with an error names
+    fTetWild's last words. The child dies with this process, and is killed if this one is interrupted."""
+    import site
     import subprocess
     import sys
     import tempfile
     import warnings
 
     timeout_s = _ftetwild_timeout_s() if timeout_s is None else float(timeout_s)
+    if not (np.isfinite(timeout_s) and timeout_s > 0) or isinstance(attempts, bool) or not isinstance(attempts, int) or attempts < 1:
+        raise ValueError(f"fTetWild needs a positive time limit and at least one attempt, got {timeout_s} s and {attempts!r}")
     package_root = str(Path(__file__).resolve().parents[1])
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH", "")) if p)}
+    env = dict(os.environ)
+    if package_root not in site.getsitepackages():  # a checkout, not an installed package: make it importable
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH", "")) if p)
+    command = [sys.executable, *subprocess._args_from_interpreter_flags(), "-c",
+               "import sys; from ymlab.meshes import _ftetwild_child; _ftetwild_child(sys.argv[1], int(sys.argv[2]))"]
+    why = "ran past its time limit"
     with tempfile.TemporaryDirectory(prefix="ymlab-ftetwild-") as tmp:
         np.savez(Path(tmp) / "surface.npz", vertices=np.asarray(surface.vertices, float), faces=np.asarray(surface.faces, np.int32),
                  params=np.array([edge_length_r, epsilon, stop_quality]))
         for attempt in range(1, attempts + 1):
-            child = subprocess.Popen([sys.executable, "-c", "import sys; from ymlab.meshes import _ftetwild_child; _ftetwild_child(sys.argv[1])", tmp],
-                                     cwd=tmp, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                     preexec_fn=functools.partial(die_with_parent, os.getpid(), False))
+            child = subprocess.Popen([*command, tmp, str(os.getpid())], cwd=tmp, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
             try:
                 _, err = child.communicate(timeout=timeout_s)
             except subprocess.TimeoutExpired:
                 child.kill()
                 child.communicate()
-                warnings.warn(f"fTetWild ran past {timeout_s:g} s (attempt {attempt} of {attempts}); "
-                              f"{'starting it again' if attempt < attempts else 'giving up'}", RuntimeWarning, stacklevel=3)
-                continue
-            if child.returncode != 0:
-                last = err.decode(errors="replace").strip().splitlines()[-3:]
-                raise RuntimeError(f"fTetWild failed (exit {child.returncode}): {' | '.join(last)}")
-            with np.load(Path(tmp) / "tets.npz") as out:
-                return _compact(out["nodes"], out["tets"])
-    raise RuntimeError(f"fTetWild ran past {timeout_s:g} s in each of {attempts} attempts; raise YMLAB_FTETWILD_TIMEOUT_S or mesh with gmsh")
+                why = f"ran past {timeout_s:g} s"
+            except BaseException:  # an interrupt: never leave a meshing running
+                child.kill()
+                child.wait()
+                raise
+            else:
+                if child.returncode == 0:
+                    with np.load(Path(tmp) / "tets.npz") as out:
+                        return _compact(out["nodes"], out["tets"])
+                if child.returncode > 0:
+                    last = err.decode(errors="replace").strip().splitlines()[-3:]
+                    raise RuntimeError(f"fTetWild failed (exit {child.returncode}): {' | '.join(last)}")
+                why = f"was killed by signal {-child.returncode}"
+            warnings.warn(f"fTetWild {why} (attempt {attempt} of {attempts}); {'starting it again' if attempt < attempts else 'giving up'}",
+                          RuntimeWarning, stacklevel=3)
+    raise RuntimeError(f"fTetWild {why} in each of {attempts} attempts; raise YMLAB_FTETWILD_TIMEOUT_S or mesh with gmsh")
 
 
-def _ftetwild_child(folder: str) -> None:
-    """The child's side of :func:`_ftetwild`: ``surface.npz`` in ``folder`` → ``tets.npz``."""
+def _ftetwild_child(folder: str, parent_pid: int) -> None:
+    """The child's side of :func:`_ftetwild`: ``surface.npz`` in ``folder`` → ``tets.npz``; it dies with
+    ``parent_pid`` (set here, after exec: nothing runs between fork and exec)."""
+    die_with_parent(parent_pid)
     import wildmeshing
 
     folder = Path(folder)

@@ -66,29 +66,28 @@ def limited_blas(func):
     return wrapper
 
 
-def die_with_parent(parent_pid: int, watch: bool = True) -> None:
+def die_with_parent(parent_pid: int) -> None:
     """In a child process (a dataset worker, the fTetWild child): be killed when the process that started it
-    dies (Linux ``PR_SET_PDEATHSIG``), so a killed run leaves nothing behind; elsewhere, with ``watch``, a
-    thread that watches the parent (a thread does not survive ``exec``: the fTetWild child passes False)."""
+    dies (Linux ``PR_SET_PDEATHSIG``), so a killed run leaves nothing behind; elsewhere, a thread that watches
+    the parent."""
     import signal
 
     try:
         import ctypes
 
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc = ctypes.CDLL(None, use_errno=True)  # the C library this process runs on (glibc or musl)
         if libc.prctl(1, signal.SIGKILL) != 0:  # PR_SET_PDEATHSIG
             raise OSError(ctypes.get_errno(), "prctl")
     except (OSError, AttributeError):
-        if watch:
-            import threading
-            import time
+        import threading
+        import time
 
-            def watching():
-                while True:
-                    time.sleep(1.0)
-                    if os.getppid() != parent_pid:
-                        os._exit(1)
+        def watching():
+            while True:
+                time.sleep(1.0)
+                if os.getppid() != parent_pid:
+                    os._exit(1)
 
-            threading.Thread(target=watching, daemon=True).start()
+        threading.Thread(target=watching, daemon=True).start()
     if os.getppid() != parent_pid:  # the parent died before the request took effect
         os._exit(1)
