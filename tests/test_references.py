@@ -98,3 +98,12 @@ def test_grasp_contacts_are_where_the_axis_leaves_the_surface():
     assert p[0] == pytest.approx([0, 0, -R], abs=1e-9) and p[1] == pytest.approx([0, 0, R], abs=1e-9)
     with pytest.raises(ValueError, match="does not meet"):
         grasp_contacts_m(ball, Grasp(np.array([0.1, 0, 0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])))
+
+
+def test_hertz_two_contacts_in_series_reduce_to_one_contact_at_half_the_squeeze():
+    from ymlab.references import hertz_force_n, hertz_two_contact_force_n
+
+    assert hertz_two_contact_force_n(1e5, 0.3, 0.025, 0.025, 6e-4) == pytest.approx(hertz_force_n(1e5, 0.3, 0.025, 3e-4), rel=1e-12)
+    R2 = np.array([0.01, 0.025, 1.0])  # a flatter second contact is stiffer: it takes less of the squeeze
+    F = hertz_two_contact_force_n(1e5, 0.3, 0.025, R2, 6e-4)
+    assert np.all(np.diff(F) > 0) and F[0] < hertz_force_n(1e5, 0.3, 0.025, 3e-4) < F[2]

@@ -241,10 +241,11 @@ def contact_geometry(folder: str | Path, index: pd.DataFrame, radius_m: float = 
     the width (m; the initial tip distance less the approach gaps), the principal curvatures (1/m) at each
     contact (:func:`principal_curvatures` on ``n_points`` points sampled on the surface, seeded), each contact's
     Gaussian radius R = (κ₁κ₂)^(−1/2) with κ at least :data:`FLAT_CURVATURE_PER_M`, and Hertz's force per
-    pascal of the two contacts in series at the sample's squeeze s (the pads flat and rigid):
-    F = (s / Σᵢ kᵢ^(−2/3))^(3/2), kᵢ = 4/3 · E*/E · √Rᵢ. Geometry only: no FEM solve, no image."""
+    pascal of the two contacts in series at the sample's squeeze s (the pads flat and rigid;
+    :func:`ymlab.references.hertz_two_contact_force_n`). Geometry only: no FEM solve, no image."""
     import trimesh
 
+    from .references import hertz_two_contact_force_n
     from .store import DatasetFolder
 
     data = DatasetFolder(folder)
@@ -267,8 +268,7 @@ def contact_geometry(folder: str | Path, index: pd.DataFrame, radius_m: float = 
     R1, R2 = 1 / np.sqrt(kc[:, 0] * kc[:, 1]), 1 / np.sqrt(kc[:, 2] * kc[:, 3])
     s = np.maximum(index.distance_initial_m.to_numpy() - index.distance_final_m.to_numpy() - 2 * gap, 1e-9)
     nu = index["nu"].to_numpy() if "nu" in index else np.full(len(index), 0.3)
-    stiff = lambda R: 4.0 / 3.0 / (1 - nu * nu) * np.sqrt(R)  # noqa: E731  (per pascal)
-    g_hertz = (s / (stiff(R1) ** (-2 / 3) + stiff(R2) ** (-2 / 3))) ** 1.5
+    g_hertz = hertz_two_contact_force_n(1.0, nu, R1, R2, s)  # per pascal
     return pd.DataFrame({"sample": index["sample"].to_numpy(), "width_m": index.distance_initial_m.to_numpy() - 2 * gap,
                          "kappa1_1_per_m": k[:, 0], "kappa2_1_per_m": k[:, 1], "kappa1_2_per_m": k[:, 2], "kappa2_2_per_m": k[:, 3],
                          "R1_m": R1, "R2_m": R2, "squeeze_m": s, "g_hertz_per_pa": g_hertz})

@@ -24,10 +24,14 @@ PLAUSIBLE_DISTANCE_M = (1e-3, 0.5)
 PNG_DEPTH_UNIT_M = 1e-3
 
 
-def read_depth(source, name: str = "depth", unit_m: float = PNG_DEPTH_UNIT_M) -> np.ndarray:
-    """Depth (H, W) float32 in m from a 16-bit PNG (``unit_m`` metres per count), a .npy (m) or an array (m)."""
+def _check_depth_unit(unit_m: float, name: str = "depth") -> None:
     if not (np.isfinite(unit_m) and 0 < unit_m <= 0.01):
         raise ValueError(f"{name}: the PNG depth unit must lie in (0, 0.01] m per count, got {unit_m}")
+
+
+def read_depth(source, name: str = "depth", unit_m: float = PNG_DEPTH_UNIT_M) -> np.ndarray:
+    """Depth (H, W) float32 in m from a 16-bit PNG (``unit_m`` metres per count), a .npy (m) or an array (m)."""
+    _check_depth_unit(unit_m, name)
     if isinstance(source, (str, Path)):
         path = Path(source)
         if not path.is_file():
@@ -65,8 +69,7 @@ def save_depth_png(depth_m: np.ndarray, path, unit_m: float = PNG_DEPTH_UNIT_M) 
     1 mm, the format of many consumer depth cameras), rounded to that unit; :func:`read_depth` reads it back."""
     from PIL import Image
 
-    if not (np.isfinite(unit_m) and 0 < unit_m <= 0.01):
-        raise ValueError(f"the PNG depth unit must lie in (0, 0.01] m per count, got {unit_m}")
+    _check_depth_unit(unit_m, "save_depth_png")
     d = np.asarray(depth_m, float)
     if d.ndim != 2 or not np.isfinite(d).all() or (d < 0).any() or d.max() / unit_m > 65535:
         raise ValueError(f"a depth image must be a finite, non-negative 2-D array under {65535 * unit_m:g} m ({unit_m:g} m per count)")

@@ -33,6 +33,14 @@ def hertz_force_n(E_pa: float, nu: float, radius_m: float, approach_m: float) ->
     return 4.0 / 3.0 * effective_modulus_pa(E_pa, nu) * math.sqrt(radius_m) * approach_m ** 1.5
 
 
+def hertz_two_contact_force_n(E_pa, nu, radius1_m, radius2_m, squeeze_m):
+    """Hertz's force (N) on a body squeezed by ``squeeze_m`` (m, in all) between two rigid flats, its two contacts
+    of radii R₁ and R₂ in series: δᵢ = (F / kᵢ)^(2/3) with kᵢ = 4/3 · E* · √Rᵢ and δ₁ + δ₂ = s, so
+    F = (s / Σᵢ kᵢ^(−2/3))^(3/2). For R₁ = R₂ it is :func:`hertz_force_n` at s/2. Works on arrays."""
+    k = lambda R: 4.0 / 3.0 * effective_modulus_pa(E_pa, nu) * np.sqrt(R)  # noqa: E731
+    return (squeeze_m / (k(radius1_m) ** (-2 / 3) + k(radius2_m) ** (-2 / 3))) ** 1.5
+
+
 def finite_ball_force_ratio(E_pa: float, nu: float, radius_m: float, approach_m: float) -> float:
     """F/F_Hertz of a ball of ``radius_m`` squeezed by ``approach_m`` (m) per contact between rigid flats, to first
     order in the finite size: the approach is Hertz's minus Boussinesq's displacement at depth R below a point
