@@ -216,7 +216,8 @@ def test_unconverged_contact_names_where(cycling_case, monkeypatch):
     from ymlab.fem import ContactConvergenceError
     from ymlab.simulation import SqueezeConfig, grasp_response
 
-    monkeypatch.setattr(ymlab.fem, "FRICTION_BANDS", ())  # the exact iteration alone: it cycles here
+    monkeypatch.setattr(ymlab.fem, "CONTACT_BANDS", ())  # the exact iteration alone, on whole load steps: it cycles here
+    monkeypatch.setattr(ymlab.fem, "MAX_STEP_HALVINGS", 0)
     obj, grasp, nus = cycling_case
     with pytest.raises(ContactConvergenceError, match=r"200 iterations \(object lemon, grasp 10, load_step 6/20, nu 0.4376") as info:
         grasp_response(obj, grasp, float(nus[6]), SqueezeConfig(), cache_dir=None)
@@ -309,3 +310,33 @@ def test_both_sparse_solvers_solve_the_stiffness_and_give_the_same_squeeze(lemon
         r = squeeze(lemon_mesh, [0, 0, 0], [0, 1, 0], [1, 0, 0], 0.003, Material(1e5, 0.3), friction=0.7, n_steps=5)
         forces[b] = r.normal_forces_n
     assert forces["cholmod"] == pytest.approx(forces["superlu"], rel=1e-9)
+
+
+def test_a_node_with_no_consistent_stick_slip_state_is_solved(monkeypatch):
+    """tests/data/stick_slip_no_state: a load step where one node can neither stick nor slip consistently; the wide
+    friction band, or else halving the load step, solves it, and both agree with a finer load path."""
+    import ymlab.fem
+    from ymlab.configs import SqueezeConfig
+    from ymlab.fem import CONTACT_BANDS, ContactConvergenceError, Material, squeeze
+    from ymlab.grasps import load_grasps
+    from ymlab.meshes import TetMesh
+
+    folder = Path(__file__).parent / "data" / "stick_slip_no_state"
+    mesh, grasp = TetMesh.load(folder / "banana_mesh.npz"), load_grasps(folder / "banana_grasps.h5")[0]
+    config = SqueezeConfig()
+
+    def force(n_steps=config.fem_steps):
+        r = squeeze(mesh, grasp.center_m, grasp.closing, grasp.approach, config.squeeze_m * config.fem_range, Material(1.0, 0.45),
+                    config.gripper.pad, friction=config.friction, n_steps=n_steps)
+        return r.force_n, max(s.friction_band for s in r.steps)
+
+    f_default, band = force()
+    assert band == CONTACT_BANDS[-1][0] == 1e-2  # the wide band was needed, and enough
+    f_fine, _ = force(2 * config.fem_steps)
+    assert f_default == pytest.approx(f_fine, rel=2e-3)
+    monkeypatch.setattr(ymlab.fem, "CONTACT_BANDS", CONTACT_BANDS[:3])  # the bands of before
+    f_halved, band = force()
+    assert band < 1e-2 and f_halved == pytest.approx(f_fine, rel=2e-3)
+    monkeypatch.setattr(ymlab.fem, "MAX_STEP_HALVINGS", 0)  # neither remedy: the failure CI saw
+    with pytest.raises(ContactConvergenceError, match=r"200 iterations.*load_step 1/20, nu 0.45, friction 0.7"):
+        force()

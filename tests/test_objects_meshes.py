@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from ymlab.meshes import TetMesh, box_tet_mesh, surface_hash, tetrahedralize
+from ymlab.meshes import TetMesh, box_tet_mesh, ftetwild_cache_key, surface_hash, tetrahedralize
 from ymlab.objects import OBJECT_NAMES, load_object, make_object, write_objects
 
 EXPECTED_EXTENTS_M = {  # x, y, z in m
@@ -93,7 +93,7 @@ def test_tetrahedralize_lemon_quality_and_cache(tmp_path):
     assert 2000 < m.n_tets < 12000
     assert m.surface().is_watertight
     files = list(tmp_path.glob("*.npz"))
-    assert len(files) == 1 and files[0].stem == surface_hash(surf, edge_length_r=0.1, epsilon=1e-3, stop_quality=10.0)
+    assert len(files) == 1 and files[0].stem == ftetwild_cache_key(surf, edge_length_r=0.1)
     again = tetrahedralize(surf, cache_dir=tmp_path)
     assert np.array_equal(again.nodes, m.nodes) and np.array_equal(again.tets, m.tets)
     assert surface_hash(surf, edge_length_r=0.05) != surface_hash(surf, edge_length_r=0.1)
@@ -123,6 +123,23 @@ def test_ftetwild_past_its_time_limit_is_stopped_and_started_again(monkeypatch):
     monkeypatch.setenv("YMLAB_FTETWILD_TIMEOUT_S", "120")
     m = meshes.tetrahedralize(surf, cache_dir=None)  # in the child, within the limit
     assert m.volumes.min() > 0 and m.volumes.sum() == pytest.approx(surf.volume, rel=0.03)
+
+
+def test_ftetwild_gives_the_same_mesh_every_run_and_another_with_another_seed(monkeypatch):
+    import trimesh
+
+    from ymlab import meshes
+
+    assert meshes.seeded_random_device_library() is not None  # a C compiler is on every machine the tests run on
+    surf = trimesh.creation.icosphere(3, radius=0.02)
+    first, second = (meshes.tetrahedralize(surf, edge_length_r=0.2, cache_dir=None) for _ in range(2))
+    assert np.array_equal(first.nodes, second.nodes) and np.array_equal(first.tets, second.tets)
+    monkeypatch.setattr(meshes, "FTETWILD_SEED", 1)  # the seed is what fixes the mesh: another one, another mesh
+    other = meshes.tetrahedralize(surf, edge_length_r=0.2, cache_dir=None)
+    assert other.volumes.sum() == pytest.approx(first.volumes.sum(), rel=1e-3)
+    assert other.n_nodes != first.n_nodes or not np.array_equal(other.nodes, first.nodes)
+    seeded = meshes.surface_hash(surf, edge_length_r=0.2, epsilon=1e-3, stop_quality=10.0, face_order_seed=1)
+    assert meshes.ftetwild_cache_key(surf, 0.2) == seeded != meshes.surface_hash(surf, edge_length_r=0.2, epsilon=1e-3, stop_quality=10.0)
 
 
 def test_shape_family_members_are_reproducible_closed_and_graspable():

@@ -24,11 +24,11 @@ def test_atomic_path_renames_on_success_and_cleans_up_on_failure(tmp_path):
 
 
 def test_damaged_cache_entry_is_recomputed_with_a_warning(tmp_path):
-    from ymlab.meshes import surface_hash, tetrahedralize
+    from ymlab.meshes import ftetwild_cache_key, tetrahedralize
 
     sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.02)
     first = tetrahedralize(sphere, edge_length_r=0.3, cache_dir=tmp_path)
-    entry = tmp_path / f"{surface_hash(sphere, edge_length_r=0.3, epsilon=1e-3, stop_quality=10.0)}.npz"
+    entry = tmp_path / f"{ftetwild_cache_key(sphere, edge_length_r=0.3)}.npz"
     assert entry.exists()
     entry.write_bytes(b"not a mesh")
     with pytest.warns(RuntimeWarning, match="damaged cache entry"):

@@ -167,8 +167,7 @@ def config_hash(config: DatasetConfig) -> str:
 def content_hashes(store: DatasetFolder, object_name: str, mesh=None, grasps=None) -> dict:
     """SHA-256 (24 hex) of the arrays of the dataset's mesh of an object and of each of its grasps:
     ``{"mesh_sha256": str, "grasp_sha256": [str per grasp]}``. A shard records its mesh's and its grasp's, so a
-    shard made on another mesh or grasp (one remade after the folder's copy was removed: fTetWild's meshes differ
-    from run to run) is refused rather than mixed in."""
+    shard made on another mesh or grasp (one remade after the folder's copy was removed with another mesher, seed or version) is refused rather than mixed in."""
     mesh = store.mesh(object_name) if mesh is None else mesh
     grasps = store.grasps(object_name) if grasps is None else grasps
     hm = hashlib.sha256()

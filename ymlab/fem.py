@@ -213,8 +213,19 @@ class FEMSqueezeResult:
 
 
 # --------------------------------------------------------------------------------------------- contact
-FRICTION_BANDS = (1e-8, 1e-6, 1e-4)
-"""Relative switching bands (stick/slip and in/out of contact) tried, in order, when the exact active set cycles."""
+CONTACT_BANDS = ((1e-8, 1e-8), (1e-6, 1e-6), (1e-4, 1e-4), (1e-2, 1e-4))
+"""Relative switching bands (stick/slip, in/out of contact) tried, in order, when the exact active set cycles.
+
+The last widens the friction cone alone to 1 %: at ν near 1/2 and μ = 0.7 a node can find no consistent state
+within a load step (sticking it lies 0.6 % outside the cone; slipping, its slip reverses), a known gap in the
+existence of incremental solutions of quasi-static Coulomb contact. Where that band fails too, the load step
+is split in halves (:data:`MAX_STEP_HALVINGS`)."""
+
+
+MAX_STEP_HALVINGS = 3
+"""How often a linear squeeze's load step whose contact iteration fails (every band of :data:`CONTACT_BANDS`) is
+split in halves, each solved in turn; after that, :class:`ContactConvergenceError`. Friction makes the result
+depend slightly on the path, so a split step can differ from an unsplit one by the size of a load step's slip."""
 
 
 class ContactConvergenceError(RuntimeError):
@@ -294,6 +305,21 @@ class _ContactSet:
     def start_step(self, u):
         self.anchor = u.copy()
 
+    def snapshot(self) -> dict:
+        """The active-set state, to :meth:`restore` after a failed solve."""
+        return {k: np.copy(getattr(self, k)) for k in self._STATE}
+
+    def restore(self, snap: dict) -> None:
+        """Back to ``snap``; nodes retained since it was taken stay retained, inactive, with their anchors."""
+        n0 = len(snap["status"])
+        for k, v in snap.items():
+            if not np.ndim(v):
+                setattr(self, k, float(v))
+                continue
+            now = getattr(self, k)
+            tail = now[n0:] if k == "anchor" else np.zeros_like(now[n0:])
+            setattr(self, k, np.concatenate([v, tail]))
+
     def add_nodes(self, X, pad_of, u):
         """Retain more nodes (inactive, anchored at their displacement ``u`` at the start of the step)."""
         k = len(X)
@@ -329,38 +355,38 @@ class _ContactSet:
         The exact active-set iteration runs first. A node whose stick force lies on the friction cone (its
         slip w → 0) can make it cycle between stick and slip, the slip direction's Newton update diverging as
         |w| → 0; a node with both gap and force ≈ 0 can cycle in and out of contact. Then the iteration
-        restarts from the same state with a switching band, for bands in :data:`FRICTION_BANDS`: a sticking
-        node slips only once |f_t| > μ f_n (1 + band), a node is released only under a tension above band × the
-        force scale and enters only past a penetration of band × the object's size. The accepted solution
+        restarts from the same state with switching bands, for the pairs in :data:`CONTACT_BANDS`: a sticking
+        node slips only once |f_t| > μ f_n (1 + band_t), a node is released only under a tension above band_n ×
+        the force scale and enters only past a penetration of band_n × the object's size. The accepted solution
         violates the cone, or the contact conditions, by at most that relative amount, at the nodes that sit
-        on the boundary. ``self.band`` records the band used (0: exact). Raises
+        on the boundary. ``self.band`` records the stick/slip band used (0: exact). Raises
         :class:`ContactConvergenceError` if every band fails.
         """
         saved = {k: np.copy(getattr(self, k)) for k in self._STATE}
-        bands = FRICTION_BANDS
+        bands = CONTACT_BANDS
         total = 0
-        for band in (0.0, *bands):
+        for band_t, band_n in ((0.0, 0.0), *bands):
             for k, v in saved.items():
                 setattr(self, k, np.copy(v) if np.ndim(v) else float(v))
             try:
-                du, it = self._iterate(S, r, u, pad_offsets, current_modes, max_iter, band)
+                du, it = self._iterate(S, r, u, pad_offsets, current_modes, max_iter, band_t, band_n)
             except ContactConvergenceError as exc:
                 total += exc.iterations
                 continue
-            self.band = band
+            self.band = band_t
             return du, total + it
-        tried = f", nor with switching bands {', '.join(f'{b:g}' for b in bands)}" if bands else ""
+        tried = f", nor with switching bands (stick/slip, normal) {', '.join(f'({t:g}, {n:g})' for t, n in bands)}" if bands else ""
         raise ContactConvergenceError(f"contact active set did not converge in {max_iter} iterations{tried}", total)
 
-    def _iterate(self, S, r, u, pad_offsets, current_modes, max_iter, band):
-        """The active-set iteration with stick/slip switching band ``band`` (0: exact)."""
+    def _iterate(self, S, r, u, pad_offsets, current_modes, max_iter, band_t, band_n):
+        """The active-set iteration with stick/slip switching band ``band_t`` and normal band ``band_n`` (0: exact)."""
         seen = {}
         for it in range(1, max_iter + 1):
             sys_ = self._linearise(u, pad_offsets)
             Q = self._free_modes(sys_.G, u, current_modes)
             self._solve_kkt(sys_, S, r, u, Q)
-            new, new_dir, new_anchor = self._normal_update(sys_, u, pad_offsets, band)
-            ft = self._friction_update(sys_, u, band, new, new_dir)
+            new, new_dir, new_anchor = self._normal_update(sys_, u, pad_offsets, band_n)
+            ft = self._friction_update(sys_, u, band_t, new, new_dir)
             new, new_dir = self._settle(sys_, new, new_dir, new_anchor, seen)
             changed = (new != self.status).any() or np.abs(new_dir - self.slip_dir).max(initial=0) > 1e-9
             self.slip_w[(new == NodeStatus.SLIP) & (self.status != NodeStatus.SLIP)] = 0.0
@@ -750,9 +776,10 @@ class _SqueezeProblem:
         contact = _ContactSet(mesh.nodes[retained], self.pad_of_node[retained], self.frame, self.friction, self.size)
         is_ret = np.zeros(mesh.n_nodes, bool)
         is_ret[retained] = True
-        U_prev = np.zeros((mesh.n_nodes, 3))
-        steps = []
-        for k in range(1, self.n_steps + 1):
+
+        def solve_to(k, U_prev):
+            # from U_prev (the state at the start) to the pads' positions at load level k
+            nonlocal retained
             p0, p1 = self.pad_positions(k)
             pad_offsets = np.array([p0, -p1])  # n_k · (a point of pad k's face), m
             contact.start_step(U_prev[retained])
@@ -767,12 +794,32 @@ class _SqueezeProblem:
                 U = flex.fields(r_dofs, S, (u_r + du.ravel())[:, None])[:, 0].reshape(-1, 3)
                 missed = self.penetrating(U, p0, p1, is_ret, margin=self.squeeze_m / self.n_steps)
                 if not missed.size:
-                    break
+                    return U, iters, band
                 retained = np.concatenate([retained, missed])
                 is_ret[missed] = True
                 contact.add_nodes(mesh.nodes[missed], self.pad_of_node[missed], U_prev[missed])
-            steps.append(self.record(contact, retained, U, p0, p1, iters, band))
-            U_prev = U
+
+        def advance(k0, k1, U_prev, halvings=0):
+            # solve_to(k1); where the contact iteration fails, the two halves of [k0, k1] in turn
+            snap = contact.snapshot()
+            try:
+                return solve_to(k1, U_prev)
+            except ContactConvergenceError as exc:
+                if halvings >= MAX_STEP_HALVINGS:
+                    if halvings:
+                        exc.context["step_halvings"] = halvings
+                    raise
+                contact.restore(snap)
+            mid = (k0 + k1) / 2
+            U_mid, it0, band0 = advance(k0, mid, U_prev, halvings + 1)
+            U, it1, band1 = advance(mid, k1, U_mid, halvings + 1)
+            return U, it0 + it1, max(band0, band1)
+
+        U = np.zeros((mesh.n_nodes, 3))
+        steps = []
+        for k in range(1, self.n_steps + 1):
+            U, iters, band = advance(k - 1, k, U)
+            steps.append(self.record(contact, retained, U, *self.pad_positions(k), iters, band))
         return steps
 
     def run_neohookean(self):
@@ -833,7 +880,7 @@ class _SqueezeProblem:
         try:
             return contact.solve(*args, **kwargs)
         except ContactConvergenceError as exc:
-            exc.context.update(load_step=f"{step}/{self.n_steps}", nu=self.material.nu, friction=self.friction,
+            exc.context.update(load_step=f"{step:g}/{self.n_steps}", nu=self.material.nu, friction=self.friction,
                                squeeze_m=self.squeeze_m, retained_nodes=len(contact.X))
             exc.context.setdefault("hint", "try another n_steps (load steps), a finer or another mesh, or friction 0")
             raise

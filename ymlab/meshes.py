@@ -1,4 +1,4 @@
-"""Tetrahedral meshes: fTetWild (PyPI ``wildmeshing``) with an on-disk cache, gmsh (an independent mesher,
+"""Tetrahedral meshes: fTetWild (PyPI ``wildmeshing``, seeded so that it repeats itself) with an on-disk cache, gmsh (an independent mesher,
 deterministic), structured box meshes, quality.
 
 Coordinates are in metres. Tetrahedra are stored positively oriented (det[x1-x0, x2-x0, x3-x0] > 0).
@@ -192,21 +192,90 @@ def tetrahedralize(
     """Tetrahedralise a closed surface with fTetWild.
 
     ``edge_length_r`` is the target edge length relative to the bounding-box diagonal and ``epsilon`` the
-    allowed surface deviation, also relative. fTetWild's output varies slightly from run to run, so the result
-    is cached under ``cache_dir`` keyed by :func:`surface_hash`; pass ``cache_dir=None`` to always remesh.
+    allowed surface deviation, also relative. fTetWild shuffles the input triangles with a seed from
+    ``std::random_device``, so its output varies from run to run; ymlab fixes that seed
+    (:func:`seeded_random_device_library`) and the same surface gives the same mesh on every machine. Where no C
+    compiler can build that library, a warning says so and the meshes vary again. The result is cached under
+    ``cache_dir`` keyed by :func:`surface_hash` (seeded and unseeded meshes apart); ``cache_dir=None`` always remeshes.
     """
     if not surface.is_watertight:
         raise ValueError("tetrahedralize needs a closed (watertight) surface")
     if not 0 < edge_length_r < 1 or not 0 < epsilon < 0.1:
         raise ValueError("edge_length_r must be in (0, 1) and epsilon in (0, 0.1)")
-    key = surface_hash(surface, edge_length_r=edge_length_r, epsilon=epsilon, stop_quality=stop_quality)
+    key = ftetwild_cache_key(surface, edge_length_r, epsilon, stop_quality)
     return cached(cache_dir, key, lambda: _ftetwild(surface, edge_length_r, epsilon, stop_quality), TetMesh.load,
                   lambda mesh, path: mesh.save(path))
 
 
+def ftetwild_cache_key(surface: trimesh.Trimesh, edge_length_r: float = DEFAULT_EDGE_LENGTH_R, epsilon: float = 1e-3,
+                       stop_quality: float = 10.0) -> str:
+    """The cache key of :func:`tetrahedralize`'s mesh: :func:`surface_hash` of the surface, the parameters and, where
+    fTetWild is seeded, the seed."""
+    seeded = {"face_order_seed": FTETWILD_SEED} if seeded_random_device_library() is not None else {}
+    return surface_hash(surface, edge_length_r=edge_length_r, epsilon=epsilon, stop_quality=stop_quality, **seeded)
+
+
+#: The seed fTetWild's triangle shuffle gets on a first attempt (attempt k gets ``FTETWILD_SEED + k − 1``).
+FTETWILD_SEED = 5489
+
+_RANDOM_DEVICE_SOURCE = """\
+/* ymlab: std::random_device::operator() returns $YMLAB_RANDOM_DEVICE_SEED (default 5489) instead of entropy.
+   Preloaded into fTetWild's child process only, whose triangle shuffle is seeded from a random_device. */
+#include <stdlib.h>
+unsigned int _ZNSt13random_device9_M_getvalEv(void *self) {
+    const char *s = getenv("YMLAB_RANDOM_DEVICE_SEED");
+    (void)self;
+    return s ? (unsigned int)strtoul(s, NULL, 10) : 5489u;
+}
+"""
+_random_device_library: list = []  # [path or None], once per process
+
+
+def seeded_random_device_library() -> Path | None:
+    """A shared library that replaces ``std::random_device``'s draw by ``$YMLAB_RANDOM_DEVICE_SEED``, built once
+    with the C compiler (``$CC``, ``cc`` or ``gcc``) under the cache root; None, with a warning, where none builds.
+
+    fTetWild (``TriangleInsertion.cpp``) seeds the shuffle of the triangles it inserts from a
+    ``std::random_device``; with this library preloaded (``LD_PRELOAD``) in its child process the shuffle, and so
+    the mesh, is the same on every run."""
+    if _random_device_library:
+        return _random_device_library[0]
+    import shutil
+    import subprocess
+    import sys
+    import tempfile
+    import warnings
+
+    path, why = None, "Linux with a C compiler is needed"
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if sys.platform.startswith("linux") and compiler:
+        digest = hashlib.sha256(_RANDOM_DEVICE_SOURCE.encode()).hexdigest()[:12]
+        target = CACHE_ROOT / "lib" / f"ymlab_random_device_{digest}.so"
+        if not target.exists():
+            try:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                with tempfile.TemporaryDirectory(prefix="ymlab-cc-") as tmp:
+                    (Path(tmp) / "rd.c").write_text(_RANDOM_DEVICE_SOURCE)
+                    out = subprocess.run([compiler, "-O2", "-shared", "-fPIC", "-o", str(Path(tmp) / "rd.so"), str(Path(tmp) / "rd.c")],
+                                         capture_output=True, text=True, timeout=120)
+                    if out.returncode == 0:
+                        os.replace(Path(tmp) / "rd.so", target)
+                    else:
+                        why = f"{compiler} failed: {out.stderr.strip()[-300:]}"
+            except (OSError, subprocess.SubprocessError) as exc:
+                why = f"{compiler} failed: {exc}"
+        if target.exists():
+            path = target
+    if path is None:
+        warnings.warn(f"fTetWild's meshes will vary from run to run: ymlab could not build the library that seeds it ({why})",
+                      RuntimeWarning, stacklevel=2)
+    _random_device_library.append(path)
+    return path
+
+
 #: fTetWild's wall-clock limit per attempt (s; ``$YMLAB_FTETWILD_TIMEOUT_S`` overrides) and the attempts made.
 #: A meshing of a dataset object takes 2–10 s here, but now and then one runs for tens of minutes in fTetWild's
-#: edge swapping (its result and run time vary between runs), so a run past the limit is stopped and redone.
+#: edge swapping, so a run past the limit is stopped and redone with another seed of the triangle shuffle.
 FTETWILD_TIMEOUT_S = 180.0
 FTETWILD_ATTEMPTS = 3
 
@@ -240,6 +309,9 @@ def _ftetwild(surface: trimesh.Trimesh, edge_length_r: float, epsilon: float, st
         raise ValueError(f"fTetWild needs a positive time limit and at least one attempt, got {timeout_s} s and {attempts!r}")
     package_root = str(Path(__file__).resolve().parents[1])
     env = dict(os.environ)
+    library = seeded_random_device_library()
+    if library is not None:
+        env["LD_PRELOAD"] = os.pathsep.join(p for p in (str(library), os.environ.get("LD_PRELOAD", "")) if p)
     if package_root not in site.getsitepackages():  # a checkout, not an installed package: make it importable
         env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH", "")) if p)
     command = [sys.executable, *subprocess._args_from_interpreter_flags(), "-c",
@@ -249,6 +321,7 @@ def _ftetwild(surface: trimesh.Trimesh, edge_length_r: float, epsilon: float, st
         np.savez(Path(tmp) / "surface.npz", vertices=np.asarray(surface.vertices, float), faces=np.asarray(surface.faces, np.int32),
                  params=np.array([edge_length_r, epsilon, stop_quality]))
         for attempt in range(1, attempts + 1):
+            env["YMLAB_RANDOM_DEVICE_SEED"] = str(FTETWILD_SEED + attempt - 1)  # a run that hangs is not repeated as it was
             child = subprocess.Popen([*command, tmp, str(os.getpid())], cwd=tmp, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
             try:
                 _, err = child.communicate(timeout=timeout_s)
@@ -283,7 +356,8 @@ def _ftetwild_child(folder: str, parent_pid: int) -> None:
     with np.load(folder / "surface.npz") as inp:
         vertices, faces, (edge_length_r, epsilon, stop_quality) = inp["vertices"], inp["faces"], inp["params"]
     with _quiet_stdout(), _in_temporary_directory():  # fTetWild drops a __tracked_surface.stl in the cwd
-        tz = wildmeshing.Tetrahedralizer(stop_quality=float(stop_quality), edge_length_r=float(edge_length_r), epsilon=float(epsilon))
+        tz = wildmeshing.Tetrahedralizer(stop_quality=float(stop_quality), edge_length_r=float(edge_length_r), epsilon=float(epsilon),
+                                         max_threads=1)  # one thread: no order of parallel work to vary between machines
         tz.set_log_level(6)
         tz.set_mesh(vertices, faces)
         tz.tetrahedralize()
