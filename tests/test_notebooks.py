@@ -195,6 +195,16 @@ def test_09_generalisation(quick_run):
         (h, e) for h in p["OBJECT_HOLDOUTS"] for e in ("learned", "mean-g (training objects)", "geometry regression")]
     assert all(row["seeds"] == len(p["OBJECT_SEEDS"]) and math.isfinite(row["95 % (%) mean"]) for row in o["summary"])
     assert all(row["grasps"] == 2 for row in o["runs"])  # every grasp of the held-out object (the quick dataset: 2 per object)
+    a = r["augmentation"]  # section 6: depth-noise augmentation on the largest variety runs
+    sigmas = [0.0] + [s * 1e3 for s in p["AUGMENT_DEPTH_NOISE_M"]]
+    assert [(row["augment σ (mm)"], row["seed"]) for row in a["runs"]] == [(s, seed) for s in sigmas for seed in p["AUGMENT_SEEDS"]]
+    assert a["train_grasps_per_object"] == max(p["SCALING_GRASPS"]) and a["chosen_on_validation_sigma_mm"] in sigmas
+    largest = {row["seed"]: row for row in v["runs"] if row["train grasps per object"] == max(p["SCALING_GRASPS"])}
+    for row in a["runs"]:
+        assert all(math.isfinite(row[k]) for k in ("95 % (%)", "validation 95 % (%)", "train 95 % (%)"))
+        if row["augment σ (mm)"] == 0 and row["seed"] in largest:  # section 3's own run, reused: the same test errors
+            assert row["95 % (%)"] == pytest.approx(largest[row["seed"]]["95 % (%)"], rel=1e-9)
+            assert row["samples"] == largest[row["seed"]]["samples"]
 
 
 def test_10_sensors(quick_run):

@@ -6,7 +6,7 @@ import torch
 
 from ymlab.dataset import load_index
 from ymlab.model import Normalizer, SiameseRegressor, loss_fn, predict_E
-from ymlab.training import TrainConfig, load_model, preset, train
+from ymlab.training import TrainConfig, evaluate, load_model, preset, train
 
 @pytest.mark.parametrize("backbone,size", [("small", 64), ("resnet18", 64), ("resnet50", 64)])
 def test_shapes_and_dtypes(backbone, size):
@@ -207,3 +207,35 @@ def test_protocol_config_is_the_preset_under_the_test_protocol():
     c = protocol_config("cpu", "grasp", 2, 0.2, epochs=3, sensors="encoder")
     assert c == preset("cpu", epochs=3, split="grasp", seed=2, val_fraction=0.2, test_split=True, sensors="encoder")
     assert protocol_config("cpu", "sample", 0, 0.2).epochs == preset("cpu").epochs  # None keeps the preset's
+
+
+def test_depth_augmentation_is_fresh_each_epoch_seeded_and_training_only(tiny_dataset, tmp_path):
+    """``augment_depth_noise_m`` adds σ (m) of noise to the seen pixels of every training image, drawn afresh each
+    epoch from the run's seed; validation and test see the images as recorded."""
+    from ymlab.model import BACKGROUND, DEPTH_SCALE_M, augment_depth_images
+
+    images = torch.full((4, 1, 16, 16), BACKGROUND)
+    images[:, :, 4:12, 4:12] = 0.5
+    out = augment_depth_images(images, 2e-4, torch.Generator().manual_seed(0))
+    seen = images != BACKGROUND
+    assert torch.equal(out[~seen], images[~seen])  # background untouched
+    assert (out[seen] - images[seen]).std().item() * DEPTH_SCALE_M == pytest.approx(2e-4, rel=0.1)
+    assert not torch.equal(out, augment_depth_images(images, 2e-4, torch.Generator().manual_seed(1)))
+    with pytest.raises(ValueError, match="augment_depth_noise_m"):
+        TrainConfig(augment_depth_noise_m=-1e-4)
+    cfg = preset("cpu", epochs=2, image_size=32, augment_depth_noise_m=5e-4)
+    a = train(tiny_dataset, cfg, tmp_path / "a", progress=False)
+    b = train(tiny_dataset, cfg, tmp_path / "b", progress=False)
+    clean = train(tiny_dataset, preset("cpu", epochs=2, image_size=32), tmp_path / "c", progress=False)
+    pd.testing.assert_frame_equal(a.predictions, b.predictions)  # seeded
+    assert not np.allclose(a.history.train_loss, clean.history.train_loss, rtol=1e-4)  # the training saw other images
+    again = evaluate(tmp_path / "a", tiny_dataset, rows=None, split_name="validation")
+    val = a.predictions[a.predictions.split == "validation"]
+    mine = again.set_index("sample").loc[val["sample"]]
+    np.testing.assert_allclose(mine.E_pred_pa.to_numpy(), val.E_pred_pa.to_numpy(), rtol=1e-5)  # evaluated on clean images
+    import json
+
+    from ymlab.__main__ import main
+
+    assert main(["train", str(tiny_dataset), "--epochs", "1", "--image-size", "32", "--augment-depth-noise", "3e-4", "--out", str(tmp_path / "cli")]) == 0
+    assert json.loads((tmp_path / "cli" / "config.json").read_text())["train"]["augment_depth_noise_m"] == 3e-4

@@ -30,6 +30,7 @@ from torch import nn
 BACKBONES = ("resnet50", "resnet18", "small")
 HEADS = ("thesis", "physics")
 BACKGROUND = 3.0
+DEPTH_SCALE_M = 0.01  # one unit of a normalised depth image (m)
 
 
 @dataclass
@@ -66,7 +67,9 @@ class Normalizer:
                    float(d1.mean()), sd(d1), float(E.mean()), sd(E), float(logg.mean()), sd(logg), float(nu.mean()), max(sd(nu), 1e-3))
 
     def images(self, depth: torch.Tensor) -> torch.Tensor:
-        return torch.where(depth > 0, (depth - self.camera_r_m) / 0.01, torch.full_like(depth, BACKGROUND))
+        """Depth (m; 0: nothing seen) → network input: (depth − camera distance) / :data:`DEPTH_SCALE_M`, or
+        :data:`BACKGROUND` where nothing is seen."""
+        return torch.where(depth > 0, (depth - self.camera_r_m) / DEPTH_SCALE_M, torch.full_like(depth, BACKGROUND))
 
     def scalars(self, force_n, distance_initial_m, distance_final_m) -> torch.Tensor:
         s = torch.clamp(distance_initial_m - distance_final_m - 2 * self.approach_gap_m, min=1e-6)
@@ -81,6 +84,15 @@ class Normalizer:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def augment_depth_images(images: torch.Tensor, sigma_m: float, generator: torch.Generator) -> torch.Tensor:
+    """Normalised depth images (:meth:`Normalizer.images`) with Gaussian noise of σ = ``sigma_m`` (m) added to every
+    seen pixel (background untouched), drawn from ``generator``: a training-time augmentation."""
+    if sigma_m <= 0:
+        return images
+    noise = torch.randn(images.shape, generator=generator, dtype=images.dtype) * (sigma_m / DEPTH_SCALE_M)
+    return torch.where(images == BACKGROUND, images, images + noise)
 
 
 class SmallCNN(nn.Module):

@@ -36,8 +36,12 @@ if TYPE_CHECKING:
 from .dataset import SqueezeDataset, config_hash, load_index, split_indices, split_three
 from .sensors import DEPTH_NOISE_STREAM, SENSOR_PRESETS, camera_depth, measured_distances, measured_forces, sensor_noise
 from .store import DEPTH_KEYS, DatasetFolder, atomic_path
-from .model import Normalizer, SiameseRegressor, loss_fn, predict_E, predict_nu
+from .model import Normalizer, SiameseRegressor, augment_depth_images, loss_fn, predict_E, predict_nu
 from .sensors import SensorNoise
+
+
+#: The seed stream of the training-time augmentation noise: epoch e of a run with seed s draws from [s, AUGMENT_STREAM, e].
+AUGMENT_STREAM = 19
 
 
 @dataclass(frozen=True)
@@ -61,6 +65,7 @@ class TrainConfig:
     force_noise_n: float | None = None  # training-time force noise σ (N); None: the dataset's
     depth_noise_m: float = 0.0  # training-time depth noise σ (m)
     depth_quantum_m: float = 0.0  # training-time depth step (m)
+    augment_depth_noise_m: float = 0.0  # augmentation: depth noise σ (m) on the network's input pixels, new every epoch, training only
     sensors: str = "ideal"  # a named sensor model (sensors.SENSOR_PRESETS) under the three above
     preload: bool = False  # hold all (resized) images in memory
     num_workers: int = 0
@@ -76,6 +81,8 @@ class TrainConfig:
                 raise ValueError(f"{name} must be a positive whole number, got {v!r}")
         if not (np.isfinite(self.lr) and self.lr > 0) or not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise ValueError(f"lr must be positive and weight_decay >= 0, both finite; got {self.lr}, {self.weight_decay}")
+        if not (np.isfinite(self.augment_depth_noise_m) and self.augment_depth_noise_m >= 0):
+            raise ValueError(f"augment_depth_noise_m must be a finite σ >= 0 (m), got {self.augment_depth_noise_m}")
         if not 0 <= self.val_fraction < 1:  # NaN fails too
             raise ValueError(f"val_fraction must lie in [0, 1), got {self.val_fraction}")
         if self.lr_schedule not in ("constant", "cosine"):
@@ -260,11 +267,14 @@ def _save_checkpoint(ckpt: Path, model, opt, sched, next_epoch: int, history, ba
 
 
 def _train_epoch(model, opt, norm, data: "_Batches", epoch: int, config: TrainConfig, device) -> list[float]:
-    """One pass over the training samples in the epoch's seeded order; returns each batch's loss."""
+    """One pass over the training samples in the epoch's seeded order; returns each batch's loss. With
+    ``config.augment_depth_noise_m``, both images of every sample get fresh depth noise (seeded by seed and epoch)."""
     model.train()
     order = torch.randperm(len(data), generator=torch.Generator().manual_seed(config.seed * 100003 + epoch)).numpy()
+    augment = torch.Generator().manual_seed(int(np.random.SeedSequence([config.seed, AUGMENT_STREAM, epoch]).generate_state(1)[0]))
     losses = []
     for d0, d1, s, E, F, nu, _ in data.batches(order, config.batch_size):
+        d0, d1 = (augment_depth_images(d, config.augment_depth_noise_m, augment) for d in (d0, d1))
         opt.zero_grad()
         out = model(d0.to(device), d1.to(device), s.to(device))
         loss = loss_fn(model, norm, out, E.to(device), F.to(device), nu.to(device))
