@@ -337,6 +337,9 @@ def test_a_node_with_no_consistent_stick_slip_state_is_solved(monkeypatch):
     monkeypatch.setattr(ymlab.fem, "CONTACT_BANDS", CONTACT_BANDS[:3])  # the bands of before
     f_halved, band = force()
     assert band < 1e-2 and f_halved == pytest.approx(f_fine, rel=2e-3)
+    first = squeeze(mesh, grasp.center_m, grasp.closing, grasp.approach, config.squeeze_m * config.fem_range, Material(1.0, 0.45),
+                    config.gripper.pad, friction=config.friction, n_steps=config.fem_steps).steps[0]
+    assert first.halvings >= 1 and first.iterations > 600  # recorded: the split, and the failed attempts' work
     monkeypatch.setattr(ymlab.fem, "MAX_STEP_HALVINGS", 0)  # neither remedy: the failure CI saw
     with pytest.raises(ContactConvergenceError, match=r"200 iterations.*load_step 1/20, nu 0.45, friction 0.7"):
         force()

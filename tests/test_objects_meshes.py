@@ -126,11 +126,16 @@ def test_ftetwild_past_its_time_limit_is_stopped_and_started_again(monkeypatch):
 
 
 def test_ftetwild_gives_the_same_mesh_every_run_and_another_with_another_seed(monkeypatch):
+    import shutil
+    import sys
+
     import trimesh
 
     from ymlab import meshes
 
-    assert meshes.seeded_random_device_library() is not None  # a C compiler is on every machine the tests run on
+    if not sys.platform.startswith("linux") or not (shutil.which("cc") or shutil.which("gcc")):
+        pytest.skip("seeding fTetWild needs Linux and a C compiler")
+    assert meshes.seeded_random_device_library() is not None
     surf = trimesh.creation.icosphere(3, radius=0.02)
     first, second = (meshes.tetrahedralize(surf, edge_length_r=0.2, cache_dir=None) for _ in range(2))
     assert np.array_equal(first.nodes, second.nodes) and np.array_equal(first.tets, second.tets)
@@ -140,6 +145,9 @@ def test_ftetwild_gives_the_same_mesh_every_run_and_another_with_another_seed(mo
     assert other.n_nodes != first.n_nodes or not np.array_equal(other.nodes, first.nodes)
     seeded = meshes.surface_hash(surf, edge_length_r=0.2, epsilon=1e-3, stop_quality=10.0, face_order_seed=1)
     assert meshes.ftetwild_cache_key(surf, 0.2) == seeded != meshes.surface_hash(surf, edge_length_r=0.2, epsilon=1e-3, stop_quality=10.0)
+    monkeypatch.setattr(meshes, "_random_device_library", [meshes.CACHE_ROOT / "lib" / "absent.so"])  # a preload ld.so ignores
+    with pytest.raises(RuntimeError, match="absent.so, was not loaded"):
+        meshes.tetrahedralize(surf, edge_length_r=0.2, cache_dir=None)
 
 
 def test_shape_family_members_are_reproducible_closed_and_graspable():

@@ -174,6 +174,7 @@ class SqueezeStep:
     rigid_reaction: float = 0.0
     iterations: int = 0
     friction_band: float = 0.0  # stick/slip switching band the contact solve needed (0: exact; see _ContactSet.solve)
+    halvings: int = 0  # how often the load step was split in halves (MAX_STEP_HALVINGS at most; linear elasticity)
 
 
 @dataclass
@@ -218,8 +219,8 @@ CONTACT_BANDS = ((1e-8, 1e-8), (1e-6, 1e-6), (1e-4, 1e-4), (1e-2, 1e-4))
 
 The last widens the friction cone alone to 1 %: at ν near 1/2 and μ = 0.7 a node can find no consistent state
 within a load step (sticking it lies 0.6 % outside the cone; slipping, its slip reverses), a known gap in the
-existence of incremental solutions of quasi-static Coulomb contact. Where that band fails too, the load step
-is split in halves (:data:`MAX_STEP_HALVINGS`)."""
+existence of incremental solutions of quasi-static Coulomb contact. Where that band fails too, a linear
+squeeze splits the load step in halves (:data:`MAX_STEP_HALVINGS`; the Neo-Hookean path does not)."""
 
 
 MAX_STEP_HALVINGS = 3
@@ -788,7 +789,11 @@ class _SqueezeProblem:
                 r_dofs = (3 * retained[:, None] + np.arange(3)).ravel()
                 S = flex.stiffness(r_dofs)
                 u_r = U_prev[retained].ravel()
-                du, it = self.contact_solve(contact, k, S, -S @ u_r, U_prev[retained], pad_offsets)
+                try:
+                    du, it = self.contact_solve(contact, k, S, -S @ u_r, U_prev[retained], pad_offsets)
+                except ContactConvergenceError as exc:
+                    exc.iterations += iters  # this load step's work so far
+                    raise
                 iters += it
                 band = max(band, contact.band)
                 U = flex.fields(r_dofs, S, (u_r + du.ravel())[:, None])[:, 0].reshape(-1, 3)
@@ -800,26 +805,34 @@ class _SqueezeProblem:
                 contact.add_nodes(mesh.nodes[missed], self.pad_of_node[missed], U_prev[missed])
 
         def advance(k0, k1, U_prev, halvings=0):
-            # solve_to(k1); where the contact iteration fails, the two halves of [k0, k1] in turn
+            # solve_to(k1); where the contact iteration fails, the two halves of [k0, k1] in turn.
+            # Returns U, the iterations (failed attempts included), the widest band and the deepest halving.
             snap = contact.snapshot()
             try:
-                return solve_to(k1, U_prev)
+                U, iters, band = solve_to(k1, U_prev)
+                return U, iters, band, halvings
             except ContactConvergenceError as exc:
                 if halvings >= MAX_STEP_HALVINGS:
                     if halvings:
                         exc.context["step_halvings"] = halvings
                     raise
                 contact.restore(snap)
+                failed = exc.iterations
             mid = (k0 + k1) / 2
-            U_mid, it0, band0 = advance(k0, mid, U_prev, halvings + 1)
-            U, it1, band1 = advance(mid, k1, U_mid, halvings + 1)
-            return U, it0 + it1, max(band0, band1)
+            U_mid, it0, band0, h0 = advance(k0, mid, U_prev, halvings + 1)
+            U, it1, band1, h1 = advance(mid, k1, U_mid, halvings + 1)
+            return U, failed + it0 + it1, max(band0, band1), max(h0, h1)
 
         U = np.zeros((mesh.n_nodes, 3))
         steps = []
         for k in range(1, self.n_steps + 1):
-            U, iters, band = advance(k - 1, k, U)
-            steps.append(self.record(contact, retained, U, *self.pad_positions(k), iters, band))
+            try:
+                U, iters, band, halvings = advance(k - 1, k, U)
+            except ContactConvergenceError as exc:
+                if "step_halvings" in exc.context:
+                    exc.context["halved_load_step"] = f"{k}/{self.n_steps}"
+                raise
+            steps.append(self.record(contact, retained, U, *self.pad_positions(k), iters, band, halvings))
         return steps
 
     def run_neohookean(self):
@@ -885,7 +898,7 @@ class _SqueezeProblem:
             exc.context.setdefault("hint", "try another n_steps (load steps), a finer or another mesh, or friction 0")
             raise
 
-    def record(self, contact, retained, U, p0, p1, iters, band=0.0) -> SqueezeStep:
+    def record(self, contact, retained, U, p0, p1, iters, band=0.0, halvings=0) -> SqueezeStep:
         nodes_k, forces_k, stick_k, fn, ft = [], [], [], np.zeros(2), np.zeros((2, 3))
         for pad in (0, 1):
             sel = (contact.status > 0) & (contact.pad_of == pad)
@@ -908,6 +921,7 @@ class _SqueezeProblem:
             rigid_reaction=contact.rigid_reaction,
             iterations=iters,
             friction_band=band,
+            halvings=halvings,
         )
 
 

@@ -237,35 +237,45 @@ def seeded_random_device_library() -> Path | None:
 
     fTetWild (``TriangleInsertion.cpp``) seeds the shuffle of the triangles it inserts from a
     ``std::random_device``; with this library preloaded (``LD_PRELOAD``) in its child process the shuffle, and so
-    the mesh, is the same on every run."""
+    the mesh, is the same on every run of the same ``wildmeshing`` build (unless a retry needed another seed)."""
     if _random_device_library:
         return _random_device_library[0]
+    import platform
+    import re
+    import shlex
     import shutil
     import subprocess
     import sys
     import tempfile
     import warnings
 
-    path, why = None, "Linux with a C compiler is needed"
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if sys.platform.startswith("linux") and compiler:
-        digest = hashlib.sha256(_RANDOM_DEVICE_SOURCE.encode()).hexdigest()[:12]
-        target = CACHE_ROOT / "lib" / f"ymlab_random_device_{digest}.so"
-        if not target.exists():
-            try:
-                target.parent.mkdir(parents=True, exist_ok=True)
-                with tempfile.TemporaryDirectory(prefix="ymlab-cc-") as tmp:
-                    (Path(tmp) / "rd.c").write_text(_RANDOM_DEVICE_SOURCE)
-                    out = subprocess.run([compiler, "-O2", "-shared", "-fPIC", "-o", str(Path(tmp) / "rd.so"), str(Path(tmp) / "rd.c")],
-                                         capture_output=True, text=True, timeout=120)
-                    if out.returncode == 0:
-                        os.replace(Path(tmp) / "rd.so", target)
-                    else:
-                        why = f"{compiler} failed: {out.stderr.strip()[-300:]}"
-            except (OSError, subprocess.SubprocessError) as exc:
-                why = f"{compiler} failed: {exc}"
-        if target.exists():
-            path = target
+    path, why = None, ""
+    cc = os.environ.get("CC")
+    compiler = shlex.split(cc) if cc else [c for c in (shutil.which("cc") or shutil.which("gcc"),) if c]
+    digest = hashlib.sha256((_RANDOM_DEVICE_SOURCE + platform.machine()).encode()).hexdigest()[:12]
+    target = CACHE_ROOT / "lib" / f"ymlab_random_device_{digest}.so"
+    if not sys.platform.startswith("linux"):
+        why = "it needs Linux"
+    elif re.search(r"[\s:]", str(target)):
+        why = f"its path {target} holds a space or a colon, which LD_PRELOAD cannot take; point YMLAB_CACHE elsewhere"
+    elif target.exists():
+        path = target
+    elif not compiler:
+        why = "no C compiler ($CC, cc or gcc)"
+    else:
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(prefix=".ymlab-cc-", dir=target.parent) as tmp:  # same filesystem: replace is atomic
+                src, lib = Path(tmp) / "rd.c", Path(tmp) / "rd.so"
+                src.write_text(_RANDOM_DEVICE_SOURCE)
+                out = subprocess.run([*compiler, "-O2", "-shared", "-fPIC", "-o", str(lib), str(src)], capture_output=True, text=True, timeout=120)
+                if out.returncode == 0:
+                    os.replace(lib, target)
+                    path = target
+                else:
+                    why = f"{' '.join(compiler)} failed: {out.stderr.strip()[-300:]}"
+        except (OSError, subprocess.SubprocessError) as exc:
+            why = f"building it in {target.parent} failed: {exc}"
     if path is None:
         warnings.warn(f"fTetWild's meshes will vary from run to run: ymlab could not build the library that seeds it ({why})",
                       RuntimeWarning, stacklevel=2)
@@ -312,6 +322,7 @@ def _ftetwild(surface: trimesh.Trimesh, edge_length_r: float, epsilon: float, st
     library = seeded_random_device_library()
     if library is not None:
         env["LD_PRELOAD"] = os.pathsep.join(p for p in (str(library), os.environ.get("LD_PRELOAD", "")) if p)
+        env["YMLAB_RANDOM_DEVICE_LIBRARY"] = str(library)  # the child checks that it was loaded
     if package_root not in site.getsitepackages():  # a checkout, not an installed package: make it importable
         env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH", "")) if p)
     command = [sys.executable, *subprocess._args_from_interpreter_flags(), "-c",
@@ -335,6 +346,9 @@ def _ftetwild(surface: trimesh.Trimesh, edge_length_r: float, epsilon: float, st
                 raise
             else:
                 if child.returncode == 0:
+                    if attempt > 1 and library is not None:
+                        warnings.warn(f"fTetWild's mesh comes from attempt {attempt}, seed {env['YMLAB_RANDOM_DEVICE_SEED']}: a machine "
+                                      f"that finished attempt 1 within the limit has seed {FTETWILD_SEED}'s mesh instead", RuntimeWarning, stacklevel=3)
                     with np.load(Path(tmp) / "tets.npz") as out:
                         return _compact(out["nodes"], out["tets"])
                 if child.returncode > 0:
@@ -350,6 +364,9 @@ def _ftetwild_child(folder: str, parent_pid: int) -> None:
     """The child's side of :func:`_ftetwild`: ``surface.npz`` in ``folder`` → ``tets.npz``; it dies with
     ``parent_pid`` (set here, after exec: nothing runs between fork and exec)."""
     die_with_parent(parent_pid)
+    library = os.environ.get("YMLAB_RANDOM_DEVICE_LIBRARY")
+    if library and library not in Path("/proc/self/maps").read_text():  # ld.so ignores a preload it cannot load
+        raise SystemExit(f"the library that seeds fTetWild, {library}, was not loaded (LD_PRELOAD); remove it to have it rebuilt")
     import wildmeshing
 
     folder = Path(folder)
