@@ -205,6 +205,13 @@ def test_09_generalisation(quick_run):
         if row["augment σ (mm)"] == 0 and row["seed"] in largest:  # section 3's own run, reused: the same test errors
             assert row["95 % (%)"] == pytest.approx(largest[row["seed"]]["95 % (%)"], rel=1e-9)
             assert row["samples"] == largest[row["seed"]]["samples"]
+    h = r["heads"]  # section 7: the thesis's head against the physics head, random split
+    assert [(row["head"], row["seed"]) for row in h["runs"]] == [(hd, seed) for hd in ("thesis", "physics") for seed in p["HEAD_ABLATION_SEEDS"]]
+    section_1 = {row["seed"]: row for row in r["runs"] if row["split"] == "sample"}
+    for row in h["runs"]:
+        assert math.isfinite(row["95 % (%)"]) and row["samples"] == section_1[row["seed"]]["samples"]  # the same test part
+        if row["head"] == "physics":  # section 1's own run, reused
+            assert row["95 % (%)"] == pytest.approx(section_1[row["seed"]]["95 % (%)"], rel=1e-9)
 
 
 def test_10_sensors(quick_run):

@@ -31,7 +31,8 @@ QUICK_PARAMETERS: dict[str, dict] = {
     "09_generalisation": {"EPOCHS": 2, "IMAGE_SIZE": 32, "SEEDS": [0, 1], "N_BOOT": 200, "VARIETY_GRASPS_PER_OBJECT": 6,
                           "VARIETY_SAMPLES_PER_OBJECT": 12, "VARIETY_VAL_FRACTION": 0.2, "SCALING_GRASPS": [1, 3], "SCALING_SEEDS": [0],
                           "SCALING_MAX_EPOCHS": 3, "OBJECT_HOLDOUTS": ["lemon"],
-                          "OBJECT_SEEDS": [0], "OBJECT_EPOCHS": 1, "AUGMENT_DEPTH_NOISE_M": [5e-4], "AUGMENT_SEEDS": [0], "WORKERS": 1},
+                          "OBJECT_SEEDS": [0], "OBJECT_EPOCHS": 1, "AUGMENT_DEPTH_NOISE_M": [5e-4], "AUGMENT_SEEDS": [0],
+                          "HEAD_ABLATION_SEEDS": [0], "WORKERS": 1},
     "10_sensors": {"EPOCHS": 2, "IMAGE_SIZE": 32},  # as in 09, whose seed-0 runs 10 reuses
 }
 
