@@ -319,7 +319,7 @@ class _ContactSet:
                 continue
             now = getattr(self, k)
             tail = now[n0:] if k == "anchor" else np.zeros_like(now[n0:])
-            setattr(self, k, np.concatenate([v, tail]))
+            setattr(self, k, np.concatenate([v, tail]))  # a copy: the snapshot stays as it was
 
     def add_nodes(self, X, pad_of, u):
         """Retain more nodes (inactive, anchored at their displacement ``u`` at the start of the step)."""
@@ -363,12 +363,11 @@ class _ContactSet:
         on the boundary. ``self.band`` records the stick/slip band used (0: exact). Raises
         :class:`ContactConvergenceError` if every band fails.
         """
-        saved = {k: np.copy(getattr(self, k)) for k in self._STATE}
+        saved = self.snapshot()
         bands = CONTACT_BANDS
         total = 0
         for band_t, band_n in ((0.0, 0.0), *bands):
-            for k, v in saved.items():
-                setattr(self, k, np.copy(v) if np.ndim(v) else float(v))
+            self.restore(saved)
             try:
                 du, it = self._iterate(S, r, u, pad_offsets, current_modes, max_iter, band_t, band_n)
             except ContactConvergenceError as exc:
