@@ -1,7 +1,9 @@
-"""Helpers shared by the benchmarks: a second process that keeps one core busy."""
+"""Helpers shared by the benchmarks: a second process that keeps one core busy; the peak memory of the
+worker processes."""
 import contextlib
 import subprocess
 import sys
+import threading
 import time
 
 
@@ -15,3 +17,44 @@ def busy_core():
     finally:
         p.kill()
         p.wait()
+
+
+@contextlib.contextmanager
+def peak_worker_rss():
+    """Yields a dict whose ``"bytes"`` is, after the block, the largest resident memory any child process had
+    (sampled every 0.5 s)."""
+    import psutil
+
+    peak = {"bytes": 0}
+    stop = threading.Event()
+
+    def watch():
+        me = psutil.Process()
+        while not stop.is_set():
+            for child in me.children(recursive=True):
+                try:
+                    peak["bytes"] = max(peak["bytes"], child.memory_info().rss)
+                except psutil.Error:
+                    pass
+            time.sleep(0.5)
+
+    thread = threading.Thread(target=watch, daemon=True)
+    thread.start()
+    try:
+        yield peak
+    finally:
+        stop.set()
+        thread.join()
+
+
+def fresh_folder(folder: str | None) -> tuple:
+    """(an empty dataset folder to write, whether it is to be kept): ``folder`` emptied where given (it is the
+    result), else a new temporary one."""
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    path = Path(folder) if folder else Path(tempfile.mkdtemp(prefix="ymlab-bench-")) / "dataset"
+    if path.exists():
+        shutil.rmtree(path)
+    return path, bool(folder)

@@ -8,13 +8,9 @@ import json
 import os
 import platform
 import shutil
-import tempfile
-import threading
 import time
-from pathlib import Path
 
-import psutil
-
+from _load import fresh_folder, peak_worker_rss
 from ymlab.dataset import DatasetConfig, generate
 
 
@@ -25,28 +21,12 @@ def main():
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--folder", default=None, help="where to write (default: a temporary folder, removed after)")
     args = ap.parse_args()
-    folder = Path(args.folder) if args.folder else Path(tempfile.mkdtemp(prefix="ymlab-bench-")) / "dataset"
-    if folder.exists():
-        shutil.rmtree(folder)
+    folder, keep = fresh_folder(args.folder)
     config = DatasetConfig(samples_per_object=args.samples_per_object, grasps_per_object=args.grasps_per_object)
-    peak = {"worker_rss": 0.0}
-    stop = threading.Event()
-
-    def watch():
-        me = psutil.Process()
-        while not stop.is_set():
-            for child in me.children(recursive=True):
-                try:
-                    peak["worker_rss"] = max(peak["worker_rss"], child.memory_info().rss)
-                except psutil.Error:
-                    pass
-            time.sleep(0.5)
-
-    threading.Thread(target=watch, daemon=True).start()
-    t0 = time.perf_counter()
-    index = generate(folder, config, workers=args.workers, progress=False)
+    with peak_worker_rss() as peak:
+        t0 = time.perf_counter()
+        index = generate(folder, config, workers=args.workers, progress=False)
     wall = time.perf_counter() - t0
-    stop.set()
     size = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
     print(
         json.dumps(
@@ -57,7 +37,7 @@ def main():
                 "wall_seconds": round(wall, 1),
                 "seconds_per_sample_per_worker": round(wall * args.workers / len(index), 4),
                 "target_wall_seconds": 900,
-                "peak_worker_rss_mb": round(peak["worker_rss"] / 2**20, 1),
+                "peak_worker_rss_mb": round(peak["bytes"] / 2**20, 1),
                 "target_worker_rss_mb": 2048,
                 "disk_mb": round(size / 2**20, 1),
                 "kb_per_sample": round(size / len(index) / 1024, 1),
@@ -66,7 +46,7 @@ def main():
             }
         )
     )
-    if not args.folder:
+    if not keep:
         shutil.rmtree(folder.parent)
 
 

@@ -116,6 +116,9 @@ def test_mean_g_baseline_and_quantile_rows():
     unseen = mean_g_predictions(index, train_rows=[0, 1], rows=[4], split_name="test")
     assert (p.split == "validation").all() and (unseen.split == "test").all()
     assert unseen.E_pred_pa.item() == pytest.approx(2.5e5)  # an object never trained on gets the overall mean g
+    other = pd.DataFrame({"sample": [0, 1], "object": ["banana", "orange"], "grasp_id": [0, 0], "E_pa": 1e5, "force_n": [3.0, 4.0]})
+    across = mean_g_predictions(other, train_rows=[0, 1, 4], rows=[0, 1], split_name="test", train_index=index)
+    assert np.allclose(across.E_pred_pa, [3.0 / (8e-5 / 3), 4.0 / 5e-5])  # ḡ from the other dataset's training rows
     q = quantiles(np.arange(1001) / 10)
     assert q == {"68 %": pytest.approx(68.0), "95 %": pytest.approx(95.0), "99.7 %": pytest.approx(99.7)}
     t = quantile_table({"a": with_errors(p), "b": with_errors(unseen)}, thesis={"a": (1.0, 2.0, 3.0)})

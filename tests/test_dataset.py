@@ -230,6 +230,7 @@ def test_generate_command_takes_its_defaults_from_the_config():
     assert parse("--nu-range", "0.2", "0.45", "--traces").replace(nu_range=None, store_traces=False) == DatasetConfig()
     far = parse("--camera-distance", "0.2", "--camera-fov", "20")
     assert (far.squeeze.camera.r_m, far.squeeze.camera.fovy_deg) == (0.2, 20.0) and far.replace(squeeze=DatasetConfig().squeeze) == DatasetConfig()
+    assert parse("--mesher", "gmsh") == DatasetConfig(mesher="gmsh")
 
 
 def test_workers_die_with_a_killed_parent(tmp_path):
@@ -393,6 +394,27 @@ def test_fewer_training_grasps_are_nested_per_object_and_leave_validation_and_te
         preset("cpu", train_grasps_per_object=0)
 
 
+def test_fewer_training_objects_are_nested_and_leave_validation_and_test_alone():
+    import pandas as pd
+
+    from ymlab.training import fewer_objects, preset, split_rows
+
+    index = pd.DataFrame([{"sample": i, "object": f"shape-{o}", "grasp_id": g} for i, (o, g) in enumerate((o, g) for o in range(40) for g in range(3))])
+    cfg = lambda **kw: preset("cpu", split="object", val_fraction=0.1, test_split=True, seed=4, **kw)  # noqa: E731
+    full = split_rows(index, cfg())
+    kept = {}
+    for n in (2, 8, 32, 100):
+        tr, va, te = split_rows(index, cfg(train_objects=n))
+        np.testing.assert_array_equal(va, full[1])
+        np.testing.assert_array_equal(te, full[2])
+        kept[n] = set(index.object[tr])
+        assert len(kept[n]) == min(n, 32) and len(tr) == 3 * len(kept[n])  # every row of a kept object
+    assert kept[2] < kept[8] < kept[32] == kept[100] == set(index.object[full[0]])  # nested
+    assert set(index.object[fewer_objects(index, full[0], 8, seed=5)]) != kept[8]  # another seed, another draw
+    with pytest.raises(ValueError, match="train_objects must be a positive whole number"):
+        preset("cpu", train_objects=0)
+
+
 def test_generate_on_a_users_mesh_file(tmp_path):
     """`generate --objects my_part.obj --scale 1e-3` makes a dataset of a user's mesh (in millimetres), named by
     its stem; without the scale the file is refused before anything is written."""
@@ -418,3 +440,34 @@ def test_generate_on_a_users_mesh_file(tmp_path):
     assert np.ptp(folder.mesh("my_part").nodes[:, 0]) == pytest.approx(0.048, rel=0.02)
     meta = json.loads(folder.meta_path.read_text())
     assert meta["config"]["objects"] == [str((tmp_path / "my_part.obj").resolve())]
+
+
+def test_family_dataset_config_names_every_kind_and_keeps_old_hashes():
+    from ymlab.dataset import family_dataset_config
+    from ymlab.objects import FAMILY_KINDS
+
+    config = family_dataset_config(1000)
+    assert len(config.objects) == len(set(config.objects)) == 1000 and config.n_samples == 10_000
+    assert {o.split("-")[0] for o in config.objects} == set(FAMILY_KINDS)
+    assert config.objects[:len(FAMILY_KINDS)] == tuple(f"{k}-0" for k in FAMILY_KINDS)
+    assert (config.grasps_per_object, config.grasp_mu, config.mesher) == (5, 0.3, "gmsh")
+    assert '"mesher": "gmsh"' in config.to_json() and "mesher" not in DatasetConfig().to_json()  # old datasets keep their hash
+    assert DatasetConfig.from_json(config.to_json()) == config
+    with pytest.raises(ValueError, match="mesher"):
+        DatasetConfig(mesher="tetgen")
+    with pytest.raises(ValueError, match="n_shapes"):
+        family_dataset_config(0)
+
+
+def test_object_split_without_a_holdout_draws_unseen_objects_for_validation_and_test():
+    import pandas as pd
+
+    index = pd.DataFrame([{"sample": i, "object": f"o{o}", "grasp_id": g} for i, (o, g) in enumerate((o, g) for o in range(50) for g in range(4))])
+    tr, va, te = split_three(index, "object", 0.1, seed=1)
+    parts = [set(index.object[r]) for r in (tr, va, te)]
+    assert [len(p) for p in parts] == [40, 5, 5] and not (parts[0] & parts[1] or parts[0] & parts[2] or parts[1] & parts[2])
+    assert sorted(np.concatenate([tr, va, te])) == list(range(len(index)))
+    assert set(index.object[split_three(index, "object", 0.1, seed=2)[2]]) != parts[2]  # the seed draws the objects
+    assert set(index.object[split_indices(index, "object", 0.1, seed=1)[1]]) == parts[1]  # validation as in the two-way split
+    with pytest.raises(ValueError, match="val_fraction < 0.5"):
+        split_three(index, "object", 0.5)

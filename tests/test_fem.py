@@ -343,3 +343,33 @@ def test_a_node_with_no_consistent_stick_slip_state_is_solved(monkeypatch):
     monkeypatch.setattr(ymlab.fem, "MAX_STEP_HALVINGS", 0)  # neither remedy: the failure CI saw
     with pytest.raises(ContactConvergenceError, match=r"200 iterations.*load_step 1/20, nu 0.45, friction 0.7"):
         force()
+
+
+def test_grasps_of_one_mesh_share_one_factorisation_and_give_the_same_forces(lemon_mesh, monkeypatch):
+    """The supported stiffness depends on the mesh and the material only, so grasps of one object reuse one
+    factorisation (``fem._supported_stiffness``): a squeeze on a cached factor equals, to the last bit, the same
+    squeeze on a fresh one; another material or a changed mesh gets its own; the cache keeps at most
+    ``FACTORISATION_CACHE_SIZE`` factors."""
+    import ymlab.fem as fem
+
+    grasps = [([0, 0, 0], [0, 1, 0], [0, 0, 1]), ([0.004, 0, 0.002], [0, 1, 0.1], [0, 0, 1])]
+    fresh = []
+    for g in grasps:
+        fem._FACTORISATIONS.clear()
+        fresh.append(squeeze(lemon_mesh, *g, 0.004, Material(1.0, 0.3)))
+    fem._FACTORISATIONS.clear()
+    calls = []
+    real = fem.sparse_spd_solver
+    monkeypatch.setattr(fem, "sparse_spd_solver", lambda A, backend=None: calls.append(A.shape) or real(A, backend))
+    shared = [squeeze(lemon_mesh, *g, 0.004, Material(1.0, 0.3)) for g in grasps]
+    assert len(calls) == 1  # one factorisation for both grasps
+    for a, b in zip(fresh, shared):
+        np.testing.assert_array_equal(a.normal_forces_n, b.normal_forces_n)
+        np.testing.assert_array_equal(a.steps[-1].displacement_m, b.steps[-1].displacement_m)
+    squeeze(lemon_mesh, *grasps[0], 0.004, Material(1.0, 0.45))
+    moved = type(lemon_mesh)(lemon_mesh.nodes * 1.01, lemon_mesh.tets)
+    bigger = squeeze(moved, *grasps[0], 0.004, Material(1.0, 0.3))
+    assert len(calls) == 3 and bigger.force_n != shared[0].force_n
+    monkeypatch.setattr(fem, "FACTORISATION_CACHE_SIZE", 2)
+    squeeze(lemon_mesh, *grasps[0], 0.004, Material(2.0, 0.3))
+    assert len(fem._FACTORISATIONS) == 2

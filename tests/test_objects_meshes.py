@@ -208,3 +208,26 @@ def test_new_family_kinds_mesh_grasp_and_squeeze(name):
     r1 = squeeze(mesh, **g.squeeze_args(), squeeze_m=0.003, material=Material(1e5, 0.3), friction=0.7, n_steps=10)
     r2 = squeeze(mesh, **g.squeeze_args(), squeeze_m=0.003, material=Material(2e5, 0.3), friction=0.7, n_steps=10)
     assert r1.force_n > 0 and r2.force_n / r1.force_n == pytest.approx(2.0, rel=1e-9)
+
+
+def test_gmsh_object_mesh_is_deterministic_fills_the_surface_and_removes_slivers():
+    """gmsh's dataset mesh (``mesher="gmsh"``): the same on every call, its volume that of the surface to 2 %,
+    and on a surface where gmsh's own optimiser leaves a sliver (capsule-100: below 1°) the Netgen pass lifts the
+    smallest dihedral angle above :data:`MIN_DIHEDRAL_DEG`."""
+    from ymlab.meshes import GMSH_EDGE_LENGTH_R, MIN_DIHEDRAL_DEG, gmsh_object_mesh, gmsh_tetrahedralize, mesh_for, object_mesh
+
+    surface = make_object("capsule-100")
+    plain = gmsh_tetrahedralize(surface, GMSH_EDGE_LENGTH_R * float(np.linalg.norm(surface.extents)))
+    assert plain.min_dihedral_deg().min() < MIN_DIHEDRAL_DEG  # the case the fallback exists for
+    mesh = gmsh_object_mesh(surface)
+    assert mesh.min_dihedral_deg().min() >= MIN_DIHEDRAL_DEG
+    assert mesh.volumes.sum() == pytest.approx(surface.volume, rel=0.02)
+    again = mesh_for("capsule-100", mesher="gmsh")
+    np.testing.assert_array_equal(again.nodes, mesh.nodes)
+    np.testing.assert_array_equal(again.tets, mesh.tets)
+    box = mesh_for("rectangle", mesher="gmsh")  # structured, at gmsh's edge length
+    assert box.volumes.sum() == pytest.approx(make_object("rectangle").volume, rel=1e-12) and box.n_nodes > object_mesh("rectangle").n_nodes
+    with pytest.raises(ValueError, match="unknown mesher"):
+        mesh_for("lemon", mesher="tetgen")
+    with pytest.raises(ValueError, match="edge_length_r"):
+        gmsh_object_mesh(surface, 0.0)

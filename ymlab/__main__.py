@@ -135,7 +135,7 @@ def generate_config(args):
     changes = _given(
         objects=tuple(_object_spec(o) for o in args.objects) if args.objects else None, samples_per_object=args.samples_per_object,
         grasps_per_object=args.grasps_per_object, E_distribution=args.E_distribution, nu=args.nu,
-        nu_range=tuple(args.nu_range) if args.nu_range else None, grasp_mu=args.grasp_mu, seed=args.seed,
+        nu_range=tuple(args.nu_range) if args.nu_range else None, grasp_mu=args.grasp_mu, seed=args.seed, mesher=args.mesher,
     )
     if args.E_min is not None or args.E_max is not None:
         changes["E_range_pa"] = (lo if args.E_min is None else args.E_min, hi if args.E_max is None else args.E_max)
@@ -294,6 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_simulate)
 
     from .dataset import DatasetConfig
+    from .configs import MESHERS
     from .objects import FAMILY_KINDS
 
     d = DatasetConfig()  # generate's defaults are the dataclass's: shown here, never written twice
@@ -310,6 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nu", type=float, help=f"Poisson's ratio; default {d.nu}")
     p.add_argument("--nu-range", type=float, nargs=2, metavar=("LOW", "HIGH"), help="draw ν uniformly per sample instead")
     p.add_argument("--grasp-mu", type=float, help=f"grasp sampler friction coefficient; default {d.grasp_mu} (the thesis's)")
+    p.add_argument("--mesher", choices=MESHERS, help=f"mesher of curved objects; default {d.mesher} (gmsh: 10-20 x faster, finer)")
     p.add_argument("--squeeze", type=float, help=f"m; default {d.squeeze.squeeze_m}")
     p.add_argument("--noise", type=float, help=f"force-sensor noise sigma (N); default {d.squeeze.force_noise_n}")
     p.add_argument("--image-size", type=int, help=f"depth image side (pixels); default {d.squeeze.camera.width_px}")

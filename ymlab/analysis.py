@@ -78,6 +78,18 @@ def accuracy_summary(predictions: pd.DataFrame) -> dict:
             **within_factor(p.E_true_pa, p.E_pred_pa)}
 
 
+def seed_summary(runs: pd.DataFrame, by, columns=("95 % (%)",), spread=("95 % (%)", "validation 95 % (%)")) -> pd.DataFrame:
+    """How a result of several seeds is reported: per group of ``by`` the number of seeds (rows), the mean of each
+    of ``columns`` (``"<column> mean"``) and the smallest and largest of each of ``spread`` (``min``, ``max``)."""
+    by = [by] if isinstance(by, str) else list(by)
+    aggs = {"seeds": (columns[0], "size")}
+    for c in columns:
+        aggs[f"{c} mean"] = (c, "mean")
+        if c in spread:
+            aggs[f"{c} min"], aggs[f"{c} max"] = (c, "min"), (c, "max")
+    return runs.groupby(by, sort=False).agg(**aggs).reset_index()
+
+
 def power_law_fit(n, error_pct, target_pct: float | None = None) -> dict:
     """Least-squares fit of a data-scaling curve in log-log: error ≈ a · n^(−α) (n training grasps, shapes or
     samples; error in %). Returns ``a``, ``alpha``, the residual scatter in log10 and, with ``target_pct``,
@@ -199,14 +211,16 @@ def model_based_predictions(index: pd.DataFrame, force_n=None, g_per_pa=None) ->
                          "E_true_pa": index.E_pa, "E_pred_pa": F / g, "nu_true": index["nu"] if "nu" in index else np.nan})
 
 
-def mean_g_predictions(index: pd.DataFrame, train_rows, rows, split_name: str = "validation") -> pd.DataFrame:
+def mean_g_predictions(index: pd.DataFrame, train_rows, rows, split_name: str = "validation", train_index: pd.DataFrame | None = None) -> pd.DataFrame:
     """A baseline that knows the object but nothing of the grasp: E = F / ḡ, with ḡ the mean measured force per
     pascal (F / E) of the training samples of the same object, or of all training samples for an object never
     trained on. What a learned estimator must beat to have learned anything about the contact. The rows are
-    labelled ``split_name`` (the part ``rows`` come from)."""
-    g = (index.force_n / index.E_pa).to_numpy()
-    train_rows, rows = np.asarray(train_rows), np.asarray(rows)
-    per_object = pd.Series(g[train_rows]).groupby(index.object.to_numpy()[train_rows]).mean()
+    labelled ``split_name`` (the part ``rows`` come from). ``train_rows`` index ``train_index`` where given (a
+    model trained on one dataset, e.g. a shape family, tested on another), else ``index``."""
+    source = index if train_index is None else train_index
+    g = (source.force_n / source.E_pa).to_numpy()
+    train_rows, rows = np.asarray(train_rows, int), np.asarray(rows, int)
+    per_object = pd.Series(g[train_rows]).groupby(source.object.to_numpy()[train_rows]).mean()
     sub = index.iloc[rows]
     g_bar = sub.object.map(per_object).fillna(float(g[train_rows].mean())).to_numpy()
     return pd.DataFrame({"split": split_name, "object": sub.object.to_numpy(), "grasp_id": sub.grasp_id.to_numpy(), "sample": sub["sample"].to_numpy(),

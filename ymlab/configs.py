@@ -14,6 +14,10 @@ from .forces import DEFAULT_NOISE_N, ForceFilter
 from .gripper import GripperGeometry
 
 
+#: The meshers for curved objects (:func:`ymlab.meshes.object_mesh`): fTetWild (the default) or gmsh.
+MESHERS = ("ftetwild", "gmsh")
+
+
 def check_nu(nu, what: str = "Poisson's ratio") -> float:
     """ν as a float, if it lies in (−1, 1/2), where the isotropic linear solid is stable; else ValueError (NaN too)."""
     value = float(nu)

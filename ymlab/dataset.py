@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .configs import CameraConfig, SqueezeConfig, check_nu, check_nu_range
+from .configs import MESHERS, CameraConfig, SqueezeConfig, check_nu, check_nu_range
 from .forces import ForceFilter
 from .gripper import GripperGeometry, PadGeometry
 from .objects import OBJECT_NAMES, is_mesh_file, is_object_name, object_key
@@ -50,6 +50,7 @@ class DatasetConfig:
     store_traces: bool = False
     seed: int = 0
     object_scale: float = 1.0  # factor to metres of the objects given as mesh files (e.g. 1e-3 for millimetres)
+    mesher: str = "ftetwild"  # or "gmsh": 10-20 x faster meshing at finer elements (meshes.gmsh_object_mesh)
 
     def __post_init__(self):
         if not self.objects or any(not (is_object_name(o) or is_mesh_file(o)) for o in self.objects):
@@ -62,6 +63,8 @@ class DatasetConfig:
                                  "or holds characters other than letters, digits, '_' and '-' (after the first); rename the file")
         if len(set(self.object_names)) != len(self.objects):
             raise ValueError(f"objects must not repeat (mesh files go by their stem): {self.objects}")
+        if self.mesher not in MESHERS:
+            raise ValueError(f"mesher must be one of {MESHERS}, got {self.mesher!r}")
         if not (np.isfinite(self.object_scale) and self.object_scale > 0):
             raise ValueError(f"object_scale must be positive and finite, got {self.object_scale}")
         if self.nu_range is not None:
@@ -118,7 +121,22 @@ class DatasetConfig:
         return dataclasses.replace(self, **changes)
 
 
-_LATER_OPTIONS = {"nu_range": None, "nu_grid_points": 8, "grasp_mu": 0.01, "object_scale": 1.0}
+_LATER_OPTIONS = {"nu_range": None, "nu_grid_points": 8, "grasp_mu": 0.01, "object_scale": 1.0, "mesher": "ftetwild"}
+
+
+def family_dataset_config(n_shapes: int, grasps_per_shape: int = 5, samples_per_shape: int = 10, grasp_mu: float = 0.3,
+                          mesher: str = "gmsh", **changes) -> DatasetConfig:
+    """Many shapes, few grasps, few E (issue 14): ``n_shapes`` family members of every kind, kinds interleaved
+    (``ellipsoid-0``, ``superquadric-0``, …, ``blob-0``, ``ellipsoid-1``, …), ``grasps_per_shape`` grasps each from
+    a broad sampler (``grasp_mu``) and ``samples_per_shape`` samples (E values) spread over them. Force is E·g, so
+    what a model must learn is g, which varies with the shape and the grasp, not with E. Other fields: ``changes``."""
+    from .objects import FAMILY_KINDS, family_names
+
+    if n_shapes < 1:
+        raise ValueError(f"n_shapes must be positive, got {n_shapes}")
+    names = tuple(family_names(-(-n_shapes // len(FAMILY_KINDS)))[:n_shapes])
+    return DatasetConfig(objects=names, samples_per_object=samples_per_shape, grasps_per_object=grasps_per_shape,
+                         grasp_mu=grasp_mu, mesher=mesher, **changes)
 
 
 def sample_parameters(config: DatasetConfig, i: int) -> tuple[float, int, float]:
@@ -337,7 +355,7 @@ def _prepare_object(folder: str, config_json: str, o: int, spec: str) -> None:
     name = object_key(spec)
     mpath = store.mesh_path(name)
     if not mpath.exists():
-        mesh = mesh_for(spec, config.object_scale)
+        mesh = mesh_for(spec, config.object_scale, mesher=config.mesher)
         with atomic_path(mpath) as tmp:
             mesh.save(tmp)
     else:
@@ -525,7 +543,7 @@ def load_config(folder: str | Path) -> DatasetConfig:
 def split_indices(index, by: str = "sample", val_fraction: float = 0.2, seed: int = 0, holdout_object=None):
     """(train rows, validation rows) of an index table, the thesis's two-way protocol: a random split of
     samples (the thesis's), of grasps (validation grasps never seen in training), or of objects
-    (``holdout_object``, a name or several, held out). See :func:`split_three` for train/validation/test."""
+    (``holdout_object``, a name or several, held out; None: ``val_fraction`` of the objects at random). See :func:`split_three` for train/validation/test."""
     tr, va, _ = _split(index, by, val_fraction, seed, holdout_object, test=False)
     return tr, va
 
@@ -537,11 +555,13 @@ def split_three(index, by: str = "sample", val_fraction: float = 0.2, seed: int 
     - ``by="grasp"``: the same fractions of the (object, grasp) pairs, so no grasp lies in two parts;
     - ``by="object"``: the held-out objects (``holdout_object``) are the test set; validation is
       ``val_fraction`` of the other objects' grasps (unseen grasps of seen objects), so no object of the
-      test set, and no grasp of validation, is trained on.
+      test set, and no grasp of validation, is trained on;
+    - ``by="object"`` without ``holdout_object`` (many objects, e.g. a shape family): ``val_fraction`` of the
+      objects, drawn at random, for validation and as many again for test, so both see objects never trained on.
 
     The validation rows of ``by`` sample and grasp are those of :func:`split_indices` with the same seed.
     """
-    if by != "object" and not 0 < val_fraction < 0.5:
+    if (by != "object" or holdout_object is None) and not 0 < val_fraction < 0.5:
         raise ValueError(f"a three-way split needs 0 < val_fraction < 0.5 (as many test as validation rows), got {val_fraction}")
     return _split(index, by, val_fraction, seed, holdout_object, test=True)
 
@@ -582,6 +602,8 @@ def _split(index, by, val_fraction, seed, holdout_object, test: bool):
         return np.sort(perm[2 * k if test else k:]), np.sort(perm[:k]), np.sort(te)
     if by == "grasp":
         is_val, is_test = _split_groups(_grasp_keys(index), val_fraction, rng, test)
+    elif by == "object" and holdout_object is None:  # random objects, as many for validation as for test
+        is_val, is_test = _split_groups(index.object.astype(str).to_numpy(), val_fraction, rng, test)
     elif by == "object":
         held = [holdout_object] if isinstance(holdout_object, str) else list(holdout_object or [])
         present = set(index.object)

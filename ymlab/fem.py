@@ -678,6 +678,49 @@ def _has_cholespy() -> bool:
     return importlib.util.find_spec("cholespy") is not None
 
 
+@dataclass
+class _SupportedStiffness:
+    """The stiffness K of a (mesh, material) with the six support DOFs s of the 3-2-1 support removed,
+    factorised: ``solve`` gives K_f⁻¹ B on the free DOFs; ``R`` the rigid modes (3N, 6)."""
+
+    n: int
+    s: np.ndarray
+    free_dofs: np.ndarray
+    solve: object
+    R: np.ndarray
+
+
+#: Factorisations kept per process (most recent first out last): grasps of one object share one, since K
+#: depends on the mesh and the material only. Each holds a sparse Cholesky factor (a few MB at 3k nodes).
+FACTORISATION_CACHE_SIZE = 4
+_FACTORISATIONS: dict = {}
+
+
+def _supported_stiffness(mesh: TetMesh, material: Material) -> _SupportedStiffness:
+    """:class:`_SupportedStiffness` of ``mesh`` and ``material``, assembled and factorised once per content of
+    the mesh's arrays, material and solver backend (an LRU cache of :data:`FACTORISATION_CACHE_SIZE`): the same
+    factor, so the same results to the last bit, as a fresh factorisation."""
+    import hashlib
+    import os
+
+    digest = hashlib.blake2b(np.ascontiguousarray(mesh.nodes, np.float64).tobytes(), digest_size=16)
+    digest.update(np.ascontiguousarray(mesh.tets, np.int64).tobytes())
+    key = (digest.hexdigest(), material, os.environ.get("YMLAB_SPARSE_SOLVER"))
+    hit = _FACTORISATIONS.pop(key, None)
+    if hit is None:
+        K = linear_stiffness(mesh, material)
+        n = K.shape[0]
+        s = _support_dofs(mesh.nodes)
+        free = np.ones(n, bool)
+        free[s] = False
+        free_dofs = np.flatnonzero(free)
+        hit = _SupportedStiffness(n, s, free_dofs, sparse_spd_solver(K.tocsr()[free_dofs][:, free_dofs]), _rigid_modes(mesh.nodes))
+    _FACTORISATIONS[key] = hit  # most recent last
+    while len(_FACTORISATIONS) > FACTORISATION_CACHE_SIZE:
+        _FACTORISATIONS.pop(next(iter(_FACTORISATIONS)))
+    return hit
+
+
 class _Flexibility:
     """Columns of the flexibility C = K_f⁻¹ of the 3-2-1-supported stiffness, computed on demand.
 
@@ -685,16 +728,9 @@ class _Flexibility:
     L removes the rigid motion fixing the six support DOFs s (L u = u_f − R_f R_s⁻¹ u_s) and f = r \\ s.
     """
 
-    def __init__(self, K: sp.spmatrix, nodes: np.ndarray):
-        n = K.shape[0]
-        self.s = _support_dofs(nodes)
-        free = np.ones(n, bool)
-        free[self.s] = False
-        self.free_dofs = np.flatnonzero(free)
-        self.solve = sparse_spd_solver(K.tocsr()[self.free_dofs][:, self.free_dofs])
-        self.R = _rigid_modes(nodes)
-        self.n = n
-        self.cols = np.zeros((n, 0))
+    def __init__(self, supported: _SupportedStiffness):
+        self.s, self.free_dofs, self.solve, self.R, self.n = supported.s, supported.free_dofs, supported.solve, supported.R, supported.n
+        self.cols = np.zeros((self.n, 0))
         self.col_of = {}
 
     def ensure(self, dofs):
@@ -765,8 +801,7 @@ class _SqueezeProblem:
     def run_linear(self):
         """Linear elasticity: one factorisation; nodes are retained (condensed onto) as they come into contact."""
         mesh = self.mesh
-        K = linear_stiffness(mesh, self.material)
-        flex = _Flexibility(K, mesh.nodes)
+        flex = _Flexibility(_supported_stiffness(mesh, self.material))
         support_nodes = np.unique(flex.s // 3)
         start = []
         for pad, sign in ((0, 1), (1, -1)):

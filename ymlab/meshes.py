@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from .configs import MESHERS
 from .store import CACHE_ROOT, cached
 from .threads import die_with_parent
 
@@ -425,9 +426,10 @@ class SizeField:
         return min(self.size_far_m, self.size_near_m + self.grade * max(0.0, d - self.near_m))
 
 
-def _gmsh_volume_mesh(build, size: SizeField, threads: int) -> TetMesh:
+def _gmsh_volume_mesh(build, size: SizeField, threads: int, netgen: bool = False) -> TetMesh:
     """Run ``build()`` (which adds one volume to a fresh gmsh model and synchronises it), mesh it with the size
-    field (Delaunay, then optimised; deterministic for a fixed thread count) and return the tetrahedra."""
+    field (Delaunay, then optimised, also by Netgen's optimiser where ``netgen``; deterministic for a fixed
+    thread count) and return the tetrahedra."""
     import gmsh
 
     gmsh.initialize(interruptible=False)
@@ -445,6 +447,7 @@ def _gmsh_volume_mesh(build, size: SizeField, threads: int) -> TetMesh:
                 gmsh.option.setNumber(option, 0)
         gmsh.option.setNumber("Mesh.Algorithm3D", 1)
         gmsh.option.setNumber("Mesh.Optimize", 1)
+        gmsh.option.setNumber("Mesh.OptimizeNetgen", int(netgen))
         gmsh.model.mesh.generate(3)
         tags, coords, _ = gmsh.model.mesh.getNodes()
         _, conn = gmsh.model.mesh.getElementsByType(4)
@@ -457,13 +460,14 @@ def _gmsh_volume_mesh(build, size: SizeField, threads: int) -> TetMesh:
     return _compact(coords.reshape(-1, 3), index[conn.astype(np.int64).reshape(-1, 4)])
 
 
-def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float | SizeField, threads: int = 1) -> TetMesh:
+def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float | SizeField, threads: int = 1, netgen: bool = False) -> TetMesh:
     """Tetrahedralise a closed surface with gmsh, target edge length ``size_m`` (m, or a :class:`SizeField`
     that refines around points, e.g. a grasp's contacts).
 
     The surface is classified into patches and reparametrised, so gmsh remeshes it at the target size too. An
     independent mesher from fTetWild, and deterministic for a fixed thread count: used where a mesh must not be
-    fTetWild's (stress and convergence studies, references).
+    fTetWild's (stress and convergence studies, references). ``netgen`` adds Netgen's optimiser (about 3 × the
+    time), which removes the slivers gmsh's own optimiser leaves on some surfaces.
     """
     if not surface.is_watertight:
         raise ValueError("gmsh_tetrahedralize needs a closed (watertight) surface")
@@ -481,7 +485,7 @@ def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float | SizeField, thr
         gmsh.model.geo.addVolume([loop])
         gmsh.model.geo.synchronize()
 
-    return _gmsh_volume_mesh(build, size, threads)
+    return _gmsh_volume_mesh(build, size, threads, netgen)
 
 
 def gmsh_sphere(radius_m: float, size: float | SizeField, threads: int = 1) -> TetMesh:
@@ -499,28 +503,70 @@ def gmsh_sphere(radius_m: float, size: float | SizeField, threads: int = 1) -> T
     return _gmsh_volume_mesh(build, size, threads)
 
 
-def object_mesh(name: str, edge_length_r: float = DEFAULT_EDGE_LENGTH_R, cache_dir: str | Path | None = DEFAULT_CACHE) -> TetMesh:
+#: gmsh's target edge length for an object, as a fraction of its bounding-box diagonal (about 3.5 mm on a 10 cm
+#: object: 1.5-2.5 x the nodes of fTetWild's default mesh, in 0.2-0.5 s against fTetWild's 4-8 s).
+GMSH_EDGE_LENGTH_R = 0.035
+#: A gmsh mesh whose smallest dihedral angle lies below this (degrees) is made again with Netgen's optimiser.
+MIN_DIHEDRAL_DEG = 5.0
+
+
+def gmsh_object_mesh(surface: trimesh.Trimesh, edge_length_r: float = GMSH_EDGE_LENGTH_R) -> TetMesh:
+    """gmsh's mesh of a closed surface at edge length ``edge_length_r`` x its bounding-box diagonal, made again
+    with Netgen's optimiser where a dihedral angle is below :data:`MIN_DIHEDRAL_DEG` (about one surface in ten at
+    the default size). Deterministic, and fast enough (well under 1 s) to need no cache."""
+    if not (np.isfinite(edge_length_r) and edge_length_r > 0):
+        raise ValueError(f"edge_length_r must be positive, got {edge_length_r}")
+    size_m = edge_length_r * float(np.linalg.norm(surface.extents))
+    mesh = gmsh_tetrahedralize(surface, size_m)
+    if float(mesh.min_dihedral_deg().min()) < MIN_DIHEDRAL_DEG:
+        mesh = gmsh_tetrahedralize(surface, size_m, netgen=True)
+    return mesh
+
+
+def _check_mesher(mesher: str) -> None:
+    if mesher not in MESHERS:
+        raise ValueError(f"unknown mesher {mesher!r}; choose one of {MESHERS}")
+
+
+def _default_edge_length_r(mesher: str) -> float:
+    return DEFAULT_EDGE_LENGTH_R if mesher == "ftetwild" else GMSH_EDGE_LENGTH_R
+
+
+def object_mesh(name: str, edge_length_r: float | None = None, cache_dir: str | Path | None = DEFAULT_CACHE,
+                mesher: str = "ftetwild") -> TetMesh:
     """The tetrahedral mesh ymlab uses for a synthetic object (the four, or a family member ``"<kind>-<seed>"``).
 
-    Curved objects go through fTetWild (:func:`tetrahedralize`). fTetWild coarsens flat faces to a few large
-    triangles, which leaves the thin pads too few nodes to touch on the rectangle, so the rectangle gets a
-    structured mesh of cubes (6 tetrahedra each) of side ``edge_length_r`` × diagonal / 2 (5 mm by default),
-    exact in shape and the same on every run.
+    Curved objects go through fTetWild (:func:`tetrahedralize`, ``edge_length_r`` default
+    :data:`DEFAULT_EDGE_LENGTH_R`) or, with ``mesher="gmsh"``, gmsh (:func:`gmsh_object_mesh`, default
+    :data:`GMSH_EDGE_LENGTH_R`). fTetWild coarsens flat faces to a few large triangles, which leaves the thin
+    pads too few nodes to touch on the rectangle, so the rectangle gets a structured mesh of cubes (6 tetrahedra
+    each), exact in shape and the same on every run, of side ``edge_length_r`` x diagonal / 2 for fTetWild's
+    default (5 mm) and ``edge_length_r`` x diagonal for gmsh's.
     """
     from .objects import make_object
 
+    _check_mesher(mesher)
+    r = _default_edge_length_r(mesher) if edge_length_r is None else edge_length_r
     surface = make_object(name)
     if name == "rectangle":
-        h = edge_length_r * float(np.linalg.norm(surface.extents)) / 2
+        h = r * float(np.linalg.norm(surface.extents)) / (2 if mesher == "ftetwild" else 1)
         return box_tet_mesh(surface.extents, np.maximum(1, np.round(surface.extents / h)).astype(int))
-    return tetrahedralize(surface, edge_length_r=edge_length_r, cache_dir=cache_dir)
+    if mesher == "gmsh":
+        return gmsh_object_mesh(surface, r)
+    return tetrahedralize(surface, edge_length_r=r, cache_dir=cache_dir)
 
 
-def mesh_for(spec: str, scale: float = 1.0, edge_length_r: float = DEFAULT_EDGE_LENGTH_R, cache_dir: str | Path | None = DEFAULT_CACHE) -> TetMesh:
+def mesh_for(spec: str, scale: float = 1.0, edge_length_r: float | None = None, cache_dir: str | Path | None = DEFAULT_CACHE,
+             mesher: str = "ftetwild") -> TetMesh:
     """The tetrahedral mesh of a built-in object (:func:`object_mesh`) or of a user's mesh file times ``scale``
-    (:func:`tetrahedralize`)."""
+    (by ``mesher``: :func:`tetrahedralize` or :func:`gmsh_object_mesh`)."""
     from .objects import is_object_name, load_surface
 
     if is_object_name(spec):
-        return object_mesh(spec, edge_length_r=edge_length_r, cache_dir=cache_dir)
-    return tetrahedralize(load_surface(spec, scale), edge_length_r=edge_length_r, cache_dir=cache_dir)
+        return object_mesh(spec, edge_length_r=edge_length_r, cache_dir=cache_dir, mesher=mesher)
+    _check_mesher(mesher)
+    r = _default_edge_length_r(mesher) if edge_length_r is None else edge_length_r
+    surface = load_surface(spec, scale)
+    if mesher == "gmsh":
+        return gmsh_object_mesh(surface, r)
+    return tetrahedralize(surface, edge_length_r=r, cache_dir=cache_dir)

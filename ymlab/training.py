@@ -61,6 +61,7 @@ class TrainConfig:
     holdout_object: str | tuple | None = None  # one object's name or several (split "object")
     test_split: bool = False  # hold out a test set too (dataset.split_three); False: the thesis's train/validation
     train_grasps_per_object: int | None = None  # train on this many of each object's training grasps (nested; None: all)
+    train_objects: int | None = None  # train on this many of the training objects (nested; None: all), e.g. shapes of a family
     predict_nu: bool = False
     force_noise_n: float | None = None  # training-time force noise σ (N); None: the dataset's
     depth_noise_m: float = 0.0  # training-time depth noise σ (m)
@@ -73,9 +74,9 @@ class TrainConfig:
     seed: int = 0
 
     def __post_init__(self):
-        for name in ("image_size", "batch_size", "epochs", "train_grasps_per_object"):
+        for name in ("image_size", "batch_size", "epochs", "train_grasps_per_object", "train_objects"):
             v = getattr(self, name)
-            if name == "train_grasps_per_object" and v is None:
+            if name in ("train_grasps_per_object", "train_objects") and v is None:
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name} must be a positive whole number, got {v!r}")
@@ -89,7 +90,7 @@ class TrainConfig:
             raise ValueError(f"lr_schedule must be 'constant' or 'cosine', got {self.lr_schedule!r}")
         if self.split not in ("sample", "grasp", "object"):
             raise ValueError(f"split must be 'sample', 'grasp' or 'object', got {self.split!r}")
-        if self.test_split and self.split != "object" and not 0 < self.val_fraction < 0.5:
+        if self.test_split and (self.split != "object" or self.holdout_object is None) and not 0 < self.val_fraction < 0.5:
             raise ValueError(f"test_split takes val_fraction of the data for validation and as much for test: it must lie in (0, 0.5), got {self.val_fraction}")
         self.noise  # validates the noise levels (SensorNoise)
 
@@ -312,7 +313,8 @@ def split_rows(index, config: TrainConfig):
     """(train, validation, test rows) of a dataset's index for a training configuration (test empty unless
     ``config.test_split``): the one place a run's split is made, so ``evaluate`` can remake it. With
     ``train_grasps_per_object`` the training rows keep only that many grasps of each object
-    (:func:`fewer_grasps`); validation and test are unchanged."""
+    (:func:`fewer_grasps`), with ``train_objects`` only that many of the training objects (:func:`fewer_objects`);
+    validation and test are unchanged."""
     args = (index, config.split, config.val_fraction, config.seed, config.holdout_object)
     if config.test_split:
         tr, va, te = split_three(*args)
@@ -320,7 +322,18 @@ def split_rows(index, config: TrainConfig):
         (tr, va), te = split_indices(*args), np.array([], int)
     if config.train_grasps_per_object is not None:
         tr = fewer_grasps(index, tr, config.train_grasps_per_object, config.seed)
+    if config.train_objects is not None:
+        tr = fewer_objects(index, tr, config.train_objects, config.seed)
     return tr, va, te
+
+
+def fewer_objects(index, rows, n_objects: int, seed: int = 0) -> np.ndarray:
+    """The ``rows`` of at most ``n_objects`` of the objects they hold (all rows of a kept object), the objects
+    drawn in a seeded order: for one seed, fewer objects are a subset of more (a data-scaling curve in shapes)."""
+    rows = np.asarray(rows, int)
+    obj = index.object.astype(str).to_numpy()[rows]
+    order = np.random.default_rng([seed, 104729]).permutation(np.array(sorted(set(obj))))  # a stream of its own
+    return rows[np.isin(obj, order[:n_objects])]
 
 
 def fewer_grasps(index, rows, grasps_per_object: int, seed: int = 0) -> np.ndarray:
