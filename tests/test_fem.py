@@ -340,8 +340,39 @@ def test_a_node_with_no_consistent_stick_slip_state_is_solved(monkeypatch):
     first = squeeze(mesh, grasp.center_m, grasp.closing, grasp.approach, config.squeeze_m * config.fem_range, Material(1.0, 0.45),
                     config.gripper.pad, friction=config.friction, n_steps=config.fem_steps).steps[0]
     assert first.halvings >= 1 and first.iterations > 600  # recorded: the split, and the failed attempts' work
-    monkeypatch.setattr(ymlab.fem, "MAX_STEP_HALVINGS", 0)  # neither remedy: the failure CI saw
+    monkeypatch.setattr(ymlab.fem, "MAX_STEP_HALVINGS", 0)  # no remedy: the failure CI saw
+    monkeypatch.setattr(ymlab.fem, "NEAR_PAD_MARGIN_R", 0.0)
     with pytest.raises(ContactConvergenceError, match=r"200 iterations.*load_step 1/20, nu 0.45, friction 0.7"):
+        force()
+
+
+def test_two_contacts_with_no_equilibrium_are_solved_by_retaining_the_nodes_near_the_pads(monkeypatch):
+    """tests/data/two_contacts_no_equilibrium: a capsule's side lies along the pads, so the first node touching
+    each pad can sit at opposite ends of it, on a line oblique to the pads by more than the friction angle; no
+    stick/slip state of those two nodes is in equilibrium, for any number of load steps. Retaining the nodes near
+    the pads (``NEAR_PAD_MARGIN_R``) solves it: 10, 20 and 30 load steps agree to 0.05 %, and a smaller μ, which
+    never needed the fallback, is unchanged by it and near."""
+    import ymlab.fem
+    from ymlab.configs import SqueezeConfig
+    from ymlab.fem import ContactConvergenceError, Material, squeeze
+    from ymlab.grasps import load_grasps
+    from ymlab.meshes import TetMesh
+
+    folder = Path(__file__).parent / "data" / "two_contacts_no_equilibrium"
+    mesh, grasp = TetMesh.load(folder / "capsule_mesh.npz"), load_grasps(folder / "capsule_grasps.h5")[4]
+    config = SqueezeConfig()
+
+    def force(n_steps=config.fem_steps, friction=config.friction):
+        return squeeze(mesh, grasp.center_m, grasp.closing, grasp.approach, config.squeeze_m * config.fem_range, Material(1.0, 0.3),
+                       config.gripper.pad, friction=friction, n_steps=n_steps).force_n
+
+    f = {n: force(n) for n in (10, 20, 30)}
+    assert max(f.values()) / min(f.values()) - 1 < 5e-4
+    f_half = force(friction=0.5)
+    monkeypatch.setattr(ymlab.fem, "NEAR_PAD_MARGIN_R", 0.0)  # without the fallback
+    assert force(friction=0.5) == f_half  # never needed it: the same path, to the last bit
+    assert f_half == pytest.approx(f[20], rel=0.02)
+    with pytest.raises(ContactConvergenceError, match=r"retained_nodes 5.*step_halvings 3, halved_load_step 1/20"):
         force()
 
 

@@ -224,6 +224,13 @@ squeeze splits the load step in halves (:data:`MAX_STEP_HALVINGS`; the Neo-Hooke
 
 
 MAX_STEP_HALVINGS = 3
+
+#: Where a linear squeeze's load step fails even when halved, it retains every node within this fraction of the
+#: squeeze of a pad and solves the step again (once per squeeze). With one node touching each pad, on a line oblique to the pads by more
+#: than the friction angle (a capsule's side lying along the pads), no stick/slip state is in equilibrium: the
+#: body turns onto nodes the solve did not retain. Retaining nodes changes no solution (the condensation is
+#: exact and a retained node is free until it touches), only whether the iteration can find it. 0: never.
+NEAR_PAD_MARGIN_R = 0.5
 """How often a linear squeeze's load step whose contact iteration fails (every band of :data:`CONTACT_BANDS`) is
 split in halves, each solved in turn; after that, :class:`ContactConvergenceError`. Friction makes the result
 depend slightly on the path, so a split step can differ from an unsplit one by the size of a load step's slip."""
@@ -798,6 +805,13 @@ class _SqueezeProblem:
             return cand[:0]
         return cand[gap < max(margin, -1e-9 * self.size)]
 
+    def near_pads(self, U, p0, p1, exclude, margin):
+        """Eligible nodes (not in ``exclude``) within ``margin`` (m) of their pad for displacement U (N, 3)."""
+        cand = np.flatnonzero((self.pad_of_node >= 0) & ~exclude)
+        y = self.mesh.nodes[cand] + U[cand]
+        gap = np.where(self.pad_of_node[cand] == 0, y @ self.c - p0, p1 - y @ self.c)
+        return cand[gap < margin]
+
     def run_linear(self):
         """Linear elasticity: one factorisation; nodes are retained (condensed onto) as they come into contact."""
         mesh = self.mesh
@@ -859,13 +873,27 @@ class _SqueezeProblem:
 
         U = np.zeros((mesh.n_nodes, 3))
         steps = []
+        widened = False
         for k in range(1, self.n_steps + 1):
+            snap = contact.snapshot()
             try:
-                U, iters, band, halvings = advance(k - 1, k, U)
+                U_k, iters, band, halvings = advance(k - 1, k, U)
             except ContactConvergenceError as exc:
                 if "step_halvings" in exc.context:
                     exc.context["halved_load_step"] = f"{k}/{self.n_steps}"
-                raise
+                near = self.near_pads(U, *self.pad_positions(k), is_ret, NEAR_PAD_MARGIN_R * self.squeeze_m) if NEAR_PAD_MARGIN_R > 0 else []
+                if widened or not len(near):
+                    raise
+                # the last resort (NEAR_PAD_MARGIN_R): retain the nodes near the pads, free until they touch,
+                # and solve this load step again from its start
+                widened = True
+                contact.restore(snap)
+                retained = np.concatenate([retained, near])
+                is_ret[near] = True
+                contact.add_nodes(mesh.nodes[near], self.pad_of_node[near], U[near])
+                U_k, iters, band, halvings = advance(k - 1, k, U)
+                iters += exc.iterations
+            U = U_k
             steps.append(self.record(contact, retained, U, *self.pad_positions(k), iters, band, halvings))
         return steps
 
