@@ -235,3 +235,40 @@ def test_10_sensors(quick_run):
     assert {(row["split"], row["model"], row["test"]) for row in trained} == {
         (s, m, t) for s in ("sample", "grasp") for m in ("trained ideal", "trained with the sensors") for t in ("ideal sensors", "all together")}
     assert all(math.isfinite(row["95 % (%)"]) and 0 <= row["within x1.1"] <= 1 for row in trained)
+
+
+def test_11_shape_family(quick_run):
+    r = quick_run[0]["11_shape_family"]["results"]
+    p = QUICK_PARAMETERS["11_shape_family"]
+    fam = r["family"]
+    assert fam["shapes"] == p["FAMILY_SHAPES"] and fam["samples"] == p["FAMILY_SHAPES"] * p["FAMILY_SAMPLES"]
+    assert fam["grasps"] == p["FAMILY_SHAPES"] * p["FAMILY_GRASPS"] and len(fam["kinds"]) == 7 and fam["g_p95_over_p5"] > 1
+    assert {m: v["samples"] for m, v in r["four"].items()} == {m: 4 * p["THESIS_SAMPLES"] for m in ("gmsh", "ftetwild")}
+    for obj in ("banana", "lemon", "orange", "rectangle"):  # two meshers of one object: forces of the same order, not the same
+        g_gmsh, g_ft = r["four"]["gmsh"]["median_g_n_per_pa"][obj], r["four"]["ftetwild"]["median_g_n_per_pa"][obj]
+        assert g_gmsh > 0 and 0.3 < g_ft / g_gmsh < 3
+    sets = ["family test shapes", "thesis's four, gmsh mesh", "thesis's four, ftetwild mesh"]
+    assert [(row["test set"], row["seed"]) for row in r["runs"]] == [(s, seed) for seed in p["SEEDS"] for s in sets]
+    n_test = round(p["VAL_FRACTION"] * p["FAMILY_SHAPES"])
+    for row in r["runs"]:
+        q = [row[k] for k in ("68 % (%)", "95 % (%)", "99.7 % (%)")]
+        assert all(math.isfinite(v) and v >= 0 for v in q) and q == sorted(q)
+        assert 0 <= row["within x1.1"] <= row["within x2"] <= row["within x10"] <= 1 and math.isfinite(row["mean-g 95 % (%)"])
+        if row["test set"] == "family test shapes":
+            assert row["samples"] == n_test * p["FAMILY_SAMPLES"] and row["upper limit (%)"] >= row["95 % (%)"] - 1e-9
+            assert row["model-based 95 % (%)"] < 1.0  # the sensor-noise floor (precision, its own FEM)
+        else:
+            assert row["samples"] == 4 * p["THESIS_SAMPLES"]
+    assert [row["test set"] for row in r["summary"]] == sets and all(row["seeds"] == len(p["SEEDS"]) for row in r["summary"])
+    kinds = {row["group"] for row in r["by_group"] if row["test set"] == "family test shapes"}
+    assert kinds and kinds <= set(fam["kinds"])
+    assert {row["group"] for row in r["by_group"] if row["test set"] != "family test shapes"} == {"banana", "lemon", "orange", "rectangle"}
+    s = r["scaling"]
+    n_train = p["FAMILY_SHAPES"] - 2 * n_test
+    assert [row["train shapes"] for row in s["curve"]] == [*p["SCALING_SHAPES"], n_train]
+    full = {row["seed"]: row for row in r["runs"] if row["test set"] == "family test shapes"}
+    for row in s["runs"]:
+        assert math.isfinite(row["95 % (%)"]) and row["epochs"] <= max(p["SCALING_MAX_EPOCHS"], p["EPOCHS"])
+        if row["train shapes"] == n_train:  # section 2's run, reused
+            assert row["95 % (%)"] == pytest.approx(full[row["seed"]]["95 % (%)"], rel=1e-9)
+    assert math.isfinite(s["power_law"]["alpha"]) and s["power_law"]["target_pct"] == p.get("TARGET_PCT", 10.0)

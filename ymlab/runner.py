@@ -34,6 +34,9 @@ QUICK_PARAMETERS: dict[str, dict] = {
                           "OBJECT_SEEDS": [0], "OBJECT_EPOCHS": 1, "AUGMENT_DEPTH_NOISE_M": [5e-4], "AUGMENT_SEEDS": [0],
                           "HEAD_ABLATION_SEEDS": [0], "WORKERS": 1},
     "10_sensors": {"EPOCHS": 2, "IMAGE_SIZE": 32},  # as in 09, whose seed-0 runs 10 reuses
+    "11_shape_family": {"EPOCHS": 2, "IMAGE_SIZE": 32, "CAMERA_PX": 96, "FAMILY_SHAPES": 14, "FAMILY_GRASPS": 2, "FAMILY_SAMPLES": 4,
+                        "VAL_FRACTION": 0.15, "SEEDS": [0], "N_BOOT": 200, "SCALING_SHAPES": [3], "SCALING_SEEDS": [0],
+                        "SCALING_MAX_EPOCHS": 3, "THESIS_GRASPS": 2, "THESIS_SAMPLES": 2, "WORKERS": 1},
 }
 
 
