@@ -13,6 +13,7 @@ import shutil
 import time
 
 from _load import fresh_folder, peak_worker_rss
+from ymlab.configs import MESHERS
 from ymlab.dataset import family_dataset_config, generate
 
 
@@ -21,7 +22,7 @@ def main():
     ap.add_argument("--shapes", type=int, default=1000)
     ap.add_argument("--grasps-per-shape", type=int, default=5)
     ap.add_argument("--samples-per-shape", type=int, default=10)
-    ap.add_argument("--mesher", default="gmsh")
+    ap.add_argument("--mesher", default="gmsh", choices=MESHERS)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--folder", default=None, help="where to write (default: a temporary folder, removed after)")
     args = ap.parse_args()

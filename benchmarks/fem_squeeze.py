@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+import ymlab.fem as fem
 from ymlab.fem import Material, squeeze
 from ymlab.meshes import tetrahedralize
 from ymlab.objects import make_object
@@ -27,6 +28,7 @@ def timed(mesh, repeats, threads_env):
     os.environ[ENV] = threads_env
     times = []
     for _ in range(repeats):
+        fem._FACTORISATIONS.clear()  # each repeat assembles and factorises, as a squeeze on a new mesh does
         t = time.perf_counter()
         r = squeeze(mesh, [0, 0, 0], [0, 1, 0], [0, 0, 1], 0.004, Material(1e5, 0.3), friction=0.7, n_steps=20)
         times.append(time.perf_counter() - t)

@@ -21,14 +21,18 @@ from ymlab.simulation import SimObject, SqueezeConfig, SqueezeSimulator, grasp_r
 def main():
     config = SqueezeConfig()
     sim = SqueezeSimulator(config, render=True)
-    pre, sample = {}, {}
+    pre, sample, first, shared = {}, {}, {}, {}
     for name in ymlab.OBJECT_NAMES:
         obj = SimObject.from_name(name)
         gs = sample_grasps(ymlab.make_object(name), name, GraspSamplerConfig(n_grasps=5, seed=0))
         grasps = [gs[i] for i in range(len(gs))]
-        t = time.perf_counter()
-        responses = [grasp_response(obj, g, 0.3, config, cache_dir=None) for g in grasps]
-        pre[name] = (time.perf_counter() - t) / len(grasps)
+        responses, seconds = [], []
+        for g in grasps:  # the first grasp assembles and factorises the stiffness; the others share it (ymlab.fem)
+            t = time.perf_counter()
+            responses.append(grasp_response(obj, g, 0.3, config, cache_dir=None))
+            seconds.append(time.perf_counter() - t)
+        pre[name] = float(np.mean(seconds))
+        first[name], shared[name] = seconds[0], float(np.mean(seconds[1:]))
         sim.run(obj, grasps[0], 1e5, 0.3, response=responses[0])  # warm-up (shader compilation)
         times = []
         for i, E in enumerate(np.linspace(2e4, 5e5, 10)):
@@ -41,6 +45,8 @@ def main():
             {
                 "benchmark": "squeeze_sample",
                 "precompute_seconds_per_grasp": {k: round(v, 3) for k, v in pre.items()},
+                "precompute_seconds_first_grasp": {k: round(v, 3) for k, v in first.items()},
+                "precompute_seconds_other_grasps": {k: round(v, 3) for k, v in shared.items()},
                 "sample_seconds_median": {k: round(v, 4) for k, v in sample.items()},
                 "target_precompute_seconds": 1.0,
                 "target_sample_seconds": 0.25,

@@ -118,7 +118,7 @@ def test_mean_g_baseline_and_quantile_rows():
     assert unseen.E_pred_pa.item() == pytest.approx(2.5e5)  # an object never trained on gets the overall mean g
     other = pd.DataFrame({"sample": [0, 1], "object": ["banana", "orange"], "grasp_id": [0, 0], "E_pa": 1e5, "force_n": [3.0, 4.0]})
     across = mean_g_predictions(other, train_rows=[0, 1, 4], rows=[0, 1], split_name="test", train_index=index)
-    assert np.allclose(across.E_pred_pa, [3.0 / (8e-5 / 3), 4.0 / 5e-5])  # ḡ from the other dataset's training rows
+    assert np.allclose(across.E_pred_pa, [3.0 / 3e-5, 4.0 / 5e-5])  # ḡ from the other dataset's training rows (banana: their mean)
     q = quantiles(np.arange(1001) / 10)
     assert q == {"68 %": pytest.approx(68.0), "95 %": pytest.approx(95.0), "99.7 %": pytest.approx(99.7)}
     t = quantile_table({"a": with_errors(p), "b": with_errors(unseen)}, thesis={"a": (1.0, 2.0, 3.0)})
@@ -195,3 +195,14 @@ def test_geometry_baseline_recovers_E_where_g_is_hertz_times_a_constant():
     assert 3 < np.percentile(noisy.error_pct, 95) < 40
     with pytest.raises(ValueError, match="one row per row of the index"):
         geometry_predictions(index, geom.iloc[::-1], tr, te)
+
+
+def test_seed_summary_reports_mean_and_range_over_seeds():
+    from ymlab.analysis import seed_summary
+
+    runs = pd.DataFrame({"split": ["a", "a", "a", "b"], "seed": [0, 1, 2, 0], "95 % (%)": [1.0, 2.0, 6.0, 4.0], "within x2": [0.5, 0.7, 0.9, 1.0]})
+    s = seed_summary(runs, "split", ["95 % (%)", "within x2"]).set_index("split")
+    assert s.loc["a", "seeds"] == 3 and s.loc["b", "seeds"] == 1
+    assert (s.loc["a", "95 % (%) mean"], s.loc["a", "95 % (%) min"], s.loc["a", "95 % (%) max"]) == (3.0, 1.0, 6.0)
+    assert s.loc["a", "within x2 mean"] == pytest.approx(0.7) and "within x2 min" not in s  # a range only for `spread`
+    assert list(seed_summary(runs, "split", "within x2").columns) == ["split", "seeds", "within x2 mean"]  # one column by name

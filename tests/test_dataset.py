@@ -471,3 +471,5 @@ def test_object_split_without_a_holdout_draws_unseen_objects_for_validation_and_
     assert set(index.object[split_indices(index, "object", 0.1, seed=1)[1]]) == parts[1]  # validation as in the two-way split
     with pytest.raises(ValueError, match="val_fraction < 0.5"):
         split_three(index, "object", 0.5)
+    with pytest.raises(ValueError, match="none for validation"):
+        split_indices(index[index.object.isin(["o1", "o2", "o3", "o4"])], "object", 0.1)  # 4 objects x 0.1: none

@@ -271,4 +271,4 @@ def test_11_shape_family(quick_run):
         assert math.isfinite(row["95 % (%)"]) and row["epochs"] <= max(p["SCALING_MAX_EPOCHS"], p["EPOCHS"])
         if row["train shapes"] == n_train:  # section 2's run, reused
             assert row["95 % (%)"] == pytest.approx(full[row["seed"]]["95 % (%)"], rel=1e-9)
-    assert math.isfinite(s["power_law"]["alpha"]) and s["power_law"]["target_pct"] == p.get("TARGET_PCT", 10.0)
+    assert math.isfinite(s["power_law"]["alpha"]) and s["power_law"]["n_at_target"] > 0

@@ -80,8 +80,10 @@ def accuracy_summary(predictions: pd.DataFrame) -> dict:
 
 def seed_summary(runs: pd.DataFrame, by, columns=("95 % (%)",), spread=("95 % (%)", "validation 95 % (%)")) -> pd.DataFrame:
     """How a result of several seeds is reported: per group of ``by`` the number of seeds (rows), the mean of each
-    of ``columns`` (``"<column> mean"``) and the smallest and largest of each of ``spread`` (``min``, ``max``)."""
+    of ``columns`` (``"<column> mean"``) and, for those of them also in ``spread``, the smallest and largest
+    (``"<column> min"``, ``"<column> max"``)."""
     by = [by] if isinstance(by, str) else list(by)
+    columns = [columns] if isinstance(columns, str) else list(columns)
     aggs = {"seeds": (columns[0], "size")}
     for c in columns:
         aggs[f"{c} mean"] = (c, "mean")

@@ -604,6 +604,9 @@ def _split(index, by, val_fraction, seed, holdout_object, test: bool):
         is_val, is_test = _split_groups(_grasp_keys(index), val_fraction, rng, test)
     elif by == "object" and holdout_object is None:  # random objects, as many for validation as for test
         is_val, is_test = _split_groups(index.object.astype(str).to_numpy(), val_fraction, rng, test)
+        if not is_val.any():
+            raise ValueError(f"val_fraction {val_fraction} of {index.object.nunique()} objects leaves none for validation; "
+                             "choose a larger fraction or name the objects to hold out")
     elif by == "object":
         held = [holdout_object] if isinstance(holdout_object, str) else list(holdout_object or [])
         present = set(index.object)

@@ -224,16 +224,17 @@ squeeze splits the load step in halves (:data:`MAX_STEP_HALVINGS`; the Neo-Hooke
 
 
 MAX_STEP_HALVINGS = 3
-
-#: Where a linear squeeze's load step fails even when halved, it retains every node within this fraction of the
-#: squeeze of a pad and solves the step again (once per squeeze). With one node touching each pad, on a line oblique to the pads by more
-#: than the friction angle (a capsule's side lying along the pads), no stick/slip state is in equilibrium: the
-#: body turns onto nodes the solve did not retain. Retaining nodes changes no solution (the condensation is
-#: exact and a retained node is free until it touches), only whether the iteration can find it. 0: never.
-NEAR_PAD_MARGIN_R = 0.5
 """How often a linear squeeze's load step whose contact iteration fails (every band of :data:`CONTACT_BANDS`) is
 split in halves, each solved in turn; after that, :class:`ContactConvergenceError`. Friction makes the result
 depend slightly on the path, so a split step can differ from an unsplit one by the size of a load step's slip."""
+
+#: Where a linear squeeze's load step fails even when halved, it retains every node within this fraction of the
+#: squeeze of a pad and solves the step again (once per squeeze). With one node touching each pad, on a line
+#: oblique to the pads by more than the friction angle (a capsule's side lying along the pads), no stick/slip
+#: state is in equilibrium: the body turns onto nodes the solve did not retain. Retaining nodes changes no
+#: solution (the condensation is exact and a retained node is free until it touches), only whether the iteration
+#: can find it. 0: never.
+NEAR_PAD_MARGIN_R = 0.5
 
 
 class ContactConvergenceError(RuntimeError):
@@ -697,22 +698,25 @@ class _SupportedStiffness:
     R: np.ndarray
 
 
-#: Factorisations kept per process (most recent first out last): grasps of one object share one, since K
-#: depends on the mesh and the material only. Each holds a sparse Cholesky factor (a few MB at 3k nodes).
-FACTORISATION_CACHE_SIZE = 4
+#: Factorisations kept per process (least recently used out first): grasps of one object share one, since K
+#: depends on the mesh and the material only; 16 holds a ν grid of 8 (``DatasetConfig.nu_grid_points``) of two
+#: objects. Each holds a sparse Cholesky factor (a few MB at 3k nodes).
+FACTORISATION_CACHE_SIZE = 16
 _FACTORISATIONS: dict = {}
 
 
 def _supported_stiffness(mesh: TetMesh, material: Material) -> _SupportedStiffness:
     """:class:`_SupportedStiffness` of ``mesh`` and ``material``, assembled and factorised once per content of
-    the mesh's arrays, material and solver backend (an LRU cache of :data:`FACTORISATION_CACHE_SIZE`): the same
-    factor, so the same results to the last bit, as a fresh factorisation."""
+    the mesh's arrays, material, solver backend and BLAS threads (an LRU cache of
+    :data:`FACTORISATION_CACHE_SIZE`): the same factor, so the same results to the last bit, as a fresh
+    factorisation."""
     import hashlib
     import os
 
     digest = hashlib.blake2b(np.ascontiguousarray(mesh.nodes, np.float64).tobytes(), digest_size=16)
     digest.update(np.ascontiguousarray(mesh.tets, np.int64).tobytes())
-    key = (digest.hexdigest(), material, os.environ.get("YMLAB_SPARSE_SOLVER"))
+    digest.update(repr((mesh.nodes.shape, mesh.tets.shape)).encode())
+    key = (digest.hexdigest(), material, os.environ.get("YMLAB_SPARSE_SOLVER"), os.environ.get("YMLAB_BLAS_THREADS"))
     hit = _FACTORISATIONS.pop(key, None)
     if hit is None:
         K = linear_stiffness(mesh, material)
@@ -721,7 +725,10 @@ def _supported_stiffness(mesh: TetMesh, material: Material) -> _SupportedStiffne
         free = np.ones(n, bool)
         free[s] = False
         free_dofs = np.flatnonzero(free)
-        hit = _SupportedStiffness(n, s, free_dofs, sparse_spd_solver(K.tocsr()[free_dofs][:, free_dofs]), _rigid_modes(mesh.nodes))
+        R = _rigid_modes(mesh.nodes)
+        for a in (s, free_dofs, R):
+            a.setflags(write=False)  # shared by every squeeze of this (mesh, material)
+        hit = _SupportedStiffness(n, s, free_dofs, sparse_spd_solver(K.tocsr()[free_dofs][:, free_dofs]), R)
     _FACTORISATIONS[key] = hit  # most recent last
     while len(_FACTORISATIONS) > FACTORISATION_CACHE_SIZE:
         _FACTORISATIONS.pop(next(iter(_FACTORISATIONS)))
@@ -867,8 +874,13 @@ class _SqueezeProblem:
                 contact.restore(snap)
                 failed = exc.iterations
             mid = (k0 + k1) / 2
-            U_mid, it0, band0, h0 = advance(k0, mid, U_prev, halvings + 1)
-            U, it1, band1, h1 = advance(mid, k1, U_mid, halvings + 1)
+            it0 = 0
+            try:
+                U_mid, it0, band0, h0 = advance(k0, mid, U_prev, halvings + 1)
+                U, it1, band1, h1 = advance(mid, k1, U_mid, halvings + 1)
+            except ContactConvergenceError as exc:
+                exc.iterations += failed + it0  # the work of this level's failed attempt and of a first half solved
+                raise
             return U, failed + it0 + it1, max(band0, band1), max(h0, h1)
 
         U = np.zeros((mesh.n_nodes, 3))
@@ -891,7 +903,12 @@ class _SqueezeProblem:
                 retained = np.concatenate([retained, near])
                 is_ret[near] = True
                 contact.add_nodes(mesh.nodes[near], self.pad_of_node[near], U[near])
-                U_k, iters, band, halvings = advance(k - 1, k, U)
+                try:
+                    U_k, iters, band, halvings = advance(k - 1, k, U)
+                except ContactConvergenceError as again:
+                    again.context.update({"near_pad_retry": f"{len(near)} nodes retained", "halved_load_step": f"{k}/{self.n_steps}"})
+                    again.iterations += exc.iterations
+                    raise again from exc
                 iters += exc.iterations
             U = U_k
             steps.append(self.record(contact, retained, U, *self.pad_positions(k), iters, band, halvings))

@@ -520,6 +520,12 @@ def gmsh_object_mesh(surface: trimesh.Trimesh, edge_length_r: float = GMSH_EDGE_
     mesh = gmsh_tetrahedralize(surface, size_m)
     if float(mesh.min_dihedral_deg().min()) < MIN_DIHEDRAL_DEG:
         mesh = gmsh_tetrahedralize(surface, size_m, netgen=True)
+        worst = float(mesh.min_dihedral_deg().min())
+        if worst < MIN_DIHEDRAL_DEG:
+            import warnings
+
+            warnings.warn(f"gmsh's mesh keeps a dihedral angle of {worst:.2g} degrees after Netgen's optimiser (below "
+                          f"{MIN_DIHEDRAL_DEG:g}); its stiffness may be poorly conditioned", RuntimeWarning, stacklevel=2)
     return mesh
 
 
