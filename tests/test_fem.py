@@ -221,7 +221,8 @@ def test_unconverged_contact_names_where(cycling_case, monkeypatch):
     obj, grasp, nus = cycling_case
     with pytest.raises(ContactConvergenceError, match=r"200 iterations \(object lemon, grasp 10, load_step 6/20, nu 0.4376") as info:
         grasp_response(obj, grasp, float(nus[6]), SqueezeConfig(), cache_dir=None)
-    assert info.value.iterations == 200 and "hint" in info.value.context
+    # the step's 200 iterations, then the near-pad retry's 200, which names itself
+    assert info.value.iterations == 400 and "hint" in info.value.context and "near_pad_retry" in info.value.context
 
 
 def test_contact_stress_subset_converges(tmp_path):

@@ -513,7 +513,10 @@ MIN_DIHEDRAL_DEG = 5.0
 def gmsh_object_mesh(surface: trimesh.Trimesh, edge_length_r: float = GMSH_EDGE_LENGTH_R) -> TetMesh:
     """gmsh's mesh of a closed surface at edge length ``edge_length_r`` x its bounding-box diagonal, made again
     with Netgen's optimiser where a dihedral angle is below :data:`MIN_DIHEDRAL_DEG` (about one surface in ten at
-    the default size). Deterministic, and fast enough (well under 1 s) to need no cache."""
+    the default size). Deterministic, and fast enough (well under 1 s) to need no cache. gmsh remeshes the surface
+    on its own reparametrisation, which can lose volume: on the 1,000-shape dataset the mesh holds a median 0.995
+    of the surface's volume, 36 of 1,000 less than 0.98 and two capsules 0.91 and 0.88 (the images and forces
+    come from the mesh, so a dataset stays consistent; the shape departs from its name's)."""
     if not (np.isfinite(edge_length_r) and edge_length_r > 0):
         raise ValueError(f"edge_length_r must be positive, got {edge_length_r}")
     size_m = edge_length_r * float(np.linalg.norm(surface.extents))
