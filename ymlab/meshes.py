@@ -532,13 +532,13 @@ def gmsh_object_mesh(surface: trimesh.Trimesh, edge_length_r: float = GMSH_EDGE_
     return mesh
 
 
-def _check_mesher(mesher: str) -> None:
+def _curved_mesh(surface: trimesh.Trimesh, mesher: str, edge_length_r: float | None, cache_dir) -> TetMesh:
+    """A closed surface's mesh by ``mesher`` (:data:`MESHERS`) at ``edge_length_r`` (None: that mesher's default)."""
     if mesher not in MESHERS:
         raise ValueError(f"unknown mesher {mesher!r}; choose one of {MESHERS}")
-
-
-def _default_edge_length_r(mesher: str) -> float:
-    return DEFAULT_EDGE_LENGTH_R if mesher == "ftetwild" else GMSH_EDGE_LENGTH_R
+    if mesher == "gmsh":
+        return gmsh_object_mesh(surface, GMSH_EDGE_LENGTH_R if edge_length_r is None else edge_length_r)
+    return tetrahedralize(surface, edge_length_r=DEFAULT_EDGE_LENGTH_R if edge_length_r is None else edge_length_r, cache_dir=cache_dir)
 
 
 def object_mesh(name: str, edge_length_r: float | None = None, cache_dir: str | Path | None = DEFAULT_CACHE,
@@ -554,15 +554,12 @@ def object_mesh(name: str, edge_length_r: float | None = None, cache_dir: str | 
     """
     from .objects import make_object
 
-    _check_mesher(mesher)
-    r = _default_edge_length_r(mesher) if edge_length_r is None else edge_length_r
     surface = make_object(name)
-    if name == "rectangle":
+    if name == "rectangle" and mesher in MESHERS:
+        r = (DEFAULT_EDGE_LENGTH_R if mesher == "ftetwild" else GMSH_EDGE_LENGTH_R) if edge_length_r is None else edge_length_r
         h = r * float(np.linalg.norm(surface.extents)) / (2 if mesher == "ftetwild" else 1)
         return box_tet_mesh(surface.extents, np.maximum(1, np.round(surface.extents / h)).astype(int))
-    if mesher == "gmsh":
-        return gmsh_object_mesh(surface, r)
-    return tetrahedralize(surface, edge_length_r=r, cache_dir=cache_dir)
+    return _curved_mesh(surface, mesher, edge_length_r, cache_dir)
 
 
 def mesh_for(spec: str, scale: float = 1.0, edge_length_r: float | None = None, cache_dir: str | Path | None = DEFAULT_CACHE,
@@ -573,9 +570,4 @@ def mesh_for(spec: str, scale: float = 1.0, edge_length_r: float | None = None, 
 
     if is_object_name(spec):
         return object_mesh(spec, edge_length_r=edge_length_r, cache_dir=cache_dir, mesher=mesher)
-    _check_mesher(mesher)
-    r = _default_edge_length_r(mesher) if edge_length_r is None else edge_length_r
-    surface = load_surface(spec, scale)
-    if mesher == "gmsh":
-        return gmsh_object_mesh(surface, r)
-    return tetrahedralize(surface, edge_length_r=r, cache_dir=cache_dir)
+    return _curved_mesh(load_surface(spec, scale), mesher, edge_length_r, cache_dir)
