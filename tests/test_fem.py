@@ -405,3 +405,22 @@ def test_grasps_of_one_mesh_share_one_factorisation_and_give_the_same_forces(lem
     monkeypatch.setattr(fem, "FACTORISATION_CACHE_SIZE", 2)
     squeeze(lemon_mesh, *grasps[0], 0.004, Material(2.0, 0.3))
     assert len(fem._FACTORISATIONS) == 2
+
+
+@pytest.mark.parametrize("friction", [0.0, 0.7])
+def test_a_mirrored_object_under_the_mirrored_grasp_gives_the_same_force(lemon_mesh, friction):
+    """Isotropic linear elasticity and Coulomb contact are invariant under reflection: the lemon mirrored in
+    x = 0 (its tetrahedra re-ordered to keep their orientation), squeezed at the mirrored grasp, gives the same
+    force and the mirrored displacements (what ``model.mirror_pairs`` relies on to keep its labels exact)."""
+    from ymlab.meshes import TetMesh
+
+    M = np.diag([-1.0, 1.0, 1.0])
+    mirrored = TetMesh(lemon_mesh.nodes @ M, lemon_mesh.tets[:, [1, 0, 2, 3]])
+    center, closing, approach = np.array([0.004, 0.0, 0.002]), np.array([0.0, 1.0, 0.1]), np.array([0.1, 0.0, 1.0])
+    a = squeeze(lemon_mesh, center, closing, approach, 0.004, Material(1e5, 0.3), friction=friction)
+    b = squeeze(mirrored, M @ center, M @ closing, M @ approach, 0.004, Material(1e5, 0.3), friction=friction)
+    assert b.force_n == pytest.approx(a.force_n, rel=1e-9)
+    scale = np.abs(a.steps[-1].displacement_m).max()
+    assert np.abs(b.steps[-1].displacement_m - a.steps[-1].displacement_m @ M).max() <= 1e-9 * scale
+    unmirrored = squeeze(mirrored, center, closing, approach, 0.004, Material(1e5, 0.3), friction=friction)
+    assert abs(unmirrored.force_n / a.force_n - 1) > 5e-3  # the grasp matters: measured 2.3-2.5 % apart

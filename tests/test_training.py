@@ -239,3 +239,65 @@ def test_depth_augmentation_is_fresh_each_epoch_seeded_and_training_only(tiny_da
 
     assert main(["train", str(tiny_dataset), "--epochs", "1", "--image-size", "32", "--augment-depth-noise", "3e-4", "--out", str(tmp_path / "cli")]) == 0
     assert json.loads((tmp_path / "cli" / "config.json").read_text())["train"]["augment_depth_noise_m"] == 3e-4
+
+
+def test_mirror_augmentation_flips_both_images_of_a_sample_alike_seeded(tiny_dataset, tmp_path):
+    """``mirror_pairs`` flips a sample's initial and final image by the same one of the four flips, each about
+    a quarter of the time, from the generator's seed; ``augment_mirror`` uses it in training only."""
+    from ymlab.model import mirror_pairs
+
+    g = torch.Generator().manual_seed(0)
+    d0 = torch.randn(400, 1, 6, 5)
+    d1 = d0 + 10.0
+    m0, m1 = mirror_pairs(d0, d1, g)
+    torch.testing.assert_close(m1, m0 + 10.0)  # the same flip for both images of a sample
+    kinds = []
+    for k in range(len(d0)):
+        flips = {(h, v): d0[k].flip(-1) if h else d0[k] for h in (0, 1) for v in (0, 1)}
+        flips = {key: (im.flip(-2) if key[1] else im) for key, im in flips.items()}
+        match = [key for key, im in flips.items() if torch.equal(im, m0[k])]
+        assert len(match) == 1
+        kinds.append(match[0])
+    counts = pd.Series(kinds).value_counts()
+    assert len(counts) == 4 and counts.min() > 70  # each flip about 100 of 400 times
+    a0, _ = mirror_pairs(d0, d1, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(a0, m0)
+    b0, _ = mirror_pairs(d0, d1, torch.Generator().manual_seed(1))
+    assert not torch.equal(b0, m0)
+    with pytest.raises(ValueError, match="augment_mirror"):
+        TrainConfig(augment_mirror="yes")
+    cfg = preset("cpu", epochs=2, image_size=32, augment_mirror=True)
+    a = train(tiny_dataset, cfg, tmp_path / "a", progress=False)
+    clean = train(tiny_dataset, preset("cpu", epochs=2, image_size=32), tmp_path / "c", progress=False)
+    assert not np.allclose(a.history.train_loss, clean.history.train_loss, rtol=1e-4)  # the training saw flipped images
+    again = evaluate(tmp_path / "a", tiny_dataset, rows=None, split_name="validation")
+    val = a.predictions[a.predictions.split == "validation"]
+    np.testing.assert_allclose(again.set_index("sample").loc[val["sample"]].E_pred_pa.to_numpy(), val.E_pred_pa.to_numpy(), rtol=1e-5)
+
+
+def test_dropout_acts_on_image_features_in_training_only_and_adds_no_weights(tiny_dataset, tmp_path):
+    """Dropout p zeroes image features while training (two passes differ), never in evaluation (they agree), and
+    leaves the parameters as they are, so a model with dropout loads where one without does."""
+    from ymlab.model import SiameseRegressor
+
+    torch.manual_seed(0)
+    plain, dropped = SiameseRegressor("small", "physics", 32), SiameseRegressor("small", "physics", 32, dropout=0.5)
+    assert plain.state_dict().keys() == dropped.state_dict().keys()
+    dropped.load_state_dict(plain.state_dict())
+    x0, x1, s = torch.randn(8, 1, 32, 32), torch.randn(8, 1, 32, 32), torch.randn(8, 3)
+    dropped.eval(), plain.eval()
+    torch.testing.assert_close(dropped(x0, x1, s), plain(x0, x1, s))
+    dropped.train()
+    assert not torch.equal(dropped(x0, x1, s), dropped(x0, x1, s))
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="dropout"):
+            TrainConfig(dropout=bad)
+        with pytest.raises(ValueError, match="dropout"):
+            SiameseRegressor("small", "physics", 32, dropout=bad)
+    import json
+
+    from ymlab.__main__ import main
+
+    assert main(["train", str(tiny_dataset), "--epochs", "1", "--image-size", "32", "--dropout", "0.3", "--augment-mirror", "--out", str(tmp_path / "cli")]) == 0
+    saved = json.loads((tmp_path / "cli" / "config.json").read_text())["train"]
+    assert saved["dropout"] == 0.3 and saved["augment_mirror"] is True

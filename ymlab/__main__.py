@@ -183,7 +183,9 @@ def _cmd_train(args):
     changes = {k: v for k, v in {"epochs": args.epochs, "image_size": args.image_size, "split": args.split, "holdout_object": args.holdout_object,
                                  "device": args.device, "seed": args.seed, "force_noise_n": args.force_noise, "depth_noise_m": args.depth_noise,
                                  "depth_quantum_m": args.depth_quantum, "sensors": args.sensors,
-                                 "augment_depth_noise_m": args.augment_depth_noise}.items() if v is not None}
+                                 "augment_depth_noise_m": args.augment_depth_noise, "dropout": args.dropout}.items() if v is not None}
+    if args.augment_mirror:
+        changes["augment_mirror"] = True
     if args.holdout_object and "," in args.holdout_object:
         changes["holdout_object"] = tuple(args.holdout_object.split(","))
     if args.predict_nu:
@@ -342,6 +344,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth-quantum", type=float, help="training-time depth step (m)")
     p.add_argument("--augment-depth-noise", type=float, metavar="SIGMA_M",
                    help="augmentation: depth noise sigma (m) on the network's input pixels, drawn afresh every epoch (training only)")
+    p.add_argument("--augment-mirror", action="store_true", help="augmentation: flip each training image pair left-right and top-bottom at random (mirrored scenes)")
+    p.add_argument("--dropout", type=float, help="probability of zeroing each image feature while training (default 0)")
     p.add_argument("--device", help="cpu, cuda, or auto (default)")
     p.add_argument("--seed", type=int)
     p.add_argument("--sensors", help="a named training-time sensor model (ideal, robot, robot_close, d405, encoder: ymlab.sensors.SENSOR_PRESETS)")

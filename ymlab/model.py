@@ -17,7 +17,8 @@ Heads:
   grasp, not learn a multiplication.
 
 With ``predict_nu`` the network has a second output, standardised ν (thesis §6.2), trained with the same
-weight in the loss.
+weight in the loss. With ``dropout`` p > 0, each image feature is zeroed with probability p while training
+(the scalars never are); it adds no weights, so a model's parameters do not depend on it.
 """
 from __future__ import annotations
 
@@ -95,6 +96,26 @@ def augment_depth_images(images: torch.Tensor, sigma_m: float, generator: torch.
     return torch.where(images == BACKGROUND, images, images + noise)
 
 
+def mirror_pairs(depth_initial: torch.Tensor, depth_final: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """Both images (B, 1, H, W) of each sample flipped left-right with probability 1/2 and, independently,
+    top-bottom with probability 1/2 (the same flips for a sample's initial and final image), drawn from
+    ``generator``: a training-time augmentation.
+
+    A flipped image pair is the view of the mirrored scene: the object and the grasp reflected through a plane
+    that contains the camera (the left-right flip mirrors the camera's side, φ → −φ; the top-bottom flip the
+    approach direction, whose reflection plane holds the camera and the contact normal). An isotropic linear
+    body's response is invariant under reflection, so the mirrored scene has the same force, distances and g:
+    the label stays exact while the shape is new (``tests/test_fem.py`` checks the invariance on the FEM).
+    """
+    b = depth_initial.shape[0]
+    flips = torch.rand((b, 2), generator=generator) < 0.5
+    out = []
+    for d in (depth_initial, depth_final):
+        d = torch.where(flips[:, 0].view(b, 1, 1, 1), d.flip(-1), d)
+        out.append(torch.where(flips[:, 1].view(b, 1, 1, 1), d.flip(-2), d))
+    return out[0], out[1]
+
+
 class SmallCNN(nn.Module):
     """Four stride-2 convolutions (16–128 channels) with batch norm, then a linear layer to ``features``."""
 
@@ -133,11 +154,14 @@ def make_backbone(name: str, image_size: int) -> nn.Module:
 class SiameseRegressor(nn.Module):
     """Shared backbone on (initial, final) depth images ⊕ [log F, log δ, d_final] → FC layers → one output."""
 
-    def __init__(self, backbone: str = "resnet50", head: str = "thesis", image_size: int = 448, hidden: int = 256, predict_nu: bool = False):
+    def __init__(self, backbone: str = "resnet50", head: str = "thesis", image_size: int = 448, hidden: int = 256, predict_nu: bool = False,
+                 dropout: float = 0.0):
         super().__init__()
         if head not in HEADS:
             raise ValueError(f"unknown head {head!r}; choose one of {HEADS}")
-        self.backbone_name, self.head, self.image_size, self.predict_nu = backbone, head, image_size, predict_nu
+        if not 0 <= dropout < 1:  # NaN fails too
+            raise ValueError(f"dropout must lie in [0, 1), got {dropout}")
+        self.backbone_name, self.head, self.image_size, self.predict_nu, self.dropout = backbone, head, image_size, predict_nu, float(dropout)
         self.backbone = make_backbone(backbone, image_size)
         n = self.backbone.out_features
         self.regressor = nn.Sequential(
@@ -148,7 +172,7 @@ class SiameseRegressor(nn.Module):
         """Normalised images (B, 1, H, W) and scalars (B, 3) → the head's normalised output (B,), or (B, 2) with
         standardised ν second when the model predicts ν."""
         b = depth_initial.shape[0]
-        feats = self.backbone(torch.cat([depth_initial, depth_final], dim=0))
+        feats = nn.functional.dropout(self.backbone(torch.cat([depth_initial, depth_final], dim=0)), self.dropout, self.training)
         z = torch.cat([feats[:b], feats[b:], scalars], dim=1)
         out = self.regressor(z)
         return out if self.predict_nu else out[:, 0]

@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 from .dataset import SqueezeDataset, config_hash, load_index, split_indices, split_three
 from .sensors import DEPTH_NOISE_STREAM, SENSOR_PRESETS, camera_depth, measured_distances, measured_forces, sensor_noise
 from .store import DEPTH_KEYS, DatasetFolder, atomic_path
-from .model import Normalizer, SiameseRegressor, augment_depth_images, loss_fn, predict_E, predict_nu
+from .model import Normalizer, SiameseRegressor, augment_depth_images, loss_fn, mirror_pairs, predict_E, predict_nu
 from .sensors import SensorNoise
 
 
@@ -67,6 +67,8 @@ class TrainConfig:
     depth_noise_m: float = 0.0  # training-time depth noise σ (m)
     depth_quantum_m: float = 0.0  # training-time depth step (m)
     augment_depth_noise_m: float = 0.0  # augmentation: depth noise σ (m) on the network's input pixels, new every epoch, training only
+    augment_mirror: bool = False  # augmentation: each training pair flipped left-right / top-bottom at random (model.mirror_pairs)
+    dropout: float = 0.0  # probability of zeroing each image feature while training (model.SiameseRegressor)
     sensors: str = "ideal"  # a named sensor model (sensors.SENSOR_PRESETS) under the three above
     preload: bool = False  # hold all (resized) images in memory
     num_workers: int = 0
@@ -84,6 +86,10 @@ class TrainConfig:
             raise ValueError(f"lr must be positive and weight_decay >= 0, both finite; got {self.lr}, {self.weight_decay}")
         if not (np.isfinite(self.augment_depth_noise_m) and self.augment_depth_noise_m >= 0):
             raise ValueError(f"augment_depth_noise_m must be a finite σ >= 0 (m), got {self.augment_depth_noise_m}")
+        if not 0 <= self.dropout < 1:  # NaN fails too
+            raise ValueError(f"dropout must lie in [0, 1), got {self.dropout}")
+        if not isinstance(self.augment_mirror, (bool, np.bool_)):
+            raise ValueError(f"augment_mirror must be True or False, got {self.augment_mirror!r}")
         if not 0 <= self.val_fraction < 1:  # NaN fails too
             raise ValueError(f"val_fraction must lie in [0, 1), got {self.val_fraction}")
         if self.lr_schedule not in ("constant", "cosine"):
@@ -269,13 +275,16 @@ def _save_checkpoint(ckpt: Path, model, opt, sched, next_epoch: int, history, ba
 
 def _train_epoch(model, opt, norm, data: "_Batches", epoch: int, config: TrainConfig, device) -> list[float]:
     """One pass over the training samples in the epoch's seeded order; returns each batch's loss. With
-    ``config.augment_depth_noise_m``, both images of every sample get fresh depth noise (seeded by seed and epoch)."""
+    ``config.augment_depth_noise_m``, both images of every sample get fresh depth noise, with
+    ``config.augment_mirror`` random flips (both seeded by seed and epoch)."""
     model.train()
     order = torch.randperm(len(data), generator=torch.Generator().manual_seed(config.seed * 100003 + epoch)).numpy()
     augment = torch.Generator().manual_seed(int(np.random.SeedSequence([config.seed, AUGMENT_STREAM, epoch]).generate_state(1)[0]))
     losses = []
     for d0, d1, s, E, F, nu, _ in data.batches(order, config.batch_size):
         d0, d1 = (augment_depth_images(d, config.augment_depth_noise_m, augment) for d in (d0, d1))
+        if config.augment_mirror:
+            d0, d1 = mirror_pairs(d0, d1, augment)
         opt.zero_grad()
         out = model(d0.to(device), d1.to(device), s.to(device))
         loss = loss_fn(model, norm, out, E.to(device), F.to(device), nu.to(device))
@@ -377,7 +386,7 @@ def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, pro
     _warn_if_camera_blind(noise, data_config.squeeze.camera.r_m)
     train_data = _Batches(folder, index, tr, config, norm, noise)
     val_data = _Batches(folder, index, va, config, norm, noise)
-    model = SiameseRegressor(config.backbone, config.head, config.image_size, predict_nu=config.predict_nu).to(device)
+    model = SiameseRegressor(config.backbone, config.head, config.image_size, predict_nu=config.predict_nu, dropout=config.dropout).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs) if config.lr_schedule == "cosine" else None
     ckpt = out / "checkpoint.pt"
