@@ -272,3 +272,29 @@ def test_11_shape_family(quick_run):
         if row["train shapes"] == n_train:  # section 2's run, reused
             assert row["95 % (%)"] == pytest.approx(full[row["seed"]]["95 % (%)"], rel=1e-9)
     assert math.isfinite(s["power_law"]["alpha"]) and s["power_law"]["n_at_target"] > 0
+
+
+def test_12_model_selection(quick_run):
+    r = quick_run[0]["12_model_selection"]["results"]
+    p = QUICK_PARAMETERS["12_model_selection"]
+    sel = r["selection"]
+    names = [row["candidate"] for row in sel]  # the parameters' order (the results file sorts its keys)
+    assert sorted(names) == sorted(r["candidates"]) and names[0] == "baseline"
+    best = min(sel, key=lambda row: row["validation 95 % (%)"])
+    assert r["chosen_on_one_seed"] == best["candidate"]  # chosen on validation, the only numbers section 1 has
+    assert all(set(row) == {"candidate", "validation 95 % (%)", "train 95 % (%)", "best epoch", "epochs", "training (s)"} for row in sel)
+    assert all(0 <= row["best epoch"] < row["epochs"] == p["EPOCHS"] and row["training (s)"] > 0 for row in sel)
+    compared = list(dict.fromkeys(["baseline", r["chosen_on_one_seed"]]))
+    sets = ["family test shapes", "thesis's four, gmsh mesh", "thesis's four, ftetwild mesh"]
+    assert [(row["configuration"], row["seed"], row["test set"]) for row in r["runs"]] == [(c, s, t) for c in compared for s in p["SEEDS"] for t in sets]
+    n_test = round(p["VAL_FRACTION"] * p["FAMILY_SHAPES"])
+    for row in r["runs"]:
+        q = [row[k] for k in ("68 % (%)", "95 % (%)", "99.7 % (%)")]
+        assert all(math.isfinite(v) and v >= 0 for v in q) and q == sorted(q)
+        assert row["samples"] == (n_test * p["FAMILY_SAMPLES"] if row["test set"] == "family test shapes" else 4 * p["THESIS_SAMPLES"])
+    seed0 = {row["configuration"]: row["validation 95 % (%)"] for row in r["runs"] if row["seed"] == r["selection_seed"] and row["test set"] == sets[0]}
+    for c in compared:  # the runs of section 2 with the selection seed are section 1's
+        assert seed0[c] == pytest.approx(next(row["validation 95 % (%)"] for row in sel if row["candidate"] == c), rel=1e-9)
+    val = {row["configuration"]: row["validation 95 % (%) mean"] for row in r["summary"] if row["test set"] == sets[0]}
+    assert r["confirmed"] == (val[r["chosen_on_one_seed"]] <= val["baseline"])
+    assert all(row["seeds"] == len(p["SEEDS"]) for row in r["summary"])

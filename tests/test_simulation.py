@@ -173,3 +173,36 @@ def test_drive_plan_phases_without_sapien():
         drive_plan(np.array([0.045, 0.03]), cfg)
     with pytest.raises(ValueError, match="past the grasp centre"):
         drive_plan(np.array([0.001, 0.03]), cfg)
+
+
+def test_drive_stiffness_drawn_per_squeeze_sets_the_drives_compliance(lemon_setup, headless):
+    """With ``drive_stiffness_rel_sigma`` each squeeze's drives have k = k0 (1 + σ z) from the sample's seed, and
+    the tip distance follows that k: at rest the fingers lag their targets by about 2F/k (0.91-0.94 of it as
+    measured with SAPIEN's drives), so the distance no longer encodes F alone."""
+    from ymlab.dataset import DatasetConfig
+    from ymlab.simulation import drive_plan, episode_drive_stiffness
+
+    obj, grasp, resp = lemon_setup
+    cfg = SqueezeConfig(drive_stiffness_rel_sigma=0.1)
+    ks = np.array([episode_drive_stiffness(cfg, s) for s in range(400)])
+    assert ks.std() / 5e4 == pytest.approx(0.1, rel=0.15) and ks.min() >= 5e4 * 0.7 and ks.max() <= 5e4 * 1.3
+    assert episode_drive_stiffness(cfg, 7) == episode_drive_stiffness(cfg, 7) and episode_drive_stiffness(SqueezeConfig(), 7) == 5e4
+    sim = SqueezeSimulator(cfg, render=False)
+    target = drive_plan(resp.contact_offsets_m, cfg).targets_m[-1].sum()
+    soft_drive, stiff_drive = int(np.argmin(ks[:50])), int(np.argmax(ks[:50]))
+    lags, ratio = {}, {}
+    for seed in (soft_drive, stiff_drive):
+        r = sim.run(obj, grasp, 3e5, 0.3, response=resp, seed=seed)
+        assert r.drive_stiffness_n_m == pytest.approx(ks[seed])
+        lags[seed] = r.distance_final_m - target
+        ratio[seed] = lags[seed] * r.drive_stiffness_n_m / (2 * r.force_n)
+    assert all(0.8 < v < 1.2 for v in ratio.values())
+    assert lags[soft_drive] / lags[stiff_drive] - 1 > 0.7 * (ks[stiff_drive] / ks[soft_drive] - 1)  # the k ratio is 1.52 here
+    ideal = headless.run(obj, grasp, 3e5, 0.3, response=resp, seed=soft_drive)  # σ = 0: the nominal drives, as before
+    assert ideal.drive_stiffness_n_m == 5e4 and ideal.distance_final_m != pytest.approx(target + lags[soft_drive], rel=1e-4)
+    assert "drive_stiffness_rel_sigma" not in DatasetConfig().to_json()  # old datasets keep their hash
+    varied = DatasetConfig(squeeze=cfg)
+    assert DatasetConfig.from_json(varied.to_json()) == varied
+    for bad in (-0.1, 0.4, float("nan")):
+        with pytest.raises(ValueError, match="drive_stiffness_rel_sigma"):
+            SqueezeConfig(drive_stiffness_rel_sigma=bad)

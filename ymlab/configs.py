@@ -87,6 +87,7 @@ class SqueezeConfig:
     timestep_s: float = 1e-3
     drive_stiffness_n_m: float = 5e4
     drive_damping_n_s_m: float = 100.0
+    drive_stiffness_rel_sigma: float = 0.0  # per-squeeze relative σ of both drives' stiffness (simulation.episode_drive_stiffness)
     finger_mass_kg: float = 0.05
     force_noise_n: float = DEFAULT_NOISE_N
     force_filter: ForceFilter = ForceFilter()
@@ -105,6 +106,8 @@ class SqueezeConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and (v > 0 if name in positive else v >= 0)):
                 raise ValueError(f"{name} must be {'positive' if name in positive else 'non-negative'} and finite, got {v}")
+        if not (np.isfinite(self.drive_stiffness_rel_sigma) and 0 <= self.drive_stiffness_rel_sigma < 1 / 3):
+            raise ValueError(f"drive_stiffness_rel_sigma must lie in [0, 1/3) (a relative σ; draws are clipped at 3σ), got {self.drive_stiffness_rel_sigma}")
         if not (np.isfinite(self.force_noise_n) and self.force_noise_n >= 0):
             raise ValueError(f"force_noise_n must be a finite standard deviation >= 0 (N), got {self.force_noise_n}")
         if not self.friction >= 0:  # inf (bonded) allowed, NaN not

@@ -99,6 +99,9 @@ class DatasetConfig:
         for k, default in _LATER_OPTIONS.items():
             if d[k] == default:
                 del d[k]
+        for k, default in _LATER_SQUEEZE_OPTIONS.items():
+            if d["squeeze"][k] == default:
+                del d["squeeze"][k]
         return json.dumps(d, sort_keys=True)
 
     @classmethod
@@ -122,6 +125,7 @@ class DatasetConfig:
 
 
 _LATER_OPTIONS = {"nu_range": None, "nu_grid_points": 8, "grasp_mu": 0.01, "object_scale": 1.0, "mesher": "ftetwild"}
+_LATER_SQUEEZE_OPTIONS = {"drive_stiffness_rel_sigma": 0.0}  # the same for SqueezeConfig's fields
 
 
 def family_dataset_config(n_shapes: int, grasps_per_shape: int = 5, samples_per_shape: int = 10, grasp_mu: float = 0.3,

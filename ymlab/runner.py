@@ -37,6 +37,8 @@ QUICK_PARAMETERS: dict[str, dict] = {
     "11_shape_family": {"EPOCHS": 2, "IMAGE_SIZE": 32, "CAMERA_PX": 96, "FAMILY_SHAPES": 14, "FAMILY_GRASPS": 2, "FAMILY_SAMPLES": 4,
                         "VAL_FRACTION": 0.15, "SEEDS": [0], "N_BOOT": 200, "SCALING_SHAPES": [3], "SCALING_SEEDS": [0],
                         "SCALING_MAX_EPOCHS": 3, "THESIS_GRASPS": 2, "THESIS_SAMPLES": 2, "WORKERS": 1},
+    "12_model_selection": {"EPOCHS": 2, "IMAGE_SIZE": 32, "CAMERA_PX": 96, "FAMILY_SHAPES": 14, "FAMILY_GRASPS": 2, "FAMILY_SAMPLES": 4,
+                           "VAL_FRACTION": 0.15, "SEEDS": [0, 1], "THESIS_GRASPS": 2, "THESIS_SAMPLES": 2, "WORKERS": 1},  # 11's datasets
 }
 
 

@@ -223,6 +223,7 @@ class SqueezeResult:
     distance_initial_m: float
     distance_final_m: float
     squeeze_final_m: float
+    drive_stiffness_n_m: float = 5e4  # the drives' stiffness in this squeeze (episode_drive_stiffness)
     timing_s: dict = field(default_factory=dict)
 
 
@@ -241,6 +242,23 @@ def contact_frame(grasp: Grasp) -> np.ndarray:
     x = np.asarray(grasp.approach, float) - (grasp.approach @ z) * z
     x /= np.linalg.norm(x)
     return np.stack([x, np.cross(z, x), z])
+
+
+#: The seed stream of a squeeze's drive stiffness: the episode of sample seed s draws from [s, DRIVE_STREAM].
+DRIVE_STREAM = 23
+
+
+def episode_drive_stiffness(config: SqueezeConfig, seed: int) -> float:
+    """The drives' stiffness (N/m) in the squeeze of seed ``seed``: k = k₀ (1 + σ z), z ~ N(0, 1) clipped to ±3,
+    from its own seed stream (the force noise's draws are unchanged); k₀ when σ =
+    ``config.drive_stiffness_rel_sigma`` is 0. Both fingers share it: a gripper's drives, calibrated together,
+    are off by the same factor in one episode. With k unknown, the tip distance d = target + 2F/k no longer
+    encodes the force exactly."""
+    sigma = config.drive_stiffness_rel_sigma
+    if sigma == 0:
+        return float(config.drive_stiffness_n_m)
+    z = float(np.clip(np.random.default_rng([int(seed), DRIVE_STREAM]).standard_normal(), -3, 3))
+    return float(config.drive_stiffness_n_m * (1 + sigma * z))
 
 
 def camera_pose(grasp: Grasp, cam: CameraConfig):
@@ -344,9 +362,13 @@ class SqueezeSimulator:
         self.gripper = ab.build(fix_root_link=True)
         self.gripper.set_name("gripper")
         self.joints = [j for j in self.gripper.get_active_joints()]
-        for j in self.joints:
-            j.set_drive_properties(cfg.drive_stiffness_n_m, cfg.drive_damping_n_s_m, force_limit=1e4, mode="force")
+        self._set_drive_stiffness(cfg.drive_stiffness_n_m)
         self.finger_links = [lk for lk in self.gripper.get_links() if lk.name.startswith("finger")]
+
+    def _set_drive_stiffness(self, stiffness_n_m: float) -> None:
+        for j in self.joints:
+            j.set_drive_properties(float(stiffness_n_m), self.config.drive_damping_n_s_m, force_limit=1e4, mode="force")
+        self.drive_stiffness_n_m = float(stiffness_n_m)
 
     def _show_object(self, obj: SimObject, displacement: np.ndarray | None):
         """Replace the object's render body by its surface displaced by ``displacement`` (surface nodes)."""
@@ -412,6 +434,9 @@ class SqueezeSimulator:
         resp = response or grasp_response(obj, grasp, nu, cfg)
         t_fem = time.perf_counter() - t_start
         plan = drive_plan(resp.contact_offsets_m, cfg)
+        k_drive = episode_drive_stiffness(cfg, seed)
+        if k_drive != self.drive_stiffness_n_m:
+            self._set_drive_stiffness(k_drive)
         rng = np.random.default_rng(seed)
         frame = grasp_frame(grasp.closing, grasp.approach)
         c, a = frame[0], frame[1]
@@ -474,6 +499,7 @@ class SqueezeSimulator:
             distance_initial_m=float(dist[initial_index]),
             distance_final_m=d_final,
             squeeze_final_m=s_final,
+            drive_stiffness_n_m=k_drive,
             timing_s={"fem": t_fem, "physics": t_physics, "render": t_render, "total": time.perf_counter() - t_start},
         )
 
