@@ -231,6 +231,7 @@ def test_generate_command_takes_its_defaults_from_the_config():
     far = parse("--camera-distance", "0.2", "--camera-fov", "20")
     assert (far.squeeze.camera.r_m, far.squeeze.camera.fovy_deg) == (0.2, 20.0) and far.replace(squeeze=DatasetConfig().squeeze) == DatasetConfig()
     assert parse("--mesher", "gmsh") == DatasetConfig(mesher="gmsh")
+    assert parse("--drive-stiffness-sigma", "0.1").squeeze == SqueezeConfig(drive_stiffness_rel_sigma=0.1)
 
 
 def test_workers_die_with_a_killed_parent(tmp_path):

@@ -130,7 +130,8 @@ def generate_config(args):
     if args.image_size is not None:
         camera = dataclasses.replace(camera, width_px=args.image_size, height_px=args.image_size)
     camera = dataclasses.replace(camera, **_given(r_m=args.camera_distance, fovy_deg=args.camera_fov))
-    squeeze = dataclasses.replace(base.squeeze, camera=camera, **_given(squeeze_m=args.squeeze, force_noise_n=args.noise))
+    squeeze = dataclasses.replace(base.squeeze, camera=camera, **_given(squeeze_m=args.squeeze, force_noise_n=args.noise,
+                                                                                 drive_stiffness_rel_sigma=args.drive_stiffness_sigma))
     lo, hi = base.E_range_pa
     changes = _given(
         objects=tuple(_object_spec(o) for o in args.objects) if args.objects else None, samples_per_object=args.samples_per_object,
@@ -316,6 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mesher", choices=MESHERS, help=f"mesher of curved objects; default {d.mesher} (gmsh: 10-20 x faster, finer)")
     p.add_argument("--squeeze", type=float, help=f"m; default {d.squeeze.squeeze_m}")
     p.add_argument("--noise", type=float, help=f"force-sensor noise sigma (N); default {d.squeeze.force_noise_n}")
+    p.add_argument("--drive-stiffness-sigma", type=float, metavar="REL_SIGMA",
+                   help=f"relative sigma of the drives' stiffness, drawn per squeeze (0.1: +-10 %%); default {d.squeeze.drive_stiffness_rel_sigma}")
     p.add_argument("--image-size", type=int, help=f"depth image side (pixels); default {d.squeeze.camera.width_px}")
     p.add_argument("--camera-distance", type=float, help=f"m from the contact; default {d.squeeze.camera.r_m} (the thesis's; below a "
                    "D405's 7 cm minimum range: 0.15-0.3 m is what real cameras support)")
