@@ -298,3 +298,29 @@ def test_12_model_selection(quick_run):
     val = {row["configuration"]: row["validation 95 % (%) mean"] for row in r["summary"] if row["test set"] == sets[0]}
     assert r["confirmed"] == (val[r["chosen_on_one_seed"]] <= val["baseline"])
     assert all(row["seeds"] == len(p["SEEDS"]) for row in r["summary"])
+
+
+def test_13_drives_and_camera(quick_run):
+    r = quick_run[0]["13_drives_and_camera"]["results"]
+    p = QUICK_PARAMETERS["13_drives_and_camera"]
+    assert r["samples"] == 4 * p["SAMPLES_PER_OBJECT"]
+    v = r["variants"]
+    assert v["reference"]["drive_stiffness_rel_sigma"] == 0 and v["drives"]["drive_stiffness_rel_sigma"] == 0.1
+    assert v["far camera"]["camera_r_m"] == 0.2 and v["reference"]["camera_r_m"] == 0.05
+    assert r["drives"]["stiffness_rel_std"] == pytest.approx(0.1, rel=0.1)
+    seen = r["seen_pixel_share"]  # from 20 cm the object fills less of the picture, and the D405-like camera loses some of it
+    assert seen["20 cm, 58°"] < seen["5 cm, 45° (thesis)"] and 0 < seen["20 cm, D405-like"] < seen["20 cm, 58°"]
+    cases = ["reference", "drives ±10 %", "drives ±10 %, the reference's model", "camera at 20 cm, ideal depth", "camera at 20 cm, D405-like at test",
+             "camera at 20 cm, D405-like in training and test", "reference: mean-g baseline", "reference: model-based (precision)",
+             "drives ±10 %: mean-g baseline", "drives ±10 %: model-based (precision)"]
+    assert [(row["split"], row["seed"], row["case"]) for row in r["runs"]] == [(s, seed, c) for s in ("sample", "grasp") for seed in p["SEEDS"] for c in cases]
+    n_test = {row["split"]: row["samples"] for row in r["runs"] if row["case"] == "reference"}
+    for row in r["runs"]:
+        q = [row[k] for k in ("68 % (%)", "95 % (%)", "99.7 % (%)")]
+        assert all(math.isfinite(x) and x >= 0 for x in q) and q == sorted(q) and row["samples"] == n_test[row["split"]]
+        if "model-based" in row["case"]:
+            assert row["95 % (%)"] < 1.0  # it reads the closing reached: the drives cost it nothing (precision)
+    mb = {(row["split"], row["case"]): row["95 % (%)"] for row in r["runs"] if "model-based" in row["case"]}
+    for split in ("sample", "grasp"):
+        assert mb[(split, "drives ±10 %: model-based (precision)")] == pytest.approx(mb[(split, "reference: model-based (precision)")], abs=0.05)
+    assert all(row["seeds"] == len(p["SEEDS"]) for row in r["summary"])

@@ -39,6 +39,8 @@ QUICK_PARAMETERS: dict[str, dict] = {
                         "SCALING_MAX_EPOCHS": 3, "THESIS_GRASPS": 2, "THESIS_SAMPLES": 2, "WORKERS": 1},
     "12_model_selection": {"EPOCHS": 2, "IMAGE_SIZE": 32, "CAMERA_PX": 96, "FAMILY_SHAPES": 14, "FAMILY_GRASPS": 2, "FAMILY_SAMPLES": 4,
                            "VAL_FRACTION": 0.15, "SEEDS": [0, 1], "THESIS_GRASPS": 2, "THESIS_SAMPLES": 2, "WORKERS": 1},  # 11's datasets
+    "13_drives_and_camera": {"EPOCHS": 2, "IMAGE_SIZE": 32, "CAMERA_PX": 96, "GRASPS_PER_OBJECT": 5, "SAMPLES_PER_OBJECT": 15, "SEEDS": [0],
+                             "VAL_FRACTION": 0.2, "WORKERS": 1},
 }
 
 
