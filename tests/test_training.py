@@ -301,3 +301,26 @@ def test_dropout_acts_on_image_features_in_training_only_and_adds_no_weights(tin
     assert main(["train", str(tiny_dataset), "--epochs", "1", "--image-size", "32", "--dropout", "0.3", "--augment-mirror", "--out", str(tmp_path / "cli")]) == 0
     saved = json.loads((tmp_path / "cli" / "config.json").read_text())["train"]
     assert saved["dropout"] == 0.3 and saved["augment_mirror"] is True
+
+
+def test_flush_denormal_trains_reproducibly_and_leaves_the_flag_as_it_was(tiny_dataset, tmp_path):
+    """``flush_denormal`` runs are seeded like any other, and torch's flush-to-zero is off again afterwards (a
+    subnormal float survives arithmetic), also when the run fails."""
+    tiny = torch.tensor([1e-40], dtype=torch.float32)
+    cfg = preset("cpu", epochs=2, image_size=32, flush_denormal=True)
+    a = train(tiny_dataset, cfg, tmp_path / "a", progress=False)
+    assert (tiny * 1.0).item() > 0
+    b = train(tiny_dataset, cfg, tmp_path / "b", progress=False)
+    pd.testing.assert_frame_equal(a.predictions, b.predictions)
+    assert np.isfinite(a.predictions.E_pred_pa).all()
+    with pytest.raises(ValueError):
+        train(tiny_dataset, cfg.replace(holdout_object="no such object", split="object"), tmp_path / "c", progress=False)
+    assert (tiny * 1.0).item() > 0
+    with pytest.raises(ValueError, match="flush_denormal"):
+        TrainConfig(flush_denormal=1)
+    import json
+
+    from ymlab.__main__ import main
+
+    assert main(["train", str(tiny_dataset), "--epochs", "1", "--image-size", "32", "--flush-denormal", "--out", str(tmp_path / "cli")]) == 0
+    assert json.loads((tmp_path / "cli" / "config.json").read_text())["train"]["flush_denormal"] is True

@@ -69,6 +69,7 @@ class TrainConfig:
     augment_depth_noise_m: float = 0.0  # augmentation: depth noise σ (m) on the network's input pixels, new every epoch, training only
     augment_mirror: bool = False  # augmentation: each training pair flipped left-right / top-bottom at random (model.mirror_pairs)
     dropout: float = 0.0  # probability of zeroing each image feature while training (model.SiameseRegressor)
+    flush_denormal: bool = False  # train with subnormal floats flushed to zero (torch.set_flush_denormal): same results to seed scatter, faster on a CPU
     sensors: str = "ideal"  # a named sensor model (sensors.SENSOR_PRESETS) under the three above
     preload: bool = False  # hold all (resized) images in memory
     num_workers: int = 0
@@ -88,8 +89,9 @@ class TrainConfig:
             raise ValueError(f"augment_depth_noise_m must be a finite σ >= 0 (m), got {self.augment_depth_noise_m}")
         if not 0 <= self.dropout < 1:  # NaN fails too
             raise ValueError(f"dropout must lie in [0, 1), got {self.dropout}")
-        if not isinstance(self.augment_mirror, (bool, np.bool_)):
-            raise ValueError(f"augment_mirror must be True or False, got {self.augment_mirror!r}")
+        for name in ("augment_mirror", "flush_denormal"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         if not 0 <= self.val_fraction < 1:  # NaN fails too
             raise ValueError(f"val_fraction must lie in [0, 1), got {self.val_fraction}")
         if self.lr_schedule not in ("constant", "cosine"):
@@ -364,8 +366,21 @@ def fewer_grasps(index, rows, grasps_per_object: int, seed: int = 0) -> np.ndarr
 def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, progress: bool = True, stop_after_epochs: int | None = None) -> TrainResult:
     """Train on a dataset folder; resumes from ``out_dir/checkpoint.pt`` when it exists.
 
-    ``stop_after_epochs`` ends the run early after that many epochs in this call (to test resuming).
+    ``stop_after_epochs`` ends the run early after that many epochs in this call (to test resuming). With
+    ``config.flush_denormal`` the run flushes subnormal floats to zero while it trains: as the small CNN's
+    gradients shrink, subnormals made its late epochs 3 x slower on this CPU (measured: 8.2 against 2.5 s an
+    epoch of 2,000 family samples at epoch 33).
     """
+    if config.flush_denormal:
+        torch.set_flush_denormal(True)
+        try:
+            return _train(dataset_dir, config, out_dir, progress, stop_after_epochs)
+        finally:
+            torch.set_flush_denormal(False)
+    return _train(dataset_dir, config, out_dir, progress, stop_after_epochs)
+
+
+def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after_epochs: int | None) -> TrainResult:
     import pandas as pd
     from tqdm.auto import tqdm
 
