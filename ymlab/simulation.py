@@ -252,7 +252,7 @@ def episode_drive_stiffness(config: SqueezeConfig, seed: int) -> float:
     """The drives' stiffness (N/m) in the squeeze of seed ``seed``: k = k₀ (1 + σ z), z ~ N(0, 1) clipped to ±3,
     from its own seed stream (the force noise's draws are unchanged); k₀ when σ =
     ``config.drive_stiffness_rel_sigma`` is 0. Both fingers share it: a gripper's drives, calibrated together,
-    are off by the same factor in one episode. With k unknown, the tip distance d = target + 2F/k no longer
+    are off by the same factor in one episode. With k unknown, the tip distance d ≈ target + 2F/k no longer
     encodes the force exactly."""
     sigma = config.drive_stiffness_rel_sigma
     if sigma == 0:
