@@ -351,7 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="augmentation: depth noise sigma (m) on the network's input pixels, drawn afresh every epoch (training only)")
     p.add_argument("--augment-mirror", action="store_true", help="augmentation: flip each training image pair left-right and top-bottom at random (mirrored scenes)")
     p.add_argument("--dropout", type=float, help="probability of zeroing each image feature while training (default 0)")
-    p.add_argument("--flush-denormal", action="store_true", help="flush subnormal floats to zero while training (faster on a CPU; results move within the seed scatter)")
+    p.add_argument("--flush-denormal", action="store_true", help="flush subnormal floats to zero while training (faster on a CPU where they arise, e.g. with weight decay)")
     p.add_argument("--device", help="cpu, cuda, or auto (default)")
     p.add_argument("--seed", type=int)
     p.add_argument("--sensors", help="a named training-time sensor model (ideal, robot, robot_close, d405, encoder: ymlab.sensors.SENSOR_PRESETS)")

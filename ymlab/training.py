@@ -69,7 +69,7 @@ class TrainConfig:
     augment_depth_noise_m: float = 0.0  # augmentation: depth noise σ (m) on the network's input pixels, new every epoch, training only
     augment_mirror: bool = False  # augmentation: each training pair flipped left-right / top-bottom at random (model.mirror_pairs)
     dropout: float = 0.0  # probability of zeroing each image feature while training (model.SiameseRegressor)
-    flush_denormal: bool = False  # train with subnormal floats flushed to zero (torch.set_flush_denormal): same results to seed scatter, faster on a CPU
+    flush_denormal: bool = False  # train with subnormal floats flushed to zero (torch.set_flush_denormal): faster on a CPU where subnormals arise (see train)
     sensors: str = "ideal"  # a named sensor model (sensors.SENSOR_PRESETS) under the three above
     preload: bool = False  # hold all (resized) images in memory
     num_workers: int = 0
@@ -367,9 +367,10 @@ def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, pro
     """Train on a dataset folder; resumes from ``out_dir/checkpoint.pt`` when it exists.
 
     ``stop_after_epochs`` ends the run early after that many epochs in this call (to test resuming). With
-    ``config.flush_denormal`` the run flushes subnormal floats to zero while it trains: as the small CNN's
-    gradients shrink, subnormals made its late epochs 3 x slower on this CPU (measured: 8.2 against 2.5 s an
-    epoch of 2,000 family samples at epoch 33).
+    ``config.flush_denormal`` the run flushes subnormal floats to zero while it trains. Measured on this CPU
+    (notebook 12): with weight decay 1e-3 the small CNN's late epochs ran 3 x slower without it (8.2 against
+    2.5 s an epoch of 2,000 family samples at epoch 33); notebook 11's baseline ran 0-30 % faster with it and
+    gave bit-identical predictions.
     """
     if config.flush_denormal:
         torch.set_flush_denormal(True)
