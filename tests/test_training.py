@@ -304,10 +304,31 @@ def test_dropout_acts_on_image_features_in_training_only_and_adds_no_weights(tin
 
 
 def test_flush_denormal_trains_reproducibly_and_leaves_the_flag_as_it_was(tiny_dataset, tmp_path):
-    """``flush_denormal`` runs are seeded like any other, and torch's flush-to-zero is off again afterwards (a
-    subnormal float survives arithmetic), also when the run fails."""
+    """``flush_denormal`` runs are seeded like any other, and the calling thread's flush-to-zero is as it was
+    afterwards (a subnormal float survives arithmetic when it was off, not when it was on), also when the run
+    fails; while the run trains, the thread flushes."""
+    from ymlab import training
+
     tiny = torch.tensor([1e-40], dtype=torch.float32)
     cfg = preset("cpu", epochs=2, image_size=32, flush_denormal=True)
+    seen = []
+    real = training._train
+
+    def spy(*args):
+        seen.append(training._flushes_denormals())
+        return real(*args)
+
+    training._train = spy
+    try:
+        train(tiny_dataset, cfg, tmp_path / "spy", progress=False)
+        train(tiny_dataset, cfg.replace(flush_denormal=False), tmp_path / "spy_off", progress=False)
+        torch.set_flush_denormal(True)
+        train(tiny_dataset, cfg, tmp_path / "spy_on", progress=False)
+        assert training._flushes_denormals()  # on before, on after
+    finally:
+        torch.set_flush_denormal(False)
+        training._train = real
+    assert seen == [True, False, True]
     a = train(tiny_dataset, cfg, tmp_path / "a", progress=False)
     assert (tiny * 1.0).item() > 0
     b = train(tiny_dataset, cfg, tmp_path / "b", progress=False)

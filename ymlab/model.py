@@ -105,7 +105,10 @@ def mirror_pairs(depth_initial: torch.Tensor, depth_final: torch.Tensor, generat
     that contains the camera (the left-right flip mirrors the camera's side, φ → −φ; the top-bottom flip the
     approach direction, whose reflection plane holds the camera and the contact normal). An isotropic linear
     body's response is invariant under reflection, so the mirrored scene has the same force, distances and g:
-    the label stays exact while the shape is new (``tests/test_fem.py`` checks the invariance on the FEM).
+    the label stays exact while the shape is new (``tests/test_fem.py`` checks the invariance on the FEM; no
+    test renders the mirrored scene). The flipped view does not follow the dataset's camera rule: in the
+    mirrored contact frame the camera sits at φ = −90°, or its image's up runs along −approach (both flips
+    together: a 180° roll), and the gripper is assumed mirror-symmetric across its width.
     """
     b = depth_initial.shape[0]
     flips = torch.rand((b, 2), generator=generator) < 0.5

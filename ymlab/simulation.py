@@ -223,7 +223,7 @@ class SqueezeResult:
     distance_initial_m: float
     distance_final_m: float
     squeeze_final_m: float
-    drive_stiffness_n_m: float = 5e4  # the drives' stiffness in this squeeze (episode_drive_stiffness)
+    drive_stiffness_n_m: float  # the drives' stiffness in this squeeze (episode_drive_stiffness)
     timing_s: dict = field(default_factory=dict)
 
 

@@ -367,18 +367,26 @@ def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, pro
     """Train on a dataset folder; resumes from ``out_dir/checkpoint.pt`` when it exists.
 
     ``stop_after_epochs`` ends the run early after that many epochs in this call (to test resuming). With
-    ``config.flush_denormal`` the run flushes subnormal floats to zero while it trains. Measured on this CPU
+    ``config.flush_denormal`` the run flushes subnormal floats to zero while it trains, on the calling thread
+    (``torch.set_flush_denormal`` sets a per-thread flag: torch's other intra-op threads keep them), and
+    restores the thread's flag afterwards. Measured on this CPU with 2 threads
     (notebook 12): with weight decay 1e-3 the small CNN's late epochs ran 3 x slower without it (8.2 against
     2.5 s an epoch of 2,000 family samples at epoch 33); notebook 11's baseline ran 0-30 % faster with it and
     gave bit-identical predictions.
     """
     if config.flush_denormal:
+        was = _flushes_denormals()
         torch.set_flush_denormal(True)
         try:
             return _train(dataset_dir, config, out_dir, progress, stop_after_epochs)
         finally:
-            torch.set_flush_denormal(False)
+            torch.set_flush_denormal(was)
     return _train(dataset_dir, config, out_dir, progress, stop_after_epochs)
+
+
+def _flushes_denormals() -> bool:
+    """Whether the calling thread flushes subnormal floats to zero (torch's flag is per thread)."""
+    return (torch.tensor([1e-40], dtype=torch.float32) * 1.0).item() == 0.0
 
 
 def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after_epochs: int | None) -> TrainResult:
@@ -486,7 +494,7 @@ def load_model(out_dir: str | Path, device: str = "cpu"):
     out = Path(out_dir)
     meta = json.loads((out / "config.json").read_text())
     cfg = run_config(out)
-    model = SiameseRegressor(cfg.backbone, cfg.head, cfg.image_size, predict_nu=cfg.predict_nu)
+    model = SiameseRegressor(cfg.backbone, cfg.head, cfg.image_size, predict_nu=cfg.predict_nu, dropout=cfg.dropout)
     model.load_state_dict(torch.load(out / "best.pt", map_location=device))
     model.eval()
     return model, Normalizer(**meta["normalizer"]), cfg
