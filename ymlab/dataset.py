@@ -96,12 +96,8 @@ class DatasetConfig:
         """JSON of the configuration; options added after format 1 are left out at their defaults, so datasets
         made before they existed keep their hash."""
         d = asdict(self)
-        for k, default in _LATER_OPTIONS.items():
-            if d[k] == default:
-                del d[k]
-        for k, default in _LATER_SQUEEZE_OPTIONS.items():
-            if d["squeeze"][k] == default:
-                del d["squeeze"][k]
+        _drop_defaults(d, _LATER_OPTIONS)
+        _drop_defaults(d["squeeze"], _LATER_SQUEEZE_OPTIONS)
         return json.dumps(d, sort_keys=True)
 
     @classmethod
@@ -126,6 +122,13 @@ class DatasetConfig:
 
 _LATER_OPTIONS = {"nu_range": None, "nu_grid_points": 8, "grasp_mu": 0.01, "object_scale": 1.0, "mesher": "ftetwild"}
 _LATER_SQUEEZE_OPTIONS = {"drive_stiffness_rel_sigma": 0.0}  # the same for SqueezeConfig's fields
+
+
+def _drop_defaults(d: dict, later: dict) -> None:
+    """Remove from ``d`` the options of ``later`` that are at their defaults (in place)."""
+    for k, default in later.items():
+        if d[k] == default:
+            del d[k]
 
 
 def family_dataset_config(n_shapes: int, grasps_per_shape: int = 5, samples_per_shape: int = 10, grasp_mu: float = 0.3,

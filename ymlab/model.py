@@ -96,6 +96,12 @@ def augment_depth_images(images: torch.Tensor, sigma_m: float, generator: torch.
     return torch.where(images == BACKGROUND, images, images + noise)
 
 
+def check_dropout(p: float) -> None:
+    """Raise ValueError unless ``p`` is a dropout probability in [0, 1) (NaN fails too)."""
+    if not 0 <= p < 1:
+        raise ValueError(f"dropout must lie in [0, 1), got {p}")
+
+
 def mirror_pairs(depth_initial: torch.Tensor, depth_final: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
     """Both images (B, 1, H, W) of each sample flipped left-right with probability 1/2 and, independently,
     top-bottom with probability 1/2 (the same flips for a sample's initial and final image), drawn from
@@ -162,8 +168,7 @@ class SiameseRegressor(nn.Module):
         super().__init__()
         if head not in HEADS:
             raise ValueError(f"unknown head {head!r}; choose one of {HEADS}")
-        if not 0 <= dropout < 1:  # NaN fails too
-            raise ValueError(f"dropout must lie in [0, 1), got {dropout}")
+        check_dropout(dropout)
         self.backbone_name, self.head, self.image_size, self.predict_nu, self.dropout = backbone, head, image_size, predict_nu, float(dropout)
         self.backbone = make_backbone(backbone, image_size)
         n = self.backbone.out_features

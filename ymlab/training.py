@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 from .dataset import SqueezeDataset, config_hash, load_index, split_indices, split_three
 from .sensors import DEPTH_NOISE_STREAM, SENSOR_PRESETS, camera_depth, measured_distances, measured_forces, sensor_noise
 from .store import DEPTH_KEYS, DatasetFolder, atomic_path
-from .model import Normalizer, SiameseRegressor, augment_depth_images, loss_fn, mirror_pairs, predict_E, predict_nu
+from .model import Normalizer, SiameseRegressor, augment_depth_images, check_dropout, loss_fn, mirror_pairs, predict_E, predict_nu
 from .sensors import SensorNoise
 
 
@@ -87,8 +87,7 @@ class TrainConfig:
             raise ValueError(f"lr must be positive and weight_decay >= 0, both finite; got {self.lr}, {self.weight_decay}")
         if not (np.isfinite(self.augment_depth_noise_m) and self.augment_depth_noise_m >= 0):
             raise ValueError(f"augment_depth_noise_m must be a finite σ >= 0 (m), got {self.augment_depth_noise_m}")
-        if not 0 <= self.dropout < 1:  # NaN fails too
-            raise ValueError(f"dropout must lie in [0, 1), got {self.dropout}")
+        check_dropout(self.dropout)
         for name in ("augment_mirror", "flush_denormal"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
