@@ -206,3 +206,28 @@ def test_seed_summary_reports_mean_and_range_over_seeds():
     assert (s.loc["a", "95 % (%) mean"], s.loc["a", "95 % (%) min"], s.loc["a", "95 % (%) max"]) == (3.0, 1.0, 6.0)
     assert s.loc["a", "within x2 mean"] == pytest.approx(0.7) and "within x2 min" not in s  # a range only for `spread`
     assert list(seed_summary(runs, "split", "within x2").columns) == ["split", "seeds", "within x2 mean"]  # one column by name
+
+
+def test_signed_error_summary_and_calibration_by_object_remove_a_known_bias():
+    from ymlab.analysis import calibrate_by_object, signed_error_summary
+
+    rng = np.random.default_rng(0)
+    n = 400
+    obj = np.where(np.arange(n) % 2, "lemon", "orange")
+    E = rng.uniform(2e4, 5e5, n)
+    bias = np.where(obj == "lemon", 0.8, 1.1)  # a per-object factor, as a too-stiff or too-soft mesh gives
+    scatter = np.exp(rng.normal(0, 0.02, n))
+    p = pd.DataFrame({"split": "test", "object": obj, "grasp_id": 0, "E_true_pa": E, "E_pred_pa": E * bias * scatter})
+    s = signed_error_summary(p[p.object == "lemon"])
+    assert s["median signed (%)"] == pytest.approx(-20.0, abs=0.5)
+    assert s["signed 2.5 % (%)"] < s["median signed (%)"] < s["signed 97.5 % (%)"]
+    train, test = p.iloc[: n // 2], p.iloc[n // 2:]
+    fixed = calibrate_by_object(train, test)
+    assert set(fixed.columns) == set(test.columns) and (fixed.E_true_pa == test.E_true_pa).all()
+    for name in ("lemon", "orange"):
+        assert signed_error_summary(fixed[fixed.object == name])["median signed (%)"] == pytest.approx(0.0, abs=0.5)
+        assert signed_error_summary(test[test.object == name])["median signed (%)"] != pytest.approx(0.0, abs=5)
+    ratio = (fixed.E_pred_pa / test.E_pred_pa).groupby(test.object).agg(["min", "max"])  # one factor per object
+    assert np.allclose(ratio["min"], ratio["max"], rtol=1e-12)
+    with pytest.raises(ValueError, match="orange"):
+        calibrate_by_object(train[train.object == "lemon"], test)

@@ -474,3 +474,42 @@ def test_object_split_without_a_holdout_draws_unseen_objects_for_validation_and_
         split_three(index, "object", 0.5)
     with pytest.raises(ValueError, match="none for validation"):
         split_indices(index[index.object.isin(["o1", "o2", "o3", "o4"])], "object", 0.1)  # 4 objects x 0.1: none
+
+
+def test_a_contact_refined_dataset_keeps_the_grasps_and_samples_and_refines_the_mesh(reference, tmp_path):
+    """``contact_size_m``: the grasps are sampled on the mesher's mesh as without it, then gmsh remeshes each object
+    finer around every grasp's contacts; the samples' E and noise seeds are those of the dataset without it."""
+    from ymlab.__main__ import build_parser, generate_config
+    from ymlab.references import grasp_contacts_m
+    from ymlab.objects import load_surface
+
+    folder, _ = reference
+    assert "contact_size_m" not in SMALL.to_json()  # old datasets keep their hash
+    refined = SMALL.replace(contact_size_m=0.004)
+    assert DatasetConfig.from_json(refined.to_json()) == refined
+    assert generate_config(build_parser().parse_args(["generate", "out", "--contact-size", "0.002"])) == DatasetConfig(contact_size_m=0.002)
+    for bad in (0.0, -1e-3, 0.05, float("nan")):
+        with pytest.raises(ValueError, match="contact_size_m"):
+            SMALL.replace(contact_size_m=bad)
+    index = generate(tmp_path / "refined", refined, workers=1, progress=False)
+    ref_index = load_index(folder)
+    assert (index[["sample", "object", "grasp_id", "E_pa"]].to_numpy() == ref_index[["sample", "object", "grasp_id", "E_pa"]].to_numpy()).all()
+    a, b = DatasetFolder(folder), DatasetFolder(tmp_path / "refined")
+    for name in SMALL.objects:
+        ga, gb = a.grasps(name), b.grasps(name)
+        assert all(np.array_equal(getattr(ga, k), getattr(gb, k)) for k in ("center_m", "quaternion_wxyz", "p1_m", "p2_m"))
+        coarse, fine = a.mesh(name), b.mesh(name)
+        assert fine.min_dihedral_deg().min() > 5.0  # coarser away from the contacts (12 mm), so not more tets here
+        contacts = np.vstack([grasp_contacts_m(load_surface(name), gb[i]) for i in range(len(gb))])
+        fine_edge, coarse_edge = _median_edge_near_m(fine, contacts, 0.005), _median_edge_near_m(coarse, contacts, 0.005)
+        assert fine_edge < 1.6 * 0.004 and fine_edge < coarse_edge  # about the size asked for, finer than the dataset's
+    g_fine, g_coarse = index.static_force_n / index.E_pa, ref_index.static_force_n / ref_index.E_pa
+    assert ((g_fine > 0) & (np.abs(np.log(g_fine / g_coarse)) < np.log(1.5))).all()  # the same squeezes, another mesh
+
+
+def _median_edge_near_m(mesh, points_m, radius_m: float) -> float:
+    """The median edge length (m) of the tetrahedra whose centroid lies within ``radius_m`` of one of the points."""
+    e = mesh.nodes[mesh.tets[:, [0, 1, 2, 3, 0, 1]]] - mesh.nodes[mesh.tets[:, [1, 2, 3, 0, 2, 3]]]
+    mid = mesh.nodes[mesh.tets].mean(axis=1)
+    near = np.sqrt(((mid[:, None, :] - np.asarray(points_m)[None]) ** 2).sum(-1)).min(axis=1) < radius_m
+    return float(np.median(np.linalg.norm(e, axis=2)[near]))

@@ -324,3 +324,35 @@ def test_13_drives_and_camera(quick_run):
     for split in ("sample", "grasp"):
         assert mb[(split, "drives ±10 %: model-based (precision)")] == pytest.approx(mb[(split, "reference: model-based (precision)")], abs=0.05)
     assert all(row["seeds"] == len(p["SEEDS"]) for row in r["summary"])
+
+
+def test_14_independent_reference(quick_run):
+    r = quick_run[0]["14_independent_reference"]["results"]
+    p = QUICK_PARAMETERS["14_independent_reference"]
+    assert r["samples"] == 4 * p["SAMPLES_PER_OBJECT"] and r["contact_size_m"] == p["CONTACT_SIZE_M"]
+    assert all(m["independent_min_dihedral_deg"] > 5 and m["independent_tets"] != m["dataset_tets"] for m in r["meshes"].values())
+    lo, hi = r["nu_range"]
+    assert lo <= r["nu_drawn"][0] < r["nu_drawn"][1] < hi
+    factors = {(row["factor"], row["object"]): row for row in r["force_factors"]}
+    assert {o for _, o in factors} == {"banana", "lemon", "orange", "rectangle", "all"}
+    for row in factors.values():
+        assert 0 < row["min"] <= row["2.5 %"] <= row["median"] <= row["97.5 %"] <= row["max"]
+    nu = factors[("ν (per sample)", "all")]
+    assert 0.95 < nu["min"] and nu["max"] < 1.05  # ±0.05 in ν moves g by a few per cent at most
+    assert factors[("mesh (per grasp)", "all")]["max"] - factors[("mesh (per grasp)", "all")]["min"] > 0.01  # another mesh: g differs
+    cases = ["learned, its own dataset", "learned, independent reference", "learned, calibrated by object", "model-based, the dataset's model",
+             "model-based, the dataset's model, calibrated by object", "model-based, independent mesh, ν assumed 0.3",
+             "model-based, independent mesh and true ν (precision)"]
+    assert [(row["split"], row["seed"], row["case"]) for row in r["runs"]] == [(s, seed, c) for s in ("sample", "grasp") for seed in p["SEEDS"] for c in cases]
+    for row in r["runs"]:
+        q = [row[k] for k in ("68 % (%)", "95 % (%)", "99.7 % (%)")]
+        assert all(math.isfinite(x) and x >= 0 for x in q) and q == sorted(q)
+        assert row["signed 2.5 % (%)"] <= row["median signed (%)"] <= row["signed 97.5 % (%)"]
+    by = {(row["split"], row["case"]): row for row in r["runs"]}
+    dataset = factors[("dataset's model (per sample)", "all")]["median"]
+    for split in ("sample", "grasp"):
+        assert by[(split, "model-based, independent mesh and true ν (precision)")]["95 % (%)"] < 1.0  # the noise floor
+        # the dataset's model overstates g by its factor, so it understates E by about 1/factor
+        assert by[(split, "model-based, the dataset's model")]["median signed (%)"] == pytest.approx((1 / dataset - 1) * 100, abs=3.0)
+    nh = r["neohookean"]
+    assert [row["object"] for row in nh] == p["NEOHOOKEAN_OBJECTS"] and all(1.0 < row["neohookean_over_linear"] < 1.1 for row in nh)

@@ -137,6 +137,7 @@ def generate_config(args):
         objects=tuple(_object_spec(o) for o in args.objects) if args.objects else None, samples_per_object=args.samples_per_object,
         grasps_per_object=args.grasps_per_object, E_distribution=args.E_distribution, nu=args.nu,
         nu_range=tuple(args.nu_range) if args.nu_range else None, grasp_mu=args.grasp_mu, seed=args.seed, mesher=args.mesher,
+        contact_size_m=args.contact_size,
     )
     if args.E_min is not None or args.E_max is not None:
         changes["E_range_pa"] = (lo if args.E_min is None else args.E_min, hi if args.E_max is None else args.E_max)
@@ -317,6 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nu-range", type=float, nargs=2, metavar=("LOW", "HIGH"), help="draw ν uniformly per sample instead")
     p.add_argument("--grasp-mu", type=float, help=f"grasp sampler friction coefficient; default {d.grasp_mu} (the thesis's)")
     p.add_argument("--mesher", choices=MESHERS, help=f"mesher of curved objects; default {d.mesher} (gmsh: 10-20 x faster, finer)")
+    p.add_argument("--contact-size", type=float, metavar="SIZE_M",
+                   help="remesh each object with gmsh at this element size (m) around every grasp's contacts, after sampling the "
+                        "grasps on the mesher's mesh: an independent, finer reference of the same grasps; default none")
     p.add_argument("--squeeze", type=float, help=f"m; default {d.squeeze.squeeze_m}")
     p.add_argument("--noise", type=float, help=f"force-sensor noise sigma (N); default {d.squeeze.force_noise_n}")
     p.add_argument("--drive-stiffness-sigma", type=float, metavar="REL_SIGMA",

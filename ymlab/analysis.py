@@ -78,6 +78,29 @@ def accuracy_summary(predictions: pd.DataFrame) -> dict:
             **within_factor(p.E_true_pa, p.E_pred_pa)}
 
 
+def signed_error_summary(predictions: pd.DataFrame) -> dict:
+    """The bias of a predictions table: the median of the signed error (E_pred − E_true)/E_true (%) and its 2.5 and
+    97.5 % quantiles. Against a reference the model did not make, this says how far off E is in absolute terms,
+    which the absolute-error quantiles of :func:`accuracy_summary` do not (a 20 % bias and a 20 % scatter read alike)."""
+    p = with_errors(predictions)
+    signed = ((p.E_pred_pa - p.E_true_pa) / p.E_true_pa * 100).to_numpy()
+    lo, med, hi = np.percentile(signed, [2.5, 50.0, 97.5])
+    return {"median signed (%)": float(med), "signed 2.5 % (%)": float(lo), "signed 97.5 % (%)": float(hi)}
+
+
+def calibrate_by_object(train: pd.DataFrame, test: pd.DataFrame) -> pd.DataFrame:
+    """``test``'s estimates divided, per object, by the median of E_pred/E_true over ``train``'s rows of that
+    object: a per-object bias removed with factors fitted on training rows only (e.g. a model made on one mesh,
+    calibrated against a finer reference on the training grasps). ValueError for an object ``train`` lacks."""
+    ratio = (with_errors(train).E_pred_pa / train.E_true_pa).groupby(train.object).median()
+    missing = sorted(set(test.object) - set(ratio.index))
+    if missing:
+        raise ValueError(f"no training rows to calibrate objects {missing}")
+    out = test.copy()
+    out["E_pred_pa"] = test.E_pred_pa / test.object.map(ratio).to_numpy()
+    return out
+
+
 def seed_summary(runs: pd.DataFrame, by, columns=("95 % (%)",), spread=("95 % (%)", "validation 95 % (%)")) -> pd.DataFrame:
     """How a result of several seeds is reported: per group of ``by`` the number of seeds (rows), the mean of each
     of ``columns`` (``"<column> mean"``) and, for those of them also in ``spread``, the smallest and largest

@@ -51,6 +51,10 @@ class DatasetConfig:
     seed: int = 0
     object_scale: float = 1.0  # factor to metres of the objects given as mesh files (e.g. 1e-3 for millimetres)
     mesher: str = "ftetwild"  # or "gmsh": 10-20 x faster meshing at finer elements (meshes.gmsh_object_mesh)
+    # An independent, finer mesh (m): the grasps are sampled on the mesher's mesh as without it (so they are the
+    # same dataset's grasps), then each object is remeshed by gmsh with this element size within the pads'
+    # half-diagonal of every grasp's contacts, growing to 3 x (references.graded_mesh). None: the mesher's mesh.
+    contact_size_m: float | None = None
 
     def __post_init__(self):
         if not self.objects or any(not (is_object_name(o) or is_mesh_file(o)) for o in self.objects):
@@ -65,6 +69,8 @@ class DatasetConfig:
             raise ValueError(f"objects must not repeat (mesh files go by their stem): {self.objects}")
         if self.mesher not in MESHERS:
             raise ValueError(f"mesher must be one of {MESHERS}, got {self.mesher!r}")
+        if self.contact_size_m is not None and not (np.isfinite(self.contact_size_m) and 0 < self.contact_size_m < 0.05):
+            raise ValueError(f"contact_size_m must be an element size in (0, 0.05) m, or None, got {self.contact_size_m}")
         if not (np.isfinite(self.object_scale) and self.object_scale > 0):
             raise ValueError(f"object_scale must be positive and finite, got {self.object_scale}")
         if self.nu_range is not None:
@@ -120,7 +126,8 @@ class DatasetConfig:
         return dataclasses.replace(self, **changes)
 
 
-_LATER_OPTIONS = {"nu_range": None, "nu_grid_points": 8, "grasp_mu": 0.01, "object_scale": 1.0, "mesher": "ftetwild"}
+_LATER_OPTIONS = {"nu_range": None, "nu_grid_points": 8, "grasp_mu": 0.01, "object_scale": 1.0, "mesher": "ftetwild",
+                 "contact_size_m": None}
 _LATER_SQUEEZE_OPTIONS = {"drive_stiffness_rel_sigma": 0.0}  # the same for SqueezeConfig's fields
 
 
@@ -360,20 +367,25 @@ def _prepare_object(folder: str, config_json: str, o: int, spec: str) -> None:
 
     store, config = DatasetFolder(folder), DatasetConfig.from_json(config_json)
     name = object_key(spec)
-    mpath = store.mesh_path(name)
-    if not mpath.exists():
-        mesh = mesh_for(spec, config.object_scale, mesher=config.mesher)
-        with atomic_path(mpath) as tmp:
-            mesh.save(tmp)
-    else:
-        mesh = store.mesh(name)
-    gpath = store.grasps_path(name)
+    mpath, gpath = store.mesh_path(name), store.grasps_path(name)
+    refined = config.contact_size_m is not None
+    base = None  # the mesher's mesh: the dataset's mesh, or where the grasps are sampled before refining
     if not gpath.exists():
+        base = store.mesh(name) if mpath.exists() and not refined else mesh_for(spec, config.object_scale, mesher=config.mesher)
         sampler = GraspSamplerConfig(n_grasps=config.grasps_per_object, mu=config.grasp_mu, seed=config.seed * 1000 + o,
                                      max_width_m=max_grasp_width_m(config.squeeze))
-        save_grasps(sample_grasps(load_surface(spec, config.object_scale), name, sampler, config.squeeze.gripper, tet_mesh=mesh), gpath)
+        save_grasps(sample_grasps(load_surface(spec, config.object_scale), name, sampler, config.squeeze.gripper, tet_mesh=base), gpath)
     elif len(store.grasps(name)) != config.grasps_per_object:
         raise ValueError(f"{gpath}: holds a different number of grasps than the configuration asks for")
+    if not mpath.exists():
+        if refined:
+            from .references import graded_mesh
+
+            mesh = graded_mesh(load_surface(spec, config.object_scale), store.grasps(name), config.contact_size_m, pads=config.squeeze.gripper.pad)
+        else:
+            mesh = base if base is not None else mesh_for(spec, config.object_scale, mesher=config.mesher)
+        with atomic_path(mpath) as tmp:
+            mesh.save(tmp)
 
 
 def _pending(folder: Path, config: DatasetConfig, tasks: list[ShardTask]) -> list[ShardTask]:

@@ -124,18 +124,27 @@ def grasp_contacts_m(surface, grasp) -> np.ndarray:
 
 def graded_mesh(surface, grasp, size_near_m: float, near_m: float | None = None, size_far_m: float | None = None, grade: float = 0.4,
                 pads=None):
-    """A gmsh mesh of ``surface`` graded around ``grasp``'s contacts (:func:`grasp_contacts_m`): ``size_near_m`` (m)
-    within ``near_m`` of them (default: the pads' half-diagonal, so the whole footprint is fine), growing by
-    ``grade`` per metre to ``size_far_m`` (default 3 × ``size_near_m``). What ``python -m ymlab squeeze --refine``
-    meshes with."""
+    """A gmsh mesh of ``surface`` graded around the contacts (:func:`grasp_contacts_m`) of ``grasp``, or of every
+    grasp of a sequence (e.g. an object's :class:`ymlab.grasps.GraspSet`): ``size_near_m`` (m) within ``near_m`` of
+    them (default: the pads' half-diagonal, so the whole footprint is fine), growing by ``grade`` per metre to
+    ``size_far_m`` (default 3 × ``size_near_m``); made again with Netgen's optimiser where a dihedral angle is
+    below :data:`ymlab.meshes.MIN_DIHEDRAL_DEG`, as :func:`ymlab.meshes.gmsh_object_mesh` does. What ``python -m
+    ymlab squeeze --refine`` meshes with, and a dataset with ``contact_size_m`` (:class:`ymlab.dataset.DatasetConfig`)."""
     from .gripper import PadGeometry
-    from .meshes import SizeField, gmsh_tetrahedralize
+    from .meshes import MIN_DIHEDRAL_DEG, SizeField, gmsh_tetrahedralize
 
     pads = pads or PadGeometry()
+    grasps = [grasp] if hasattr(grasp, "closing") else [grasp[i] for i in range(len(grasp))]
+    if not grasps:
+        raise ValueError("graded_mesh needs at least one grasp")
     near = 0.5 * math.hypot(pads.length_m, pads.width_m) if near_m is None else near_m
     far = 3.0 * size_near_m if size_far_m is None else size_far_m
-    field = SizeField(far, tuple(map(tuple, grasp_contacts_m(surface, grasp))), size_near_m, near, grade)
-    return gmsh_tetrahedralize(surface, field)
+    points = np.vstack([grasp_contacts_m(surface, g) for g in grasps])
+    field = SizeField(far, tuple(map(tuple, points)), size_near_m, near, grade)
+    mesh = gmsh_tetrahedralize(surface, field)
+    if float(mesh.min_dihedral_deg().min()) < MIN_DIHEDRAL_DEG:
+        mesh = gmsh_tetrahedralize(surface, field, netgen=True)
+    return mesh
 
 
 @dataclass

@@ -41,6 +41,9 @@ QUICK_PARAMETERS: dict[str, dict] = {
                            "VAL_FRACTION": 0.15, "SEEDS": [0, 1], "THESIS_GRASPS": 2, "THESIS_SAMPLES": 2, "WORKERS": 1},  # 11's datasets
     "13_drives_and_camera": {"EPOCHS": 2, "IMAGE_SIZE": 32, "CAMERA_PX": 96, "GRASPS_PER_OBJECT": 5, "SAMPLES_PER_OBJECT": 15, "SEEDS": [0],
                              "VAL_FRACTION": 0.2, "WORKERS": 1},
+    "14_independent_reference": {"EPOCHS": 2, "IMAGE_SIZE": 32, "CAMERA_PX": 96, "GRASPS_PER_OBJECT": 5, "SAMPLES_PER_OBJECT": 15,
+                                 "SEEDS": [0], "VAL_FRACTION": 0.2, "CONTACT_SIZE_M": 0.004, "NU_GRID_POINTS": 2, "NEOHOOKEAN_OBJECTS": ["lemon"],
+                                 "WORKERS": 1},  # 13's datasets and runs
 }
 
 
