@@ -356,3 +356,22 @@ def test_14_independent_reference(quick_run):
         assert by[(split, "model-based, the dataset's model")]["median signed (%)"] == pytest.approx((1 / dataset - 1) * 100, abs=3.0)
     nh = r["neohookean"]
     assert [row["object"] for row in nh] == p["NEOHOOKEAN_OBJECTS"] and all(1.0 < row["neohookean_over_linear"] < 1.1 for row in nh)
+
+
+def test_15_new_grasps(quick_run):
+    r = quick_run[0]["15_new_grasps"]["results"]
+    p = QUICK_PARAMETERS["15_new_grasps"]
+    sel = r["selection"]
+    names = list(dict.fromkeys(row["candidate"] for row in sel))  # the parameters' order (the results' JSON sorts keys)
+    assert set(names) == set(r["candidates"]) and "baseline" in names and r["samples"] == 4 * p["SAMPLES_PER_OBJECT"]
+    assert [(row["candidate"], row["seed"]) for row in sel] == [(n, s) for n in names for s in p["SEEDS"]]
+    mean_val = {n: sum(row["validation 95 % (%)"] for row in sel if row["candidate"] == n) / len(p["SEEDS"]) for n in names}
+    assert r["chosen"] == min(mean_val, key=mean_val.get)  # chosen on validation only
+    sets = {(row["candidate"], row["test set"]) for row in r["runs"]}
+    assert sets == {(n, "test grasps") for n in names} | {(n, "test grasps, independent reference") for n in {"baseline", r["chosen"]}}
+    for row in r["runs"]:
+        q = [row[k] for k in ("68 % (%)", "95 % (%)", "99.7 % (%)")]
+        assert all(math.isfinite(x) and x >= 0 for x in q) and q == sorted(q)
+        assert row["validation 95 % (%)"] == next(s["validation 95 % (%)"] for s in sel if (s["candidate"], s["seed"]) == (row["candidate"], row["seed"]))
+    n_test = {row["samples"] for row in r["runs"]}
+    assert len(n_test) == 1  # every candidate and the independent reference on the same test samples

@@ -44,6 +44,8 @@ QUICK_PARAMETERS: dict[str, dict] = {
     "14_independent_reference": {"EPOCHS": 2, "IMAGE_SIZE": 32, "CAMERA_PX": 96, "GRASPS_PER_OBJECT": 5, "SAMPLES_PER_OBJECT": 15,
                                  "SEEDS": [0], "VAL_FRACTION": 0.2, "CONTACT_SIZE_M": 0.004, "NU_GRID_POINTS": 2, "NEOHOOKEAN_OBJECTS": ["lemon"],
                                  "WORKERS": 1},  # 13's datasets and runs
+    "15_new_grasps": {"EPOCHS": 2, "IMAGE_SIZE": 32, "CAMERA_PX": 96, "GRASPS_PER_OBJECT": 5, "SAMPLES_PER_OBJECT": 15, "SEEDS": [0],
+                      "VAL_FRACTION": 0.2, "CONTACT_SIZE_M": 0.004, "NU_GRID_POINTS": 2, "WORKERS": 1},  # 13's and 14's datasets
 }
 
 
