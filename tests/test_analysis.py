@@ -221,12 +221,15 @@ def test_signed_error_summary_and_calibration_by_object_remove_a_known_bias():
     s = signed_error_summary(p[p.object == "lemon"])
     assert s["median signed (%)"] == pytest.approx(-20.0, abs=0.5)
     assert s["signed 2.5 % (%)"] < s["median signed (%)"] < s["signed 97.5 % (%)"]
-    train, test = p.iloc[: n // 2], p.iloc[n // 2:]
+    train, test = p.iloc[: n // 2], p.iloc[n // 2:].copy()
+    test["E_pred_pa"] *= np.where(test.object == "lemon", 1.05, 0.97)  # test rows of their own bias: the factor is train's
+    train_ratio = (train.E_pred_pa / train.E_true_pa).groupby(train.object).median()
     fixed = calibrate_by_object(train, test)
+    assert np.allclose(fixed.E_pred_pa, test.E_pred_pa / test.object.map(train_ratio), rtol=1e-14, atol=0)
     assert set(fixed.columns) == set(test.columns) and (fixed.E_true_pa == test.E_true_pa).all()
-    for name in ("lemon", "orange"):
-        assert signed_error_summary(fixed[fixed.object == name])["median signed (%)"] == pytest.approx(0.0, abs=0.5)
-        assert signed_error_summary(test[test.object == name])["median signed (%)"] != pytest.approx(0.0, abs=5)
+    for name, left in (("lemon", 5.0), ("orange", -3.0)):  # what train's factor cannot know of is left
+        assert signed_error_summary(fixed[fixed.object == name])["median signed (%)"] == pytest.approx(left, abs=0.6)
+        assert signed_error_summary(test[test.object == name])["median signed (%)"] != pytest.approx(left, abs=5)
     ratio = (fixed.E_pred_pa / test.E_pred_pa).groupby(test.object).agg(["min", "max"])  # one factor per object
     assert np.allclose(ratio["min"], ratio["max"], rtol=1e-12)
     with pytest.raises(ValueError, match="orange"):

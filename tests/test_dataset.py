@@ -505,6 +505,13 @@ def test_a_contact_refined_dataset_keeps_the_grasps_and_samples_and_refines_the_
         assert fine_edge < 1.6 * 0.004 and fine_edge < coarse_edge  # about the size asked for, finer than the dataset's
     g_fine, g_coarse = index.static_force_n / index.E_pa, ref_index.static_force_n / ref_index.E_pa
     assert ((g_fine > 0) & (np.abs(np.log(g_fine / g_coarse)) < np.log(1.5))).all()  # the same squeezes, another mesh
+    nodes = b.mesh("lemon").nodes.copy()
+    b.grasps_path("lemon").unlink()  # a graded mesh whose grasps are gone is not kept under new grasps
+    with pytest.raises(ValueError, match="graded around grasps"):
+        generate(tmp_path / "refined", refined, workers=1, progress=False)
+    b.mesh_path("lemon").unlink()  # both gone: both made again, the same (the shards, which record their hashes, are kept)
+    again = generate(tmp_path / "refined", refined, workers=1, progress=False)
+    assert np.array_equal(b.mesh("lemon").nodes, nodes) and again.equals(index)
 
 
 def _median_edge_near_m(mesh, points_m, radius_m: float) -> float:

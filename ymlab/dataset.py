@@ -368,24 +368,30 @@ def _prepare_object(folder: str, config_json: str, o: int, spec: str) -> None:
     store, config = DatasetFolder(folder), DatasetConfig.from_json(config_json)
     name = object_key(spec)
     mpath, gpath = store.mesh_path(name), store.grasps_path(name)
-    refined = config.contact_size_m is not None
-    base = None  # the mesher's mesh: the dataset's mesh, or where the grasps are sampled before refining
-    if not gpath.exists():
-        base = store.mesh(name) if mpath.exists() and not refined else mesh_for(spec, config.object_scale, mesher=config.mesher)
-        sampler = GraspSamplerConfig(n_grasps=config.grasps_per_object, mu=config.grasp_mu, seed=config.seed * 1000 + o,
-                                     max_width_m=max_grasp_width_m(config.squeeze))
-        save_grasps(sample_grasps(load_surface(spec, config.object_scale), name, sampler, config.squeeze.gripper, tet_mesh=base), gpath)
-    elif len(store.grasps(name)) != config.grasps_per_object:
-        raise ValueError(f"{gpath}: holds a different number of grasps than the configuration asks for")
-    if not mpath.exists():
-        if refined:
+    sampler = GraspSamplerConfig(n_grasps=config.grasps_per_object, mu=config.grasp_mu, seed=config.seed * 1000 + o,
+                                 max_width_m=max_grasp_width_m(config.squeeze))
+    sample = lambda mesh: save_grasps(sample_grasps(load_surface(spec, config.object_scale), name, sampler, config.squeeze.gripper,  # noqa: E731
+                                                    tet_mesh=mesh), gpath)
+    if config.contact_size_m is None:  # the mesher's mesh, written first; the grasps sampled on the mesh written
+        if not mpath.exists():
+            with atomic_path(mpath) as tmp:
+                mesh_for(spec, config.object_scale, mesher=config.mesher).save(tmp)
+        if not gpath.exists():
+            sample(store.mesh(name))
+    else:  # the grasps sampled on the mesher's mesh (as without contact_size_m), then the mesh graded around them
+        if not gpath.exists():
+            if mpath.exists():
+                raise ValueError(f"{mpath}: a mesh graded around grasps that {gpath} no longer holds; remove the mesh too, "
+                                 "and both are made again")
+            sample(mesh_for(spec, config.object_scale, mesher=config.mesher))
+        if not mpath.exists():
             from .references import graded_mesh
 
             mesh = graded_mesh(load_surface(spec, config.object_scale), store.grasps(name), config.contact_size_m, pads=config.squeeze.gripper.pad)
-        else:
-            mesh = base if base is not None else mesh_for(spec, config.object_scale, mesher=config.mesher)
-        with atomic_path(mpath) as tmp:
-            mesh.save(tmp)
+            with atomic_path(mpath) as tmp:
+                mesh.save(tmp)
+    if len(store.grasps(name)) != config.grasps_per_object:
+        raise ValueError(f"{gpath}: holds a different number of grasps than the configuration asks for")
 
 
 def _pending(folder: Path, config: DatasetConfig, tasks: list[ShardTask]) -> list[ShardTask]:

@@ -144,6 +144,12 @@ def graded_mesh(surface, grasp, size_near_m: float, near_m: float | None = None,
     mesh = gmsh_tetrahedralize(surface, field)
     if float(mesh.min_dihedral_deg().min()) < MIN_DIHEDRAL_DEG:
         mesh = gmsh_tetrahedralize(surface, field, netgen=True)
+        worst = float(mesh.min_dihedral_deg().min())
+        if worst < MIN_DIHEDRAL_DEG:
+            import warnings
+
+            warnings.warn(f"the graded mesh keeps a dihedral angle of {worst:.2g} degrees after Netgen's optimiser (below "
+                          f"{MIN_DIHEDRAL_DEG:g}); its stiffness may be poorly conditioned", RuntimeWarning, stacklevel=2)
     return mesh
 
 
