@@ -519,7 +519,12 @@ def gmsh_object_mesh(surface: trimesh.Trimesh, edge_length_r: float = GMSH_EDGE_
     come from the mesh, so a dataset stays consistent; the shape departs from its name's)."""
     if not (np.isfinite(edge_length_r) and edge_length_r > 0):
         raise ValueError(f"edge_length_r must be positive, got {edge_length_r}")
-    size_m = edge_length_r * float(np.linalg.norm(surface.extents))
+    return gmsh_without_slivers(surface, edge_length_r * float(np.linalg.norm(surface.extents)))
+
+
+def gmsh_without_slivers(surface: trimesh.Trimesh, size_m: float | SizeField) -> TetMesh:
+    """:func:`gmsh_tetrahedralize` at ``size_m``, made again with Netgen's optimiser where a dihedral angle is below
+    :data:`MIN_DIHEDRAL_DEG`; a RuntimeWarning where one stays below it."""
     mesh = gmsh_tetrahedralize(surface, size_m)
     if float(mesh.min_dihedral_deg().min()) < MIN_DIHEDRAL_DEG:
         mesh = gmsh_tetrahedralize(surface, size_m, netgen=True)
@@ -528,7 +533,7 @@ def gmsh_object_mesh(surface: trimesh.Trimesh, edge_length_r: float = GMSH_EDGE_
             import warnings
 
             warnings.warn(f"gmsh's mesh keeps a dihedral angle of {worst:.2g} degrees after Netgen's optimiser (below "
-                          f"{MIN_DIHEDRAL_DEG:g}); its stiffness may be poorly conditioned", RuntimeWarning, stacklevel=2)
+                          f"{MIN_DIHEDRAL_DEG:g}); its stiffness may be poorly conditioned", RuntimeWarning, stacklevel=3)
     return mesh
 
 

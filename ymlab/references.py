@@ -127,11 +127,10 @@ def graded_mesh(surface, grasp, size_near_m: float, near_m: float | None = None,
     """A gmsh mesh of ``surface`` graded around the contacts (:func:`grasp_contacts_m`) of ``grasp``, or of every
     grasp of a sequence (e.g. an object's :class:`ymlab.grasps.GraspSet`): ``size_near_m`` (m) within ``near_m`` of
     them (default: the pads' half-diagonal, so the whole footprint is fine), growing by ``grade`` per metre to
-    ``size_far_m`` (default 3 × ``size_near_m``); made again with Netgen's optimiser where a dihedral angle is
-    below :data:`ymlab.meshes.MIN_DIHEDRAL_DEG`, as :func:`ymlab.meshes.gmsh_object_mesh` does. What ``python -m
-    ymlab squeeze --refine`` meshes with, and a dataset with ``contact_size_m`` (:class:`ymlab.dataset.DatasetConfig`)."""
+    ``size_far_m`` (default 3 × ``size_near_m``), without slivers (:func:`ymlab.meshes.gmsh_without_slivers`). What
+    ``python -m ymlab squeeze --refine`` meshes with, and a dataset with ``contact_size_m`` (:class:`ymlab.dataset.DatasetConfig`)."""
     from .gripper import PadGeometry
-    from .meshes import MIN_DIHEDRAL_DEG, SizeField, gmsh_tetrahedralize
+    from .meshes import SizeField, gmsh_without_slivers
 
     pads = pads or PadGeometry()
     grasps = [grasp] if hasattr(grasp, "closing") else [grasp[i] for i in range(len(grasp))]
@@ -140,17 +139,7 @@ def graded_mesh(surface, grasp, size_near_m: float, near_m: float | None = None,
     near = 0.5 * math.hypot(pads.length_m, pads.width_m) if near_m is None else near_m
     far = 3.0 * size_near_m if size_far_m is None else size_far_m
     points = np.vstack([grasp_contacts_m(surface, g) for g in grasps])
-    field = SizeField(far, tuple(map(tuple, points)), size_near_m, near, grade)
-    mesh = gmsh_tetrahedralize(surface, field)
-    if float(mesh.min_dihedral_deg().min()) < MIN_DIHEDRAL_DEG:
-        mesh = gmsh_tetrahedralize(surface, field, netgen=True)
-        worst = float(mesh.min_dihedral_deg().min())
-        if worst < MIN_DIHEDRAL_DEG:
-            import warnings
-
-            warnings.warn(f"the graded mesh keeps a dihedral angle of {worst:.2g} degrees after Netgen's optimiser (below "
-                          f"{MIN_DIHEDRAL_DEG:g}); its stiffness may be poorly conditioned", RuntimeWarning, stacklevel=2)
-    return mesh
+    return gmsh_without_slivers(surface, SizeField(far, tuple(map(tuple, points)), size_near_m, near, grade))
 
 
 @dataclass
