@@ -375,3 +375,47 @@ def test_15_new_grasps(quick_run):
         assert row["validation 95 % (%)"] == next(s["validation 95 % (%)"] for s in sel if (s["candidate"], s["seed"]) == (row["candidate"], row["seed"]))
     n_test = {row["samples"] for row in r["runs"]}
     assert len(n_test) == 1  # every candidate and the independent reference on the same test samples
+
+
+def test_16_ensembles(quick_run):
+    r = quick_run[0]["16_ensembles"]["results"]
+    p = QUICK_PARAMETERS["16_ensembles"]
+    estimators = list(r["estimators"])
+    assert len(estimators) == 4 and {tuple(v) for v in r["estimators"].values()} == {(1, False), (1, True), (2, False), (2, True)}
+    sel = r["selection"]
+    assert {(x["question"], x["candidate"], x["estimator"], x["split seed"]) for x in sel} == {
+        (q, c, e, s) for q, cs in r["candidates"].items() for c in cs for e in estimators for s in p["SPLIT_SEEDS"]}
+    for q, (cand, est) in r["chosen"].items():  # chosen on the mean validation error only
+        mean = {}
+        for x in sel:
+            if x["question"] == q:
+                mean.setdefault((x["candidate"], x["estimator"]), []).append(x["validation 95 % (%)"])
+        assert (cand, est) == min(mean, key=lambda k: sum(mean[k]) / len(mean[k]))
+    members = r["members"]
+    assert len(members) == sum(len(cs) for cs in r["candidates"].values()) * len(p["SPLIT_SEEDS"]) * len(p["SEED_OFFSETS"])
+    assert {m["seed"] - m["split seed"] for m in members} == set(p["SEED_OFFSETS"])
+    runs = r["runs"]
+    for row in runs:
+        q = [row[k] for k in ("68 % (%)", "95 % (%)", "99.7 % (%)")]
+        assert all(math.isfinite(x) and x >= 0 for x in q) and q == sorted(q)
+        single, spread = row["estimator"].startswith("single"), row["median member spread (log E)"]
+        assert (spread is None or math.isnan(spread)) == single  # a single model has no spread
+        if not single:
+            assert spread > 0  # members with other seeds differ
+    sets = {(row["question"], row["test set"]) for row in runs}
+    assert sets == {("grasps", "test grasps"), ("grasps", "test grasps, independent reference"), ("shapes", "family test shapes"),
+                    ("shapes", "thesis's four, gmsh mesh")}
+    assert [(row["candidate"], row["estimator"]) for row in runs if row["test set"] == "test grasps, independent reference"] == \
+        [tuple(r["chosen"]["grasps"])] * len(p["SPLIT_SEEDS"])
+    for q, test_set in (("grasps", "test grasps"), ("shapes", "family test shapes")):
+        n = {row["samples"] for row in runs if (row["question"], row["test set"]) == (q, test_set)}
+        assert len(n) == 1  # every option on the same test samples
+    # member 0 is notebook 15's and 12's run: "single" reproduces their test numbers
+    r15 = {(x["candidate"], x["seed"]): x["95 % (%)"] for x in quick_run[0]["15_new_grasps"]["results"]["runs"] if x["test set"] == "test grasps"}
+    r12 = {(x["configuration"], x["seed"]): x["95 % (%)"] for x in quick_run[0]["12_model_selection"]["results"]["runs"]
+           if x["test set"] == "family test shapes"}
+    for row in runs:
+        if row["estimator"] == "single" and row["test set"] == "test grasps" and (row["candidate"], row["split seed"]) in r15:
+            assert row["95 % (%)"] == pytest.approx(r15[(row["candidate"], row["split seed"])], rel=1e-6)
+        if row["estimator"] == "single" and row["test set"] == "family test shapes" and (row["candidate"], row["split seed"]) in r12:
+            assert row["95 % (%)"] == pytest.approx(r12[(row["candidate"], row["split seed"])], rel=1e-6)

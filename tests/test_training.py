@@ -345,3 +345,77 @@ def test_flush_denormal_trains_reproducibly_and_leaves_the_flag_as_it_was(tiny_d
 
     assert main(["train", str(tiny_dataset), "--epochs", "1", "--image-size", "32", "--flush-denormal", "--out", str(tmp_path / "cli")]) == 0
     assert json.loads((tmp_path / "cli" / "config.json").read_text())["train"]["flush_denormal"] is True
+
+
+def test_mirror_average_is_the_mean_over_the_four_views_and_invariant_under_a_flip(tiny_dataset, tmp_path, capsys):
+    """``mirror_average_output`` averages the network over the four mirrored views of a pair; a flipped pair then
+    gives the same estimate (the group average is flip-invariant), which the plain network does not; ``evaluate``
+    and ``estimate`` use it on request, and a model whose views differ gets another estimate with it."""
+    from ymlab.estimate import estimate
+    from ymlab.model import MIRROR_FLIPS, mirror_average_output
+
+    torch.manual_seed(0)
+    m = SiameseRegressor("small", "physics", 32).eval()
+    d0, d1, s = torch.randn(5, 1, 32, 32), torch.randn(5, 1, 32, 32), torch.randn(5, 3)
+    with torch.no_grad():
+        avg = mirror_average_output(m, d0, d1, s)
+        by_hand = (m(d0, d1, s) + m(d0.flip(-1), d1.flip(-1), s) + m(d0.flip(-2), d1.flip(-2), s) + m(d0.flip(-1, -2), d1.flip(-1, -2), s)) / 4
+        torch.testing.assert_close(avg, by_hand)
+        for dims in MIRROR_FLIPS[1:]:
+            torch.testing.assert_close(mirror_average_output(m, d0.flip(dims), d1.flip(dims), s), avg, rtol=1e-5, atol=1e-6)
+            assert not torch.allclose(m(d0.flip(dims), d1.flip(dims), s), m(d0, d1, s), rtol=1e-4)
+    train(tiny_dataset, preset("cpu", epochs=2, image_size=32), tmp_path / "run", progress=False)
+    plain = evaluate(tmp_path / "run", tiny_dataset)
+    mirrored = evaluate(tmp_path / "run", tiny_dataset, mirror_average=True)
+    assert (plain[["object", "grasp_id", "sample"]].to_numpy() == mirrored[["object", "grasp_id", "sample"]].to_numpy()).all()
+    assert not np.allclose(plain.E_pred_pa, mirrored.E_pred_pa, rtol=1e-5)
+    import json
+
+    from ymlab.__main__ import main
+    from ymlab.dataset import SqueezeDataset
+
+    assert main(["evaluate", str(tmp_path / "run"), str(tiny_dataset), "--mirror-average"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    err = np.abs(mirrored.E_pred_pa / mirrored.E_true_pa - 1) * 100
+    assert out["mirror_average"] is True and out["95 % (%)"] == pytest.approx(np.percentile(err, 95), rel=1e-4)
+    index = load_index(tiny_dataset)
+    item = SqueezeDataset(tiny_dataset)[0]
+    args = (item["depth_initial"][0].numpy(), item["depth_final"][0].numpy(), float(index.force_n[0]), float(index.distance_final_m[0]),
+            float(index.distance_initial_m[0]))
+    for k, how in ((False, plain), (True, mirrored)):
+        E = estimate(tmp_path / "run", *args, mirror_average=k)["E_pa"]
+        assert E == pytest.approx(float(how.set_index("sample").E_pred_pa[int(index["sample"][0])]), rel=1e-4)
+
+
+def test_ensemble_members_share_the_split_and_differ_in_seed(tiny_dataset, tmp_path):
+    """Members of ``ensemble_members`` train on the same rows (the split of the first member's seed) with other
+    seeds, so their predictions differ; ``ensemble_predictions`` combines them as the geometric mean and refuses
+    members of other rows. ``split_seed`` alone moves the split."""
+    from ymlab.analysis import ensemble_predictions
+    from ymlab.training import ensemble_members, split_rows
+
+    index = load_index(tiny_dataset)
+    cfg = preset("cpu", epochs=2, image_size=32, split="grasp", val_fraction=0.25, test_split=True, seed=1)
+    members = ensemble_members(cfg, (0, 100))
+    assert members[0] == cfg and members[1].seed == 101 and members[1].split_seed == 1
+    parts = [split_rows(index, m) for m in members]
+    assert all((a == b).all() for a, b in zip(*parts))
+    moved = [split_rows(index, cfg.replace(split_seed=s))[0] for s in range(6)]  # some split seed moves the training grasps
+    assert any(set(m) != set(parts[0][0]) for m in moved)
+    assert (split_rows(index, cfg.replace(seed=7, split_seed=1))[2] == parts[0][2]).all()
+    for bad in ((), (0, 0), (-1,)):
+        with pytest.raises(ValueError, match="seed_offsets"):
+            ensemble_members(cfg, bad)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="split_seed"):
+            cfg.replace(split_seed=bad)
+    runs = [train(tiny_dataset, m, tmp_path / f"m{k}", progress=False).predictions for k, m in enumerate(members)]
+    assert not np.allclose(runs[0].E_pred_pa, runs[1].E_pred_pa, rtol=1e-4)
+    e = ensemble_predictions(runs)
+    np.testing.assert_allclose(e.E_pred_pa, np.sqrt(runs[0].E_pred_pa * runs[1].E_pred_pa), rtol=1e-12)
+    np.testing.assert_allclose(e.E_spread_rel, np.abs(np.log(runs[0].E_pred_pa / runs[1].E_pred_pa)) / np.sqrt(2), rtol=1e-9)
+    assert list(e.columns[:5]) == ["split", "object", "grasp_id", "sample", "E_true_pa"]
+    with pytest.raises(ValueError, match="other rows"):
+        ensemble_predictions([runs[0], runs[1].iloc[::-1]])
+    with pytest.raises(ValueError, match="at least two"):
+        ensemble_predictions(runs[:1])

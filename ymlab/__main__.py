@@ -183,7 +183,7 @@ def _cmd_train(args):
     from .training import preset, run_dir, train
 
     changes = {k: v for k, v in {"epochs": args.epochs, "image_size": args.image_size, "split": args.split, "holdout_object": args.holdout_object,
-                                 "device": args.device, "seed": args.seed, "force_noise_n": args.force_noise, "depth_noise_m": args.depth_noise,
+                                 "device": args.device, "seed": args.seed, "split_seed": args.split_seed, "force_noise_n": args.force_noise, "depth_noise_m": args.depth_noise,
                                  "depth_quantum_m": args.depth_quantum, "sensors": args.sensors,
                                  "augment_depth_noise_m": args.augment_depth_noise, "dropout": args.dropout}.items() if v is not None}
     if args.augment_mirror:
@@ -212,8 +212,9 @@ def _cmd_evaluate(args):
     own = {k: v for k, v in (("force_sigma_n", args.force_noise), ("depth_sigma_m", args.depth_noise)) if v is not None}
     noise = sensor_noise(args.sensors, args.seed, **own)
     noise = noise if (noise.touches_force or noise.touches_depth or noise.touches_distance) else None
-    p = evaluate(args.run, args.dataset, rows, noise=noise, split_name=args.split)
-    print(json.dumps({"run": str(args.run), "dataset": str(args.dataset), "split": args.split, **accuracy_summary(p)}))
+    p = evaluate(args.run, args.dataset, rows, noise=noise, split_name=args.split, mirror_average=args.mirror_average)
+    print(json.dumps({"run": str(args.run), "dataset": str(args.dataset), "split": args.split, "mirror_average": args.mirror_average,
+                      **accuracy_summary(p)}))
 
 
 def _cmd_estimate(args):
@@ -226,7 +227,7 @@ def _cmd_estimate(args):
         pass
     r = estimate(args.model if len(args.model) > 1 else args.model[0], args.depth_initial, args.depth_final, force, args.distance,
                  args.distance_initial, rate_hz=args.rate, camera_r_m=args.camera_distance, camera_fovy_deg=args.camera_fov,
-                 squeeze_m=args.squeeze, approach_gap_m=args.approach_gap, depth_unit_m=args.depth_unit)
+                 squeeze_m=args.squeeze, approach_gap_m=args.approach_gap, depth_unit_m=args.depth_unit, mirror_average=args.mirror_average)
     print(json.dumps(r))
     for w in r["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
@@ -358,6 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flush-denormal", action="store_true", help="flush subnormal floats to zero while training (faster on a CPU where they arise, e.g. with weight decay)")
     p.add_argument("--device", help="cpu, cuda, or auto (default)")
     p.add_argument("--seed", type=int)
+    p.add_argument("--split-seed", type=int, help="seed of the split where it differs from --seed (an ensemble's members on one split); default: --seed")
     p.add_argument("--sensors", help="a named training-time sensor model (ideal, robot, robot_close, d405, encoder: ymlab.sensors.SENSOR_PRESETS)")
     p.add_argument("--test-split", action="store_true", help="hold out a test set too (train/validation/test; see dataset.split_three)")
     p.add_argument("--out", help="training folder (default data/training/<preset>_<split>)")
@@ -372,6 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth-noise", type=float, help="test-time depth noise sigma (m)")
     p.add_argument("--sensors", default="ideal", help="a named sensor model at test time (ideal, robot, robot_close, d405, encoder: ymlab.sensors.SENSOR_PRESETS)")
     p.add_argument("--seed", type=int, default=0, help="seed of the test-time noise")
+    p.add_argument("--mirror-average", action="store_true", help="average each estimate over the four mirrored views of its image pair")
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser("estimate", help="estimate E from your own measurements with a trained model")
@@ -390,6 +393,8 @@ def build_parser() -> argparse.ArgumentParser:
     for flag, what in (("--camera-distance", "camera distance to the contact (m)"), ("--camera-fov", "camera vertical field of view (deg)"),
                        ("--squeeze", "commanded squeeze (m)"), ("--approach-gap", "pad-to-contact gap before the squeeze (m)")):
         p.add_argument(flag, type=float, help=f"the measurement's {what}: checked against the model's (optional)")
+    p.add_argument("--mirror-average", action="store_true", help="average each model's estimate over the four mirrored views of the image pair "
+                   "(for models trained with --augment-mirror)")
     p.set_defaults(func=_cmd_estimate)
 
     p = sub.add_parser("notebooks", help="run the numbered notebooks in order with papermill")

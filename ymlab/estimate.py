@@ -196,11 +196,13 @@ def depth_warnings(depth_m: np.ndarray, camera_r_m: float, name: str = "depth_in
 
 def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: float, distance_initial_m: float, rate_hz: float | None = None,
              camera_r_m: float | None = None, camera_fovy_deg: float | None = None, squeeze_m: float | None = None,
-             approach_gap_m: float | None = None, depth_unit_m: float = PNG_DEPTH_UNIT_M) -> dict:
+             approach_gap_m: float | None = None, depth_unit_m: float = PNG_DEPTH_UNIT_M, mirror_average: bool = False) -> dict:
     """E (Pa) from one squeeze with the best model of a training folder (``data/training/<preset>_<split>``), or
     with several (an ensemble, e.g. the seeds of one configuration): then E is their geometric mean and
     ``E_spread_rel`` the standard deviation of their log E, a lower bound on the uncertainty. ν too where the
-    models predict it (else ``"nu": None``). Depth PNGs are read at ``depth_unit_m`` metres per count.
+    models predict it (else ``"nu": None``). Depth PNGs are read at ``depth_unit_m`` metres per count. With
+    ``mirror_average`` each model's output is averaged over the four mirrored views of the image pair
+    (:func:`ymlab.model.mirror_average_output`; meant for models trained with the mirror augmentation).
 
     Declare the measurement's conventions (``camera_r_m``, ``camera_fovy_deg``, ``squeeze_m``,
     ``approach_gap_m``) to have them checked against the model's (:func:`check_conventions`); the result lists the
@@ -210,7 +212,7 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
     camera's (:func:`depth_warnings`)."""
     import torch
 
-    from .model import predict_E, predict_nu
+    from .model import mirror_average_output, predict_E, predict_nu
     from .training import _resize, load_model, run_conventions
 
     dirs = [Path(model_dir)] if isinstance(model_dir, (str, Path)) else [Path(d) for d in model_dir]
@@ -245,7 +247,7 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
         Ft = torch.tensor([F], dtype=torch.float32)
         scal = norm.scalars(Ft, torch.tensor([dist0], dtype=torch.float32), torch.tensor([dist1], dtype=torch.float32))
         with torch.no_grad():
-            out = model(imgs[0], imgs[1], scal)
+            out = mirror_average_output(model, imgs[0], imgs[1], scal) if mirror_average else model(imgs[0], imgs[1], scal)
         nu = predict_nu(norm, out)
         E = float(predict_E(model, norm, out, Ft)[0])
         if not (np.isfinite(E) and E > 0) or (nu is not None and not np.isfinite(float(nu[0]))):

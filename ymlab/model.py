@@ -96,6 +96,21 @@ def augment_depth_images(images: torch.Tensor, sigma_m: float, generator: torch.
     return torch.where(images == BACKGROUND, images, images + noise)
 
 
+#: The four mirrored views of an image pair, as flipped image dimensions: as recorded, left-right, top-bottom, both
+#: (the flips :func:`mirror_pairs` draws from).
+MIRROR_FLIPS = ((), (-1,), (-2,), (-2, -1))
+
+
+def mirror_average_output(model: nn.Module, depth_initial: torch.Tensor, depth_final: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
+    """The network's output averaged over the four mirrored views of each pair (:data:`MIRROR_FLIPS`), the same flips
+    for both images: a test-time use of the mirror symmetry of :func:`mirror_pairs` (each view has the same label).
+
+    For the physics head the output is standardised log g, so the estimate is E = F / exp(mean log g), the
+    geometric mean of the four views' E; for the thesis head the mean of their E."""
+    views = [model(*(d.flip(dims) if dims else d for d in (depth_initial, depth_final)), scalars) for dims in MIRROR_FLIPS]
+    return torch.stack(views).mean(0)
+
+
 def check_dropout(p: float) -> None:
     """Raise ValueError unless ``p`` is a dropout probability in [0, 1) (NaN fails too)."""
     if not 0 <= p < 1:

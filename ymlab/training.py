@@ -36,7 +36,8 @@ if TYPE_CHECKING:
 from .dataset import SqueezeDataset, config_hash, load_index, split_indices, split_three
 from .sensors import DEPTH_NOISE_STREAM, SENSOR_PRESETS, camera_depth, measured_distances, measured_forces, sensor_noise
 from .store import DEPTH_KEYS, DatasetFolder, atomic_path
-from .model import Normalizer, SiameseRegressor, augment_depth_images, check_dropout, loss_fn, mirror_pairs, predict_E, predict_nu
+from .model import (Normalizer, SiameseRegressor, augment_depth_images, check_dropout, loss_fn, mirror_average_output, mirror_pairs, predict_E,
+                    predict_nu)
 from .sensors import SensorNoise
 
 
@@ -75,6 +76,7 @@ class TrainConfig:
     num_workers: int = 0
     device: str = "auto"
     seed: int = 0
+    split_seed: int | None = None  # the seed of the split (split_rows) where it differs from ``seed``, e.g. an ensemble's members on one split; None: ``seed``
 
     def __post_init__(self):
         for name in ("image_size", "batch_size", "epochs", "train_grasps_per_object", "train_objects"):
@@ -91,6 +93,8 @@ class TrainConfig:
         for name in ("augment_mirror", "flush_denormal"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if self.split_seed is not None and (isinstance(self.split_seed, bool) or not isinstance(self.split_seed, (int, np.integer)) or self.split_seed < 0):
+            raise ValueError(f"split_seed must be None or a whole number >= 0, got {self.split_seed!r}")
         if not 0 <= self.val_fraction < 1:  # NaN fails too
             raise ValueError(f"val_fraction must lie in [0, 1), got {self.val_fraction}")
         if self.lr_schedule not in ("constant", "cosine"):
@@ -228,13 +232,15 @@ def _atomic_save(obj, path: Path):
         torch.save(obj, tmp)
 
 
-def _evaluate(model, norm, data: _Batches, device, batch_size=256):
-    """(E predictions (Pa), ν predictions or None, mean loss) over all rows of ``data``."""
+def _evaluate(model, norm, data: _Batches, device, batch_size=256, mirror_average: bool = False):
+    """(E predictions (Pa), ν predictions or None, mean loss) over all rows of ``data``; with ``mirror_average`` the
+    network's output averaged over the four mirrored views of each pair (:func:`ymlab.model.mirror_average_output`)."""
     model.eval()
     preds, nus, losses = np.zeros(len(data)), np.full(len(data), np.nan), []
+    forward = (lambda *x: mirror_average_output(model, *x)) if mirror_average else model  # noqa: E731
     with torch.no_grad():
         for d0, d1, s, E, F, nu, idx in data.batches(np.arange(len(data)), batch_size):
-            out = model(d0.to(device), d1.to(device), s.to(device)).cpu()
+            out = forward(d0.to(device), d1.to(device), s.to(device)).cpu()
             losses.append(float(loss_fn(model, norm, out, E, F, nu)) * len(idx))
             preds[idx] = predict_E(model, norm, out, F).numpy()
             if model.predict_nu:
@@ -304,6 +310,18 @@ def protocol_config(preset_name: str, split: str, seed: int, val_fraction: float
     return preset(preset_name, **sizes, split=split, seed=seed, val_fraction=val_fraction, test_split=True, **changes)
 
 
+def ensemble_members(config: TrainConfig, seed_offsets=(0, 100, 200)) -> list[TrainConfig]:
+    """The configurations of an ensemble on ``config``'s split: one per offset, training with seed
+    ``config.seed + offset`` on the split drawn with ``config``'s split seed (an offset of 0 is ``config`` itself, so
+    an existing run is the first member). Members differ in their initial weights, batch order and augmentation
+    draws only; their train, validation and test rows are the same (:func:`split_rows`)."""
+    offsets = [int(k) for k in seed_offsets]
+    if not offsets or len(set(offsets)) != len(offsets) or min(offsets) < 0:
+        raise ValueError(f"seed_offsets must be distinct whole numbers >= 0, at least one; got {list(seed_offsets)}")
+    split_seed = config.seed if config.split_seed is None else config.split_seed
+    return [config if k == 0 else config.replace(seed=config.seed + k, split_seed=split_seed) for k in offsets]
+
+
 def equal_step_epochs(base_epochs: int, n_samples: int, n_reference: int, max_epochs: int) -> int:
     """Epochs that give a run on ``n_samples`` training samples about as many optimiser steps as ``base_epochs``
     on ``n_reference`` (so on a data-scaling curve a small training set is not also under-trained), at least
@@ -324,16 +342,18 @@ def split_rows(index, config: TrainConfig):
     ``config.test_split``): the one place a run's split is made, so ``evaluate`` can remake it. With
     ``train_grasps_per_object`` the training rows keep only that many grasps of each object
     (:func:`fewer_grasps`), with ``train_objects`` only that many of the training objects (:func:`fewer_objects`);
-    validation and test are unchanged."""
-    args = (index, config.split, config.val_fraction, config.seed, config.holdout_object)
+    validation and test are unchanged. All of them are drawn with ``config.split_seed`` where it is set, else
+    with ``config.seed``."""
+    seed = config.seed if config.split_seed is None else config.split_seed
+    args = (index, config.split, config.val_fraction, seed, config.holdout_object)
     if config.test_split:
         tr, va, te = split_three(*args)
     else:
         (tr, va), te = split_indices(*args), np.array([], int)
     if config.train_grasps_per_object is not None:
-        tr = fewer_grasps(index, tr, config.train_grasps_per_object, config.seed)
+        tr = fewer_grasps(index, tr, config.train_grasps_per_object, seed)
     if config.train_objects is not None:
-        tr = fewer_objects(index, tr, config.train_objects, config.seed)
+        tr = fewer_objects(index, tr, config.train_objects, seed)
     return tr, va, te
 
 
@@ -500,9 +520,11 @@ def load_model(out_dir: str | Path, device: str = "cpu"):
 
 
 def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: SensorNoise | None = None, split_name: str = "test",
-             device: str = "auto"):
+             device: str = "auto", mirror_average: bool = False):
     """Predictions (a table like ``predictions.csv``) of a finished run's best model on any dataset's rows
-    (default: all), with sensor ``noise`` added at test time (None: the measurements as recorded)."""
+    (default: all), with sensor ``noise`` added at test time (None: the measurements as recorded); with
+    ``mirror_average`` each estimate averages the four mirrored views of its pair
+    (:func:`ymlab.model.mirror_average_output`)."""
     model, norm, cfg = load_model(run_dir, "cpu")
     folder = Path(dataset_dir)
     index = load_index(folder)
@@ -514,7 +536,7 @@ def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: Sen
     dev = _device(device)
     model.to(dev)
     data = _Batches(folder, index, rows, cfg, norm, noise)
-    pred, nus, _ = _evaluate(model, norm, data, dev)
+    pred, nus, _ = _evaluate(model, norm, data, dev, mirror_average=mirror_average)
     return _predictions_table(split_name, index, rows, pred, nus)
 
 
