@@ -383,8 +383,11 @@ def test_16_ensembles(quick_run):
     estimators = list(r["estimators"])
     assert len(estimators) == 4 and {tuple(v) for v in r["estimators"].values()} == {(1, False), (1, True), (2, False), (2, True)}
     sel = r["selection"]
+    pooled = list(r["pooled"])  # every candidate's members of a question with several, in one ensemble
+    assert {tuple(v) for v in r["pooled"].values()} == {(2 * 3, False), (2 * 3, True)}  # 2 members of the grasps' 3 candidates
     assert {(x["question"], x["candidate"], x["estimator"], x["split seed"]) for x in sel} == {
-        (q, c, e, s) for q, cs in r["candidates"].items() for c in cs for e in estimators for s in p["SPLIT_SEEDS"]}
+        (q, c, e, s) for q, cs in r["candidates"].items() for c in cs for e in estimators for s in p["SPLIT_SEEDS"]} | {
+        ("grasps", "all candidates", e, s) for e in pooled for s in p["SPLIT_SEEDS"]}
     for q, (cand, est) in r["chosen"].items():  # chosen on the mean validation error only
         mean = {}
         for x in sel:
@@ -392,6 +395,7 @@ def test_16_ensembles(quick_run):
                 mean.setdefault((x["candidate"], x["estimator"]), []).append(x["validation 95 % (%)"])
         assert (cand, est) == min(mean, key=lambda k: sum(mean[k]) / len(mean[k]))
     members = r["members"]
+    assert len(r["candidates"]["grasps"]) == 3 and len(r["candidates"]["shapes"]) == 1
     assert len(members) == sum(len(cs) for cs in r["candidates"].values()) * len(p["SPLIT_SEEDS"]) * len(p["SEED_OFFSETS"])
     assert {m["seed"] - m["split seed"] for m in members} == set(p["SEED_OFFSETS"])
     runs = r["runs"]
