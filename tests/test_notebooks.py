@@ -414,12 +414,14 @@ def test_16_ensembles(quick_run):
     for q, test_set in (("grasps", "test grasps"), ("shapes", "family test shapes")):
         n = {row["samples"] for row in runs if (row["question"], row["test set"]) == (q, test_set)}
         assert len(n) == 1  # every option on the same test samples
-    # member 0 is notebook 15's and 12's run: "single" reproduces their test numbers
+    # member 0 is notebook 15's and 12's run: "single" reproduces their numbers
     r15 = {(x["candidate"], x["seed"]): x["95 % (%)"] for x in quick_run[0]["15_new_grasps"]["results"]["runs"] if x["test set"] == "test grasps"}
-    r12 = {(x["configuration"], x["seed"]): x["95 % (%)"] for x in quick_run[0]["12_model_selection"]["results"]["runs"]
-           if x["test set"] == "family test shapes"}
-    for row in runs:
-        if row["estimator"] == "single" and row["test set"] == "test grasps" and (row["candidate"], row["split seed"]) in r15:
-            assert row["95 % (%)"] == pytest.approx(r15[(row["candidate"], row["split seed"])], rel=1e-6)
-        if row["estimator"] == "single" and row["test set"] == "family test shapes" and (row["candidate"], row["split seed"]) in r12:
-            assert row["95 % (%)"] == pytest.approx(r12[(row["candidate"], row["split seed"])], rel=1e-6)
+    singles = [row for row in runs if row["estimator"] == "single" and row["test set"] == "test grasps"]
+    assert {(row["candidate"], row["split seed"]) for row in singles} <= set(r15) and singles
+    for row in singles:
+        assert row["95 % (%)"] == pytest.approx(r15[(row["candidate"], row["split seed"])], rel=1e-6)
+    r12 = quick_run[0]["12_model_selection"]["results"]
+    mirror12 = next(x["validation 95 % (%)"] for x in r12["selection"] if x["candidate"] == "mirror")  # its selection seed's run
+    mirror16 = next(x["validation 95 % (%)"] for x in sel if (x["question"], x["candidate"], x["estimator"], x["split seed"]) ==
+                    ("shapes", "mirror", "single", r12["selection_seed"]))
+    assert mirror16 == pytest.approx(mirror12, rel=1e-6)

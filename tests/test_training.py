@@ -361,6 +361,9 @@ def test_mirror_average_is_the_mean_over_the_four_views_and_invariant_under_a_fl
         avg = mirror_average_output(m, d0, d1, s)
         by_hand = (m(d0, d1, s) + m(d0.flip(-1), d1.flip(-1), s) + m(d0.flip(-2), d1.flip(-2), s) + m(d0.flip(-1, -2), d1.flip(-1, -2), s)) / 4
         torch.testing.assert_close(avg, by_hand)
+        with pytest.raises(ValueError, match="eval"):
+            mirror_average_output(m.train(), d0, d1, s)
+        m.eval()
         for dims in MIRROR_FLIPS[1:]:
             torch.testing.assert_close(mirror_average_output(m, d0.flip(dims), d1.flip(dims), s), avg, rtol=1e-5, atol=1e-6)
             assert not torch.allclose(m(d0.flip(dims), d1.flip(dims), s), m(d0, d1, s), rtol=1e-4)
@@ -399,13 +402,20 @@ def test_ensemble_members_share_the_split_and_differ_in_seed(tiny_dataset, tmp_p
     members = ensemble_members(cfg, (0, 100))
     assert members[0] == cfg and members[1].seed == 101 and members[1].split_seed == 1
     parts = [split_rows(index, m) for m in members]
-    assert all((a == b).all() for a, b in zip(*parts))
+    assert all(np.array_equal(a, b) for a, b in zip(*parts))
     moved = [split_rows(index, cfg.replace(split_seed=s))[0] for s in range(6)]  # some split seed moves the training grasps
     assert any(set(m) != set(parts[0][0]) for m in moved)
-    assert (split_rows(index, cfg.replace(seed=7, split_seed=1))[2] == parts[0][2]).all()
-    for bad in ((), (0, 0), (-1,)):
+    assert np.array_equal(split_rows(index, cfg.replace(seed=7, split_seed=1))[2], parts[0][2])
+    fewer = cfg.replace(val_fraction=0.2, train_grasps_per_object=1)  # the nested subset follows the split seed too
+    picks = [split_rows(index, m)[0] for m in ensemble_members(fewer, (0, 1, 2, 3))]
+    assert all(np.array_equal(picks[0], x) for x in picks[1:])
+    assert any(not np.array_equal(split_rows(index, fewer.replace(seed=s))[0], picks[0]) for s in (2, 3, 4))  # ... which differs by seed
+    assert cfg.replace(split_seed=1) == cfg and cfg.replace(split_seed=1).split_seed is None  # the same split: one configuration
+    for bad in ((), (0, 0), (-1,), (0, 1.5), (0, True), "0"):
         with pytest.raises(ValueError, match="seed_offsets"):
             ensemble_members(cfg, bad)
+    with pytest.raises(ValueError, match="sensor noise"):
+        ensemble_members(cfg.replace(depth_noise_m=1e-4))
     for bad in (-1, 1.5, True):
         with pytest.raises(ValueError, match="split_seed"):
             cfg.replace(split_seed=bad)
@@ -419,3 +429,12 @@ def test_ensemble_members_share_the_split_and_differ_in_seed(tiny_dataset, tmp_p
         ensemble_predictions([runs[0], runs[1].iloc[::-1]])
     with pytest.raises(ValueError, match="at least two"):
         ensemble_predictions(runs[:1])
+    with pytest.raises(ValueError, match="predict ν"):
+        ensemble_predictions([runs[0], runs[1].assign(nu_pred=0.3)])
+    import json
+
+    from ymlab.__main__ import main
+
+    assert main(["train", str(tiny_dataset), "--epochs", "1", "--image-size", "32", "--seed", "5", "--split-seed", "1",
+                 "--out", str(tmp_path / "cli")]) == 0
+    assert json.loads((tmp_path / "cli" / "config.json").read_text())["train"]["split_seed"] == 1

@@ -107,23 +107,26 @@ ENSEMBLE_KEYS = ("split", "object", "grasp_id", "sample", "E_true_pa")
 def ensemble_predictions(members) -> pd.DataFrame:
     """One predictions table from several models' tables of the same rows (an ensemble, e.g. training seeds on one
     split): E_pred the geometric mean of the members' (as :func:`ymlab.estimate.estimate` combines an ensemble),
-    ν_pred the mean where the members predict it, ``E_spread_rel`` the standard deviation of their log E. The
-    members must hold the same rows in the same order (:data:`ENSEMBLE_KEYS`); ValueError otherwise."""
+    ν_pred their mean where they predict it (all or none of them), ``E_spread_rel`` the standard deviation of
+    their log E. The members must hold the same rows in the same order (:data:`ENSEMBLE_KEYS`); ValueError
+    otherwise."""
     members = list(members)
     if len(members) < 2:
         raise ValueError(f"an ensemble needs at least two members' predictions, got {len(members)}")
     first = members[0].reset_index(drop=True)
     keys = [k for k in ENSEMBLE_KEYS if k in first]
     for k, m in enumerate(members[1:], 1):
-        if len(m) != len(first) or not (m[keys].reset_index(drop=True) == first[keys]).all().all():
+        if set(keys) - set(m.columns) or len(m) != len(first) or not (m[keys].reset_index(drop=True) == first[keys]).all().all():
             raise ValueError(f"ensemble member {k} holds other rows than member 0 (compare {keys}): members must be evaluated on the same rows")
+    if len({"nu_pred" in m for m in members}) > 1:
+        raise ValueError("an ensemble's members must all predict ν, or none of them")
     logE = np.log(np.stack([m.E_pred_pa.to_numpy(float) for m in members]))
     if not np.isfinite(logE).all():
         raise ValueError("an ensemble member has a non-positive or non-finite E_pred_pa")
     out = first[keys + [c for c in ("nu_true",) if c in first]].copy()
     out["E_pred_pa"] = np.exp(logE.mean(0))
     out["E_spread_rel"] = logE.std(0, ddof=1)
-    if all("nu_pred" in m for m in members):
+    if "nu_pred" in first:
         out["nu_pred"] = np.mean([m.nu_pred.to_numpy(float) for m in members], axis=0)
     return out
 

@@ -106,7 +106,10 @@ def mirror_average_output(model: nn.Module, depth_initial: torch.Tensor, depth_f
     for both images: a test-time use of the mirror symmetry of :func:`mirror_pairs` (each view has the same label).
 
     For the physics head the output is standardised log g, so the estimate is E = F / exp(mean log g), the
-    geometric mean of the four views' E; for the thesis head the mean of their E."""
+    geometric mean of the four views' E; for the thesis head the mean of their E. The model must be in ``eval()``
+    mode (in training mode batch normalisation would mix the views' statistics): ValueError otherwise."""
+    if model.training:
+        raise ValueError("mirror_average_output: put the model in eval() mode first")
     views = [model(*(d.flip(dims) if dims else d for d in (depth_initial, depth_final)), scalars) for dims in MIRROR_FLIPS]
     return torch.stack(views).mean(0)
 

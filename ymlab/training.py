@@ -95,6 +95,8 @@ class TrainConfig:
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         if self.split_seed is not None and (isinstance(self.split_seed, bool) or not isinstance(self.split_seed, (int, np.integer)) or self.split_seed < 0):
             raise ValueError(f"split_seed must be None or a whole number >= 0, got {self.split_seed!r}")
+        if self.split_seed is not None and self.split_seed == self.seed:  # the same split as None: one configuration, one checkpoint
+            object.__setattr__(self, "split_seed", None)
         if not 0 <= self.val_fraction < 1:  # NaN fails too
             raise ValueError(f"val_fraction must lie in [0, 1), got {self.val_fraction}")
         if self.lr_schedule not in ("constant", "cosine"):
@@ -104,6 +106,11 @@ class TrainConfig:
         if self.test_split and (self.split != "object" or self.holdout_object is None) and not 0 < self.val_fraction < 0.5:
             raise ValueError(f"test_split takes val_fraction of the data for validation and as much for test: it must lie in (0, 0.5), got {self.val_fraction}")
         self.noise  # validates the noise levels (SensorNoise)
+
+    @property
+    def split_seed_used(self) -> int:
+        """The seed the split is drawn with: ``split_seed`` where set, else ``seed``."""
+        return self.seed if self.split_seed is None else self.split_seed
 
     def replace(self, **changes) -> "TrainConfig":
         return dataclasses.replace(self, **changes)
@@ -313,13 +320,19 @@ def protocol_config(preset_name: str, split: str, seed: int, val_fraction: float
 def ensemble_members(config: TrainConfig, seed_offsets=(0, 100, 200)) -> list[TrainConfig]:
     """The configurations of an ensemble on ``config``'s split: one per offset, training with seed
     ``config.seed + offset`` on the split drawn with ``config``'s split seed (an offset of 0 is ``config`` itself, so
-    an existing run is the first member). Members differ in their initial weights, batch order and augmentation
-    draws only; their train, validation and test rows are the same (:func:`split_rows`)."""
-    offsets = [int(k) for k in seed_offsets]
-    if not offsets or len(set(offsets)) != len(offsets) or min(offsets) < 0:
-        raise ValueError(f"seed_offsets must be distinct whole numbers >= 0, at least one; got {list(seed_offsets)}")
-    split_seed = config.seed if config.split_seed is None else config.split_seed
-    return [config if k == 0 else config.replace(seed=config.seed + k, split_seed=split_seed) for k in offsets]
+    an existing run is the first member). Members differ in their initial weights, batch order, augmentation draws
+    and dropout masks only; their train, validation and test rows are the same (:func:`split_rows`). Refused for
+    a configuration with training-time sensor noise, whose draws follow ``seed``: the members would see other
+    noise draws of the same measurements, and their ensemble would average the noise away."""
+    offsets = list(seed_offsets)
+    if (not offsets or any(isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0 for k in offsets)
+            or len(set(offsets)) != len(offsets)):
+        raise ValueError(f"seed_offsets must be distinct whole numbers >= 0, at least one; got {offsets}")
+    n = config.noise
+    if n.touches_force or n.touches_depth or n.touches_distance:
+        raise ValueError("ensemble_members: a configuration with training-time sensor noise (sensors, force_noise_n, depth_noise_m, "
+                         "depth_quantum_m) draws the noise of every split from its seed, so members would not share their measurements")
+    return [config if k == 0 else config.replace(seed=config.seed + int(k), split_seed=config.split_seed_used) for k in offsets]
 
 
 def equal_step_epochs(base_epochs: int, n_samples: int, n_reference: int, max_epochs: int) -> int:
@@ -344,7 +357,7 @@ def split_rows(index, config: TrainConfig):
     (:func:`fewer_grasps`), with ``train_objects`` only that many of the training objects (:func:`fewer_objects`);
     validation and test are unchanged. All of them are drawn with ``config.split_seed`` where it is set, else
     with ``config.seed``."""
-    seed = config.seed if config.split_seed is None else config.split_seed
+    seed = config.split_seed_used
     args = (index, config.split, config.val_fraction, seed, config.holdout_object)
     if config.test_split:
         tr, va, te = split_three(*args)
