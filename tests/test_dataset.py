@@ -520,3 +520,20 @@ def _median_edge_near_m(mesh, points_m, radius_m: float) -> float:
     mid = mesh.nodes[mesh.tets].mean(axis=1)
     near = np.sqrt(((mid[:, None, :] - np.asarray(points_m)[None]) ** 2).sum(-1)).min(axis=1) < radius_m
     return float(np.median(np.linalg.norm(e, axis=2)[near]))
+
+
+def test_configuration_hashes_of_the_full_runs_datasets_stay_the_same():
+    """A dataset's folder and every training run record its configuration's hash, and a resumed ``generate`` or a
+    reused run is checked against it: a field added to DatasetConfig must leave the hashes of existing
+    configurations alone. Pinned: the hashes recorded in the full runs' ``config.json`` of 2026-12-15 (notebook 13's
+    reference dataset, notebook 11's family, notebook 14's independent reference) and the default configuration's."""
+    from ymlab.configs import CameraConfig, SqueezeConfig
+    from ymlab.dataset import config_hash, family_dataset_config
+
+    squeeze = SqueezeConfig(camera=CameraConfig(width_px=448, height_px=448))
+    reference = DatasetConfig(samples_per_object=500, grasps_per_object=50, squeeze=squeeze)
+    assert config_hash(reference) == "26a4d2d24b7e045e"
+    assert config_hash(family_dataset_config(1000, 5, 10, grasp_mu=0.3, squeeze=squeeze)) == "155b27a3a18b38f4"
+    assert config_hash(reference.replace(contact_size_m=0.002, nu_range=(0.25, 0.35), nu_grid_points=3)) == "0bd70c8750457d43"
+    assert config_hash(DatasetConfig()) == "4c8b71d0f611eee3"
+    assert config_hash(reference.replace(seed=1)) != config_hash(reference)  # the hash does see the configuration
