@@ -234,3 +234,20 @@ def test_signed_error_summary_and_calibration_by_object_remove_a_known_bias():
     assert np.allclose(ratio["min"], ratio["max"], rtol=1e-12)
     with pytest.raises(ValueError, match="orange"):
         calibrate_by_object(train[train.object == "lemon"], test)
+
+
+def test_member_error_correlation_is_one_for_alike_members_and_near_zero_for_independent_ones():
+    from ymlab.analysis import member_error_correlation
+
+    rng = np.random.default_rng(0)
+    base = pd.DataFrame({"split": "test", "object": "lemon", "grasp_id": np.arange(4000) // 10, "sample": np.arange(4000),
+                         "E_true_pa": rng.uniform(2e4, 5e5, 4000)})
+    shared = rng.normal(0, 0.1, 4000)
+    alike = [base.assign(E_pred_pa=base.E_true_pa * np.exp(shared * k)) for k in (1.0, 2.0)]
+    assert member_error_correlation(alike) == pytest.approx(1.0, abs=1e-12)
+    own = [base.assign(E_pred_pa=base.E_true_pa * np.exp(rng.normal(0, 0.1, 4000))) for _ in range(3)]
+    assert abs(member_error_correlation(own)) < 0.05
+    half = [base.assign(E_pred_pa=base.E_true_pa * np.exp(shared + rng.normal(0, 0.1, 4000))) for _ in range(3)]
+    assert member_error_correlation(half) == pytest.approx(0.5, abs=0.05)  # equal shared and own variance
+    with pytest.raises(ValueError, match="at least two"):
+        member_error_correlation(own[:1])

@@ -404,8 +404,10 @@ def test_16_ensembles(quick_run):
         assert all(math.isfinite(x) and x >= 0 for x in q) and q == sorted(q)
         single, spread = row["estimator"].startswith("single"), row["median member spread (log E)"]
         assert (spread is None or math.isnan(spread)) == single  # a single model has no spread
+        corr = row["member error correlation"]
+        assert (corr is None or math.isnan(corr)) == single
         if not single:
-            assert spread > 0  # members with other seeds differ
+            assert spread > 0 and -1 <= corr <= 1  # members with other seeds differ
     sets = {(row["question"], row["test set"]) for row in runs}
     assert sets == {("grasps", "test grasps"), ("grasps", "test grasps, independent reference"), ("shapes", "family test shapes"),
                     ("shapes", "thesis's four, gmsh mesh")}

@@ -131,6 +131,18 @@ def ensemble_predictions(members) -> pd.DataFrame:
     return out
 
 
+def member_error_correlation(members) -> float:
+    """The mean over pairs of members of the Pearson correlation of their log errors log(E_pred / E_true) on the same
+    rows: 1 when the members err alike (an ensemble cannot help), 0 when their errors are independent (an ensemble
+    of n divides the error variance by n). ValueError for fewer than two members or other rows
+    (:func:`ensemble_predictions`'s checks)."""
+    members = list(members)
+    ensemble_predictions(members)  # the same rows, positive estimates
+    log_err = np.stack([np.log(m.E_pred_pa.to_numpy(float) / m.E_true_pa.to_numpy(float)) for m in members])
+    c = np.corrcoef(log_err)
+    return float(c[~np.eye(len(members), dtype=bool)].mean())
+
+
 def seed_summary(runs: pd.DataFrame, by, columns=("95 % (%)",), spread=("95 % (%)", "validation 95 % (%)")) -> pd.DataFrame:
     """How a result of several seeds is reported: per group of ``by`` the number of seeds (rows), the mean of each
     of ``columns`` (``"<column> mean"``) and, for those of them also in ``spread``, the smallest and largest
