@@ -1,5 +1,6 @@
 """Execute every numbered notebook with small parameters (papermill) and check what each one recorded."""
 import math
+import statistics
 
 import nbformat
 import pytest
@@ -427,3 +428,21 @@ def test_16_ensembles(quick_run):
     mirror16 = next(x["validation 95 % (%)"] for x in sel if (x["question"], x["candidate"], x["estimator"], x["split seed"]) ==
                     ("shapes", "mirror", "single", r12["selection_seed"]))
     assert mirror16 == pytest.approx(mirror12, rel=1e-6)
+
+
+def test_17_family_meshes(quick_run):
+    r = quick_run[0]["17_family_meshes"]["results"]
+    p = QUICK_PARAMETERS["17_family_meshes"]
+    rows = r["rows"]
+    assert len(rows) == len(r["members"]) == 7 * p["MEMBERS_PER_KIND"]  # every kind, one grasp each
+    assert {row["kind"] for row in rows} == {"ellipsoid", "superquadric", "tube", "egg", "capsule", "box", "blob"}
+    levels = [f"g_level{k}" for k in range(p["LEVELS"])]
+    for row in rows:
+        g = [row[c] for c in levels]
+        assert all(math.isfinite(x) and x > 0 for x in g + [row["g_mesh"]])
+        tets = [row[f"n_tets_level{k}"] for k in range(p["LEVELS"])]
+        assert tets == sorted(tets) and tets[-1] > 1.5 * tets[0]  # each level finer
+        assert row["mesh_over_finest"] == pytest.approx(row["g_mesh"] / g[-1], rel=1e-12)
+        assert 0.5 < row["mesh_over_finest"] < 2.0
+    ratios = [row["mesh_over_finest"] for row in rows]
+    assert r["mesh_over_finest"]["median"] == pytest.approx(statistics.median(ratios), rel=1e-12)
