@@ -211,7 +211,7 @@ def _cmd_evaluate(args):
     rows = run_split_rows(args.run, args.dataset, args.split)
     own = {k: v for k, v in (("force_sigma_n", args.force_noise), ("depth_sigma_m", args.depth_noise)) if v is not None}
     noise = sensor_noise(args.sensors, args.seed, **own)
-    noise = noise if (noise.touches_force or noise.touches_depth or noise.touches_distance) else None
+    noise = noise if noise.touches_anything else None
     p = evaluate(args.run, args.dataset, rows, noise=noise, split_name=args.split, mirror_average=args.mirror_average)
     print(json.dumps({"run": str(args.run), "dataset": str(args.dataset), "split": args.split, "mirror_average": args.mirror_average,
                       **accuracy_summary(p)}))

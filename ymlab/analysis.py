@@ -104,12 +104,9 @@ def calibrate_by_object(train: pd.DataFrame, test: pd.DataFrame) -> pd.DataFrame
 ENSEMBLE_KEYS = ("split", "object", "grasp_id", "sample", "E_true_pa")
 
 
-def ensemble_predictions(members) -> pd.DataFrame:
-    """One predictions table from several models' tables of the same rows (an ensemble, e.g. training seeds on one
-    split): E_pred the geometric mean of the members' (as :func:`ymlab.estimate.estimate` combines an ensemble),
-    ν_pred their mean where they predict it (all or none of them), ``E_spread_rel`` the standard deviation of
-    their log E. The members must hold the same rows in the same order (:data:`ENSEMBLE_KEYS`); ValueError
-    otherwise."""
+def _ensemble_log_estimates(members):
+    """(members as a list, the key columns they share, their log E_pred stacked (members × rows)); ValueError for
+    fewer than two members, members of other rows (:data:`ENSEMBLE_KEYS`) or a non-positive estimate."""
     members = list(members)
     if len(members) < 2:
         raise ValueError(f"an ensemble needs at least two members' predictions, got {len(members)}")
@@ -118,11 +115,22 @@ def ensemble_predictions(members) -> pd.DataFrame:
     for k, m in enumerate(members[1:], 1):
         if set(keys) - set(m.columns) or len(m) != len(first) or not (m[keys].reset_index(drop=True) == first[keys]).all().all():
             raise ValueError(f"ensemble member {k} holds other rows than member 0 (compare {keys}): members must be evaluated on the same rows")
-    if len({"nu_pred" in m for m in members}) > 1:
-        raise ValueError("an ensemble's members must all predict ν, or none of them")
     logE = np.log(np.stack([m.E_pred_pa.to_numpy(float) for m in members]))
     if not np.isfinite(logE).all():
         raise ValueError("an ensemble member has a non-positive or non-finite E_pred_pa")
+    return members, keys, logE
+
+
+def ensemble_predictions(members) -> pd.DataFrame:
+    """One predictions table from several models' tables of the same rows (an ensemble, e.g. training seeds on one
+    split): E_pred the geometric mean of the members' (as :func:`ymlab.estimate.estimate` combines an ensemble),
+    ν_pred their mean where they predict it (all or none of them), ``E_spread_rel`` the standard deviation of
+    their log E. The members must hold the same rows in the same order (:data:`ENSEMBLE_KEYS`); ValueError
+    otherwise."""
+    members, keys, logE = _ensemble_log_estimates(members)
+    if len({"nu_pred" in m for m in members}) > 1:
+        raise ValueError("an ensemble's members must all predict ν, or none of them")
+    first = members[0].reset_index(drop=True)
     out = first[keys + [c for c in ("nu_true",) if c in first]].copy()
     out["E_pred_pa"] = np.exp(logE.mean(0))
     out["E_spread_rel"] = logE.std(0, ddof=1)
@@ -136,10 +144,8 @@ def member_error_correlation(members) -> float:
     rows: 1 when the members err alike (an ensemble cannot help), 0 when their errors are independent (an ensemble
     of n divides the error variance by n). ValueError for fewer than two members or other rows
     (:func:`ensemble_predictions`'s checks)."""
-    members = list(members)
-    ensemble_predictions(members)  # the same rows, positive estimates
-    log_err = np.stack([np.log(m.E_pred_pa.to_numpy(float) / m.E_true_pa.to_numpy(float)) for m in members])
-    c = np.corrcoef(log_err)
+    members, _, logE = _ensemble_log_estimates(members)
+    c = np.corrcoef(logE - np.log(members[0].E_true_pa.to_numpy(float)))  # the same rows, so the same truth
     return float(c[~np.eye(len(members), dtype=bool)].mean())
 
 

@@ -99,6 +99,11 @@ class SensorNoise:
     def touches_distance(self) -> bool:
         return self.distance_sigma_m > 0 or self.distance_quantum_m > 0
 
+    @property
+    def touches_anything(self) -> bool:
+        """Whether this model changes any measurement (force, depth or distance); False: the ideal sensors."""
+        return self.touches_force or self.touches_depth or self.touches_distance
+
 
 #: a D405-like active-stereo camera at 848 × 480: baseline 18 mm, 87° horizontal field of view, subpixel 0.08
 #: (assumed), so c = 0.08 / (f · 0.018 m) with f = 424 / tan(43.5°) px; minimum range 70 mm at that resolution

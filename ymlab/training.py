@@ -328,8 +328,7 @@ def ensemble_members(config: TrainConfig, seed_offsets=(0, 100, 200)) -> list[Tr
     if (not offsets or any(isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0 for k in offsets)
             or len(set(offsets)) != len(offsets)):
         raise ValueError(f"seed_offsets must be distinct whole numbers >= 0, at least one; got {offsets}")
-    n = config.noise
-    if n.touches_force or n.touches_depth or n.touches_distance:
+    if config.noise.touches_anything:
         raise ValueError("ensemble_members: a configuration with training-time sensor noise (sensors, force_noise_n, depth_noise_m, "
                          "depth_quantum_m) draws the noise of every split from its seed, so members would not share their measurements")
     return [config if k == 0 else config.replace(seed=config.seed + int(k), split_seed=config.split_seed_used) for k in offsets]
@@ -438,7 +437,7 @@ def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after
     norm = Normalizer.fit(index.force_n[tr], index.distance_initial_m[tr], index.distance_final_m[tr], index.E_pa[tr],
                           data_config.squeeze.camera.r_m, data_config.squeeze.approach_gap_m, index.nu[tr])
     n = config.noise
-    noise = n if (n.touches_force or n.touches_depth or n.touches_distance) else None
+    noise = n if n.touches_anything else None
     _warn_if_camera_blind(noise, data_config.squeeze.camera.r_m)
     train_data = _Batches(folder, index, tr, config, norm, noise)
     val_data = _Batches(folder, index, va, config, norm, noise)
