@@ -446,3 +446,50 @@ def test_17_family_meshes(quick_run):
         assert 0.5 < row["mesh_over_finest"] < 2.0
     ratios = [row["mesh_over_finest"] for row in rows]
     assert r["mesh_over_finest"]["median"] == pytest.approx(statistics.median(ratios), rel=1e-12)
+
+
+def test_18_what_limits_new_grasps(quick_run):
+    r = quick_run[0]["18_what_limits_new_grasps"]["results"]
+    p = QUICK_PARAMETERS["18_what_limits_new_grasps"]
+    conditions = r["conditions"]
+    assert len(conditions) == 6 and {v[0] for v in conditions.values()} == {"dataset mesh", "finer mesh"}
+    assert sum(bool(v[1].get("tactile")) for v in conditions.values()) == 2
+    runs = r["runs"]
+    assert {(x["model"], x["scored on"], x["seed"]) for x in runs} == {(m, s, seed) for m in conditions for s in ("own labels", "other labels")
+                                                                      for seed in p["SEEDS"]}
+    for x in runs:
+        q = [x[k] for k in ("68 % (%)", "95 % (%)", "99.7 % (%)")]
+        assert all(math.isfinite(v) and v >= 0 for v in q) and q == sorted(q)
+    assert len({x["samples"] for x in runs}) == 1  # every model, both label sets, on the same test samples
+    # the dataset mesh's models are notebook 13's and 15's runs: "own labels" reproduces their test numbers
+    r15 = {(x["candidate"], x["seed"]): x["95 % (%)"] for x in quick_run[0]["15_new_grasps"]["results"]["runs"] if x["test set"] == "test grasps"}
+    r15_ref = {(x["candidate"], x["seed"]): x["95 % (%)"] for x in quick_run[0]["15_new_grasps"]["results"]["runs"]
+               if x["test set"] == "test grasps, independent reference"}
+    for x in runs:
+        if x["model"] in ("dataset mesh", "dataset mesh, mirror"):
+            cand = "baseline" if x["model"] == "dataset mesh" else "mirror"
+            if x["scored on"] == "own labels":
+                assert x["95 % (%)"] == pytest.approx(r15[(cand, x["seed"])], rel=1e-9)
+            elif (cand, x["seed"]) in r15_ref:
+                assert x["95 % (%)"] == pytest.approx(r15_ref[(cand, x["seed"])], rel=1e-4)
+    spread = {x["object"]: x for x in r["g_spread"]}
+    assert set(spread) == {"banana", "lemon", "orange", "rectangle"}
+    for x in spread.values():
+        assert all(x[f"std log g: {k}"] >= 0 for k in ("dataset mesh", "finer mesh", "mesh factor"))
+    by_object = r["by_object"]
+    tested = {x["object"] for x in by_object}  # the objects with test grasps (a small split may leave one out)
+    assert tested <= set(spread) and {(x["model"], x["object"]) for x in by_object} == {(m, o) for m in conditions for o in tested}
+    # section 3: the tactile-feature regression, alone and averaged with each network of its labels, chosen on validation
+    combined = r["combined"]
+    for labels in ("dataset mesh", "finer mesh"):
+        rows = [x for x in combined if x["labels"] == labels]
+        nets = [m for m, v in conditions.items() if v[0] == labels]
+        assert {x["option"] for x in rows} == {"regression", *nets, *(f"{m} + regression" for m in nets)}
+        assert r["chosen"][labels] == min(rows, key=lambda x: x["validation 95 % (%) mean"])["option"]
+        assert [x["option"] for x in rows if x["chosen"]] == [r["chosen"][labels]]
+        for x in rows:
+            assert math.isfinite(x["95 % (%) mean"]) and x["95 % (%) mean"] >= 0
+    own = {(x["model"], x["seed"]): x["95 % (%)"] for x in runs if x["scored on"] == "own labels"}
+    for x in r["combined_runs"]:
+        if x["option"] in conditions:  # a network alone: its test number from section 2
+            assert x["95 % (%)"] == pytest.approx(own[(x["option"], x["seed"])], rel=1e-12)

@@ -188,6 +188,8 @@ def _cmd_train(args):
                                  "augment_depth_noise_m": args.augment_depth_noise, "dropout": args.dropout}.items() if v is not None}
     if args.augment_mirror:
         changes["augment_mirror"] = True
+    if args.tactile:
+        changes["tactile"] = True
     if args.flush_denormal:
         changes["flush_denormal"] = True
     if args.holdout_object and "," in args.holdout_object:
@@ -355,6 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--augment-depth-noise", type=float, metavar="SIGMA_M",
                    help="augmentation: depth noise sigma (m) on the network's input pixels, drawn afresh every epoch (training only)")
     p.add_argument("--augment-mirror", action="store_true", help="augmentation: flip each training image pair left-right and top-bottom at random (mirrored scenes)")
+    p.add_argument("--tactile", action="store_true", help="give the network each pad's tactile gap map too (ymlab.tactile: an idealised gel sensor)")
     p.add_argument("--dropout", type=float, help="probability of zeroing each image feature while training (default 0)")
     p.add_argument("--flush-denormal", action="store_true", help="flush subnormal floats to zero while training (faster on a CPU where they arise, e.g. with weight decay)")
     p.add_argument("--device", help="cpu, cuda, or auto (default)")

@@ -372,6 +372,14 @@ def _geometry_design(geom: pd.DataFrame, hertz_only: bool) -> np.ndarray:
                      np.log(kc[:, 0] / kc[:, 1]) + np.log(kc[:, 2] / kc[:, 3]), flat], axis=1)
 
 
+def _g_predictions(index: pd.DataFrame, rows, g_per_pa, log_g_true, split_name: str) -> pd.DataFrame:
+    """A predictions table of ``rows`` from an estimate of g (N/Pa) per row: E = F / g."""
+    sub = index.iloc[rows]
+    return pd.DataFrame({"split": split_name, "object": sub.object.to_numpy(), "grasp_id": sub.grasp_id.to_numpy(), "sample": sub["sample"].to_numpy(),
+                         "E_true_pa": sub.E_pa.to_numpy(), "E_pred_pa": sub.force_n.to_numpy() / g_per_pa, "log_g_pred": np.log(g_per_pa),
+                         "log_g_true": log_g_true})
+
+
 def geometry_predictions(index: pd.DataFrame, geom: pd.DataFrame, train_rows, rows, split_name: str = "test", hertz_only: bool = False) -> pd.DataFrame:
     """The physics-feature baseline (in the spirit of Burgess et al. 2024): log g of a sample from its contacts'
     local geometry (:func:`contact_geometry`), fitted by least squares on the training rows' measured
@@ -393,11 +401,31 @@ def geometry_predictions(index: pd.DataFrame, geom: pd.DataFrame, train_rows, ro
     Z = lambda r: (X[r, 1:] - mu) / sd  # noqa: E731
     A = np.vstack([Z(train_rows), np.eye(X.shape[1] - 1)])
     coef = np.linalg.lstsq(A, np.concatenate([y - y.mean(), np.zeros(X.shape[1] - 1)]), rcond=None)[0] if X.shape[1] > 1 else np.zeros(0)
-    sub = index.iloc[rows]
-    g = np.exp(y.mean() + Z(rows) @ coef + offset[rows])
-    return pd.DataFrame({"split": split_name, "object": sub.object.to_numpy(), "grasp_id": sub.grasp_id.to_numpy(), "sample": sub["sample"].to_numpy(),
-                         "E_true_pa": sub.E_pa.to_numpy(), "E_pred_pa": sub.force_n.to_numpy() / g, "log_g_pred": np.log(g),
-                         "log_g_true": log_g[rows]})
+    return _g_predictions(index, rows, np.exp(y.mean() + Z(rows) @ coef + offset[rows]), log_g[rows], split_name)
+
+
+def contact_share_predictions(index: pd.DataFrame, share, train_rows, rows, split_name: str = "test") -> pd.DataFrame:
+    """A tactile-feature baseline for objects seen in training: per object, log g = β₀ + β₁ log s + β₂ log w fitted
+    by least squares on the training rows' measured log(F/E), with s the pads' contact share
+    (:func:`ymlab.tactile.contact_share`, one value per row of ``index``, in (0, 1]) and w the initial tip distance
+    (m); then E = F / g. A ridge penalty of 1e-9 per row on the slopes keeps an object whose grasps share one width
+    solvable. ValueError for an object of ``rows`` without training rows, or a share outside (0, 1]."""
+    train_rows, rows = np.asarray(train_rows), np.asarray(rows)
+    share = np.asarray(share, float)
+    if share.shape != (len(index),) or not ((share > 0) & (share <= 1)).all():
+        raise ValueError("share must hold one contact share in (0, 1] per row of the index (a grasp whose pads touch nothing has no g)")
+    obj = index.object.astype(str).to_numpy()
+    log_g = np.log((index.force_n / index.E_pa).to_numpy())
+    X = np.stack([np.ones(len(index)), np.log(share), np.log(index.distance_initial_m.to_numpy())], axis=1)
+    g = np.full(len(rows), np.nan)
+    for name in np.unique(obj[rows]):
+        fit, here = train_rows[obj[train_rows] == name], obj[rows] == name
+        if len(fit) == 0:
+            raise ValueError(f"{name}: no training rows; this baseline is for objects seen in training")
+        A = X[fit]
+        beta = np.linalg.solve(A.T @ A + np.diag([0.0, 1e-9, 1e-9]) * len(fit), A.T @ log_g[fit])
+        g[here] = np.exp(X[rows[here]] @ beta)
+    return _g_predictions(index, rows, g, log_g[rows], split_name)
 
 
 def fem_force_per_pa(folder: str | Path, index, nu: float, squeeze_m=None) -> np.ndarray:

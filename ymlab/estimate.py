@@ -243,6 +243,8 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
     Es, nus, warnings = [], [], []
     for d in dirs:
         model, norm, cfg = load_model(d)
+        if model.tactile is not None:
+            raise ValueError(f"model: {d} was trained with the pads' tactile maps (TrainConfig.tactile); estimate takes no tactile measurements")
         imgs = [norm.images(_resize(torch.from_numpy(x)[None, None], cfg.image_size)) for x in (d0, d1)]
         Ft = torch.tensor([F], dtype=torch.float32)
         scal = norm.scalars(Ft, torch.tensor([dist0], dtype=torch.float32), torch.tensor([dist1], dtype=torch.float32))

@@ -101,7 +101,7 @@ def augment_depth_images(images: torch.Tensor, sigma_m: float, generator: torch.
 MIRROR_FLIPS = ((), (-1,), (-2,), (-2, -1))
 
 
-def mirror_average_output(model: nn.Module, depth_initial: torch.Tensor, depth_final: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
+def mirror_average_output(model: nn.Module, depth_initial: torch.Tensor, depth_final: torch.Tensor, scalars: torch.Tensor, tactile=None) -> torch.Tensor:
     """The network's output averaged over the four mirrored views of each pair (:data:`MIRROR_FLIPS`), the same flips
     for both images: a test-time use of the mirror symmetry of :func:`mirror_pairs` (each view has the same label).
 
@@ -110,6 +110,8 @@ def mirror_average_output(model: nn.Module, depth_initial: torch.Tensor, depth_f
     mode (in training mode batch normalisation would mix the views' statistics): ValueError otherwise."""
     if model.training:
         raise ValueError("mirror_average_output: put the model in eval() mode first")
+    if tactile is not None or getattr(model, "tactile", None) is not None:
+        raise ValueError("mirror_average_output: a model with tactile maps has no mirrored views (the maps' mirror is not derived)")
     views = [model(*(d.flip(dims) if dims else d for d in (depth_initial, depth_final)), scalars) for dims in MIRROR_FLIPS]
     return torch.stack(views).mean(0)
 
@@ -163,6 +165,27 @@ class SmallCNN(nn.Module):
         return self.fc(self.conv(x))
 
 
+class TactileCNN(nn.Module):
+    """The tactile branch: the two pads' gap maps (B, 2, rows, columns) (:mod:`ymlab.tactile`) → three stride-2
+    convolutions (16–64 channels) with batch norm → a linear layer to ``features``."""
+
+    def __init__(self, shape: tuple[int, int], features: int = 64):
+        super().__init__()
+        layers, c = [], 2
+        for out in (16, 32, 64):
+            layers += [nn.Conv2d(c, out, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(out), nn.ReLU(inplace=True)]
+            c = out
+        self.conv = nn.Sequential(*layers)
+        h, w = shape
+        for _ in range(3):
+            h, w = (h + 1) // 2, (w + 1) // 2
+        self.fc = nn.Sequential(nn.Flatten(), nn.Linear(64 * h * w, features), nn.ReLU(inplace=True))
+        self.shape, self.out_features = tuple(shape), features
+
+    def forward(self, x):
+        return self.fc(self.conv(x))
+
+
 def make_backbone(name: str, image_size: int) -> nn.Module:
     """A feature extractor for one-channel depth images; torchvision ResNets are built with ``weights=None``."""
     if name == "small":
@@ -182,24 +205,31 @@ class SiameseRegressor(nn.Module):
     """Shared backbone on (initial, final) depth images ⊕ [log F, log δ, d_final] → FC layers → one output."""
 
     def __init__(self, backbone: str = "resnet50", head: str = "thesis", image_size: int = 448, hidden: int = 256, predict_nu: bool = False,
-                 dropout: float = 0.0):
+                 dropout: float = 0.0, tactile_shape: tuple[int, int] | None = None):
         super().__init__()
         if head not in HEADS:
             raise ValueError(f"unknown head {head!r}; choose one of {HEADS}")
         check_dropout(dropout)
         self.backbone_name, self.head, self.image_size, self.predict_nu, self.dropout = backbone, head, image_size, predict_nu, float(dropout)
         self.backbone = make_backbone(backbone, image_size)
+        self.tactile = None if tactile_shape is None else TactileCNN(tactile_shape)  # the pads' gap maps, where the model takes them
         n = self.backbone.out_features
+        extra = 0 if self.tactile is None else self.tactile.out_features
         self.regressor = nn.Sequential(
-            nn.Linear(2 * n + 3, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, hidden // 2), nn.ReLU(inplace=True), nn.Linear(hidden // 2, 2 if predict_nu else 1)
+            nn.Linear(2 * n + 3 + extra, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, hidden // 2), nn.ReLU(inplace=True), nn.Linear(hidden // 2, 2 if predict_nu else 1)
         )
 
-    def forward(self, depth_initial, depth_final, scalars):
-        """Normalised images (B, 1, H, W) and scalars (B, 3) → the head's normalised output (B,), or (B, 2) with
-        standardised ν second when the model predicts ν."""
+    def forward(self, depth_initial, depth_final, scalars, tactile=None):
+        """Normalised images (B, 1, H, W) and scalars (B, 3), and for a model with a tactile branch the pads' gap
+        maps (B, 2, rows, columns) → the head's normalised output (B,), or (B, 2) with standardised ν second when
+        the model predicts ν."""
+        if (tactile is None) != (self.tactile is None):
+            raise ValueError("this model takes the pads' tactile maps (ymlab.tactile): pass them" if tactile is None
+                             else "this model has no tactile branch: it takes no tactile maps")
         b = depth_initial.shape[0]
         feats = nn.functional.dropout(self.backbone(torch.cat([depth_initial, depth_final], dim=0)), self.dropout, self.training)
-        z = torch.cat([feats[:b], feats[b:], scalars], dim=1)
+        parts = [feats[:b], feats[b:], scalars] + ([] if tactile is None else [self.tactile(tactile)])
+        z = torch.cat(parts, dim=1)
         out = self.regressor(z)
         return out if self.predict_nu else out[:, 0]
 
@@ -226,7 +256,11 @@ class SiameseRegressor(nn.Module):
                     rows.append((f"residual stage {k}", str(tuple(x.shape[1:])), sum(p.numel() for p in getattr(net, f"layer{k}").parameters())))
                 x = torch.flatten(net.avgpool(x), 1)
                 rows.append(("global average pool (per image)", str(tuple(x.shape[1:])), sum(p.numel() for p in net.parameters())))
-        rows.append(("concatenate: 2 x features + [log F, log squeeze, distance]", f"({2 * self.backbone.out_features + 3},)", 0))
+        if self.tactile is not None:
+            rows.append(("tactile branch: the pads' gap maps", f"({self.tactile.out_features},)", sum(p.numel() for p in self.tactile.parameters())))
+        extra = 0 if self.tactile is None else self.tactile.out_features
+        rows.append(("concatenate: 2 x features + [log F, log squeeze, distance]" + (" + tactile" if extra else ""),
+                     f"({2 * self.backbone.out_features + 3 + extra},)", 0))
         for layer in self.regressor:
             if isinstance(layer, nn.Linear):
                 rows.append(("fully connected", f"({layer.out_features},)", sum(p.numel() for p in layer.parameters())))

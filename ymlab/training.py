@@ -39,6 +39,7 @@ from .store import DEPTH_KEYS, DatasetFolder, atomic_path
 from .model import (Normalizer, SiameseRegressor, augment_depth_images, check_dropout, loss_fn, mirror_average_output, mirror_pairs, predict_E,
                     predict_nu)
 from .sensors import SensorNoise
+from .tactile import dataset_tactile_maps, tactile_shape
 
 
 #: The seed stream of the training-time augmentation noise: epoch e of a run with seed s draws from [s, AUGMENT_STREAM, e].
@@ -70,6 +71,7 @@ class TrainConfig:
     augment_depth_noise_m: float = 0.0  # augmentation: depth noise σ (m) on the network's input pixels, new every epoch, training only
     augment_mirror: bool = False  # augmentation: each training pair flipped left-right / top-bottom at random (model.mirror_pairs)
     dropout: float = 0.0  # probability of zeroing each image feature while training (model.SiameseRegressor)
+    tactile: bool = False  # the pads' tactile gap maps (ymlab.tactile) as a third input, through the model's tactile branch
     flush_denormal: bool = False  # train with subnormal floats flushed to zero (torch.set_flush_denormal): faster on a CPU where subnormals arise (see train)
     sensors: str = "ideal"  # a named sensor model (sensors.SENSOR_PRESETS) under the three above
     preload: bool = False  # hold all (resized) images in memory
@@ -90,13 +92,15 @@ class TrainConfig:
         if not (np.isfinite(self.augment_depth_noise_m) and self.augment_depth_noise_m >= 0):
             raise ValueError(f"augment_depth_noise_m must be a finite σ >= 0 (m), got {self.augment_depth_noise_m}")
         check_dropout(self.dropout)
-        for name in ("augment_mirror", "flush_denormal"):
+        for name in ("augment_mirror", "flush_denormal", "tactile"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         if self.split_seed is not None and (isinstance(self.split_seed, bool) or not isinstance(self.split_seed, (int, np.integer)) or self.split_seed < 0):
             raise ValueError(f"split_seed must be None or a whole number >= 0, got {self.split_seed!r}")
         if self.split_seed is not None and self.split_seed == self.seed:  # the same split as None: one configuration, one checkpoint
             object.__setattr__(self, "split_seed", None)
+        if self.tactile and self.augment_mirror:
+            raise ValueError("tactile with augment_mirror: the tactile maps' mirror image is not derived; use one of the two")
         if not 0 <= self.val_fraction < 1:  # NaN fails too
             raise ValueError(f"val_fraction must lie in [0, 1), got {self.val_fraction}")
         if self.lr_schedule not in ("constant", "cosine"):
@@ -189,6 +193,7 @@ class _Batches:
         self.scalars = norm.scalars(self.F, torch.tensor(d0, dtype=torch.float32), torch.tensor(d1, dtype=torch.float32))
         self.dataset = SqueezeDataset(folder, rows=rows)
         self.images = self._preload(folder, index, rows) if config.preload else None
+        self.tactile = torch.from_numpy(dataset_tactile_maps(folder, index, rows)) if config.tactile else None
 
     def _preload(self, folder, index, rows):
         size = self.config.image_size
@@ -219,7 +224,7 @@ class _Batches:
                     imgs.append(self.norm.images(_resize(torch.from_numpy(block)[:, None], self.config.image_size)))
                 d0, d1 = imgs
             t = torch.as_tensor(idx)
-            yield d0, d1, self.scalars[t], self.E[t], self.F[t], self.nu[t], idx
+            yield d0, d1, self.scalars[t], self.E[t], self.F[t], self.nu[t], (None if self.tactile is None else self.tactile[t]), idx
 
 
 @dataclass
@@ -246,8 +251,8 @@ def _evaluate(model, norm, data: _Batches, device, batch_size=256, mirror_averag
     preds, nus, losses = np.zeros(len(data)), np.full(len(data), np.nan), []
     forward = (lambda *x: mirror_average_output(model, *x)) if mirror_average else model  # noqa: E731
     with torch.no_grad():
-        for d0, d1, s, E, F, nu, idx in data.batches(np.arange(len(data)), batch_size):
-            out = forward(d0.to(device), d1.to(device), s.to(device)).cpu()
+        for d0, d1, s, E, F, nu, tac, idx in data.batches(np.arange(len(data)), batch_size):
+            out = forward(d0.to(device), d1.to(device), s.to(device), *([] if tac is None else [tac.to(device)])).cpu()
             losses.append(float(loss_fn(model, norm, out, E, F, nu)) * len(idx))
             preds[idx] = predict_E(model, norm, out, F).numpy()
             if model.predict_nu:
@@ -295,12 +300,12 @@ def _train_epoch(model, opt, norm, data: "_Batches", epoch: int, config: TrainCo
     order = torch.randperm(len(data), generator=torch.Generator().manual_seed(config.seed * 100003 + epoch)).numpy()
     augment = torch.Generator().manual_seed(int(np.random.SeedSequence([config.seed, AUGMENT_STREAM, epoch]).generate_state(1)[0]))
     losses = []
-    for d0, d1, s, E, F, nu, _ in data.batches(order, config.batch_size):
+    for d0, d1, s, E, F, nu, tac, _ in data.batches(order, config.batch_size):
         d0, d1 = (augment_depth_images(d, config.augment_depth_noise_m, augment) for d in (d0, d1))
         if config.augment_mirror:
             d0, d1 = mirror_pairs(d0, d1, augment)
         opt.zero_grad()
-        out = model(d0.to(device), d1.to(device), s.to(device))
+        out = model(d0.to(device), d1.to(device), s.to(device), *([] if tac is None else [tac.to(device)]))
         loss = loss_fn(model, norm, out, E.to(device), F.to(device), nu.to(device))
         loss.backward()
         opt.step()
@@ -441,15 +446,17 @@ def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after
     _warn_if_camera_blind(noise, data_config.squeeze.camera.r_m)
     train_data = _Batches(folder, index, tr, config, norm, noise)
     val_data = _Batches(folder, index, va, config, norm, noise)
-    model = SiameseRegressor(config.backbone, config.head, config.image_size, predict_nu=config.predict_nu, dropout=config.dropout).to(device)
+    model = model_for(config, data_config).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs) if config.lr_schedule == "cosine" else None
     ckpt = out / "checkpoint.pt"
     history, batch_losses, best, start = _resume(ckpt, config, model, opt, sched, device)
     out.mkdir(parents=True, exist_ok=True)  # only once the inputs are checked: a failed start leaves no folder
     dataset = {"folder": str(folder), "config_hash": config_hash(data_config), "samples": len(index)}
-    (out / "config.json").write_text(json.dumps({"train": asdict(config), "normalizer": norm.to_dict(), "dataset": dataset,
-                                                 "conventions": conventions(data_config)}, indent=2))
+    meta = {"train": asdict(config), "normalizer": norm.to_dict(), "dataset": dataset, "conventions": conventions(data_config)}
+    if model.tactile is not None:
+        meta["tactile_shape"] = list(model.tactile.shape)
+    (out / "config.json").write_text(json.dumps(meta, indent=2))
     bar = tqdm(range(start, config.epochs), disable=not progress, desc=f"train {config.backbone}/{config.head}", initial=start, total=config.epochs)
     done_here = 0
     for epoch in bar:
@@ -520,12 +527,21 @@ def run_config(out_dir: str | Path) -> TrainConfig:
     return TrainConfig(**train_cfg)
 
 
+def model_for(config: TrainConfig, data_config) -> SiameseRegressor:
+    """The untrained network of ``config`` for a dataset of configuration ``data_config``: with ``config.tactile``
+    its tactile branch takes maps of the shape the dataset's pads give (:func:`ymlab.tactile.tactile_shape`)."""
+    shape = tactile_shape(data_config.squeeze.gripper.pad) if config.tactile else None
+    return SiameseRegressor(config.backbone, config.head, config.image_size, predict_nu=config.predict_nu, dropout=config.dropout, tactile_shape=shape)
+
+
 def load_model(out_dir: str | Path, device: str = "cpu"):
     """(model, normaliser, config) of a finished training run (its best model)."""
     out = Path(out_dir)
     meta = json.loads((out / "config.json").read_text())
     cfg = run_config(out)
-    model = SiameseRegressor(cfg.backbone, cfg.head, cfg.image_size, predict_nu=cfg.predict_nu, dropout=cfg.dropout)
+    shape = meta.get("tactile_shape")
+    model = SiameseRegressor(cfg.backbone, cfg.head, cfg.image_size, predict_nu=cfg.predict_nu, dropout=cfg.dropout,
+                             tactile_shape=None if shape is None else tuple(shape))
     model.load_state_dict(torch.load(out / "best.pt", map_location=device))
     model.eval()
     return model, Normalizer(**meta["normalizer"]), cfg
@@ -544,6 +560,9 @@ def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: Sen
     if abs(squeeze.camera.r_m - norm.camera_r_m) > 1e-12 or abs(squeeze.approach_gap_m - norm.approach_gap_m) > 1e-12:
         raise ValueError(f"{folder}: camera distance or approach gap differ from those the model in {run_dir} was trained with")
     _warn_if_camera_blind(noise, squeeze.camera.r_m)
+    if model.tactile is not None and tactile_shape(squeeze.gripper.pad) != model.tactile.shape:
+        raise ValueError(f"{folder}: its pads give tactile maps of {tactile_shape(squeeze.gripper.pad)} pixels, the model in {run_dir} takes "
+                         f"{model.tactile.shape}")
     rows = np.arange(len(index)) if rows is None else np.asarray(rows)
     dev = _device(device)
     model.to(dev)

@@ -1,0 +1,173 @@
+"""The idealised tactile sensor (ymlab.tactile): gap maps against analytic surfaces, a dataset's maps, the model's
+tactile branch and training with it."""
+import json
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from ymlab.dataset import load_index
+from ymlab.gripper import PadGeometry
+from ymlab.model import SiameseRegressor, mirror_average_output
+from ymlab.tactile import TACTILE_CLIP_M, dataset_tactile_maps, gap_maps, tactile_shape
+from ymlab.training import TrainConfig, evaluate, load_model, preset, train
+
+
+def _grid(pad=PadGeometry()):
+    rows, cols = tactile_shape(pad)
+    a = (np.arange(rows) + 0.5) * pad.length_m / rows - pad.length_m / 2
+    b = (np.arange(cols) + 0.5) * pad.width_m / cols - pad.width_m / 2
+    return np.meshgrid(a, b, indexing="ij")
+
+
+def test_a_sphere_gives_the_spherical_cap_under_both_pads():
+    """Gap of a sphere of radius R at distance r from the axis: √(R² − r_min²) − √(R² − r²) (relative to the
+    pixel nearest the axis), the same under both pads by symmetry; to within the faceting of a fine icosphere."""
+    R = 0.025
+    s = trimesh.creation.icosphere(subdivisions=5, radius=R)
+    maps = gap_maps(s.vertices, s.faces, [0, 0, 0], [1, 0, 0], [0, 0, 1])
+    assert maps.shape == (2, *tactile_shape()) == (2, 40, 20)
+    A, B = _grid()
+    r2 = A**2 + B**2
+    exact = np.sqrt(R**2 - r2.min()) - np.sqrt(R**2 - r2)
+    assert np.abs(maps - exact).max() < 1e-5  # m; the icosphere's sagitta is 2e-5 m at this subdivision
+    assert maps.max() < TACTILE_CLIP_M  # the whole cap lies within the gel's depth
+
+
+def test_a_box_face_reads_zero_a_tilt_its_slope_and_an_overhang_the_clip():
+    box = trimesh.creation.box([0.03, 0.05, 0.08])
+    # centred 35 mm up a face 80 mm tall: the pad (20 mm along the approach z) overhangs the top edge by 5 mm
+    maps = gap_maps(box.vertices, box.faces, [0, 0, 0.035], [1, 0, 0], [0, 0, 1])
+    off = maps >= TACTILE_CLIP_M
+    assert off.mean(axis=(1, 2)) == pytest.approx([0.25, 0.25])
+    assert np.abs(maps[~off]).max() < 1e-12  # the flat face touches everywhere else
+    # the box turned by 5° about b (y): the face's gap grows along the approach as tan 5°
+    t = np.radians(5.0)
+    tilted = box.copy()
+    tilted.apply_transform(trimesh.transformations.rotation_matrix(t, [0, 1, 0]))
+    maps = gap_maps(tilted.vertices, tilted.faces, [0, 0, 0], [1, 0, 0], [0, 0, 1])
+    A, _ = _grid()
+    assert np.abs(maps[0] - np.tan(t) * (A - A.min())).max() < 1e-9
+    assert np.abs(maps[1] - np.tan(t) * (A.max() - A)).max() < 1e-9  # the opposite face tilts the other way
+
+
+def test_refusals():
+    s = trimesh.creation.icosphere(subdivisions=2, radius=0.02)
+    with pytest.raises(ValueError, match="sees the surface"):
+        gap_maps(s.vertices, s.faces, [0, 0.2, 0], [1, 0, 0], [0, 0, 1])
+    for bad in (0.0, -1e-3, float("nan")):
+        with pytest.raises(ValueError, match="pitch"):
+            tactile_shape(PadGeometry(), bad)
+        with pytest.raises(ValueError, match="clip_m"):
+            gap_maps(s.vertices, s.faces, [0, 0, 0], [1, 0, 0], [0, 0, 1], clip_m=bad)
+    with pytest.raises(ValueError, match="augment_mirror"):
+        TrainConfig(tactile=True, augment_mirror=True)
+
+
+def test_a_datasets_maps_are_the_grasps_gap_maps_shared_by_their_samples(tiny_dataset):
+    from ymlab.store import DatasetFolder
+
+    index = load_index(tiny_dataset)
+    rows = np.arange(len(index))[::-1]  # any order
+    maps = dataset_tactile_maps(tiny_dataset, index, rows)
+    assert maps.shape == (len(rows), 2, 40, 20) and maps.dtype == np.float32
+    assert 0 <= maps.min() and maps.max() <= 1 and (maps.min(axis=(2, 3)) == 0).all()  # each pad touches somewhere
+    store = DatasetFolder(tiny_dataset)
+    k = int(rows[3])
+    obj, gid = index.object[k], int(index.grasp_id[k])
+    grasp, surface = store.grasps(obj)[gid], store.mesh(obj).surface()
+    by_hand = gap_maps(surface.vertices, surface.faces, grasp.center_m, grasp.closing, grasp.approach) / TACTILE_CLIP_M
+    np.testing.assert_allclose(maps[3], by_hand, rtol=1e-6, atol=1e-7)
+    same = np.flatnonzero((index.object.to_numpy()[rows] == obj) & (index.grasp_id.to_numpy()[rows] == gid))
+    assert len(same) > 1 and all(np.array_equal(maps[j], maps[3]) for j in same)
+    other = np.flatnonzero(index.object.to_numpy()[rows] != obj)[0]
+    assert not np.allclose(maps[other], maps[3])
+
+
+def test_the_tactile_branch_is_an_input_the_model_needs_and_uses():
+    torch.manual_seed(0)
+    m = SiameseRegressor("small", "physics", 32, tactile_shape=(40, 20)).eval()
+    d0, d1, s = torch.randn(4, 1, 32, 32), torch.randn(4, 1, 32, 32), torch.randn(4, 3)
+    tac = torch.rand(4, 2, 40, 20)
+    with torch.no_grad():
+        out = m(d0, d1, s, tac)
+        assert out.shape == (4,)
+        assert not torch.allclose(out, m(d0, d1, s, tac.flip(-1)))
+        with pytest.raises(ValueError, match="takes the pads' tactile maps"):
+            m(d0, d1, s)
+        with pytest.raises(ValueError, match="no tactile branch"):
+            SiameseRegressor("small", "physics", 32).eval()(d0, d1, s, tac)
+        with pytest.raises(ValueError, match="mirrored views"):
+            mirror_average_output(m, d0, d1, s, tac)
+    assert any("tactile" in row[0] for row in m.layer_table())
+
+
+def test_training_with_tactile_maps_records_them_and_evaluate_repeats_its_predictions(tiny_dataset, tmp_path):
+    from ymlab.estimate import estimate
+
+    cfg = preset("cpu", epochs=2, image_size=32, tactile=True)
+    r = train(tiny_dataset, cfg, tmp_path / "run", progress=False)
+    meta = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert meta["tactile_shape"] == [40, 20] and meta["train"]["tactile"] is True
+    model, _, loaded = load_model(tmp_path / "run")
+    assert model.tactile is not None and loaded.tactile
+    p = r.predictions.set_index("sample")
+    again = evaluate(tmp_path / "run", tiny_dataset).set_index("sample")
+    np.testing.assert_allclose(again.E_pred_pa.to_numpy(), p.loc[again.index, "E_pred_pa"].to_numpy(), rtol=1e-4)
+    plain = train(tiny_dataset, preset("cpu", epochs=2, image_size=32), tmp_path / "plain", progress=False)
+    assert not np.allclose(plain.predictions.E_pred_pa, r.predictions.E_pred_pa, rtol=1e-3)  # the maps change the model
+    from ymlab.dataset import SqueezeDataset
+
+    index = load_index(tiny_dataset)
+    item = SqueezeDataset(tiny_dataset)[0]
+    with pytest.raises(ValueError, match="tactile maps"):
+        estimate(tmp_path / "run", item["depth_initial"][0].numpy(), item["depth_final"][0].numpy(), float(index.force_n[0]),
+                 float(index.distance_final_m[0]), float(index.distance_initial_m[0]))
+    from ymlab.__main__ import main
+
+    assert main(["train", str(tiny_dataset), "--epochs", "1", "--image-size", "32", "--tactile", "--out", str(tmp_path / "cli")]) == 0
+    meta = json.loads((tmp_path / "cli" / "config.json").read_text())
+    assert meta["train"]["tactile"] is True and meta["tactile_shape"] == [40, 20]
+
+
+def test_contact_share_counts_the_faces_within_the_gap():
+    from ymlab.tactile import contact_share
+
+    maps = np.ones((3, 2, 40, 20), np.float32)  # nothing within the gel's depth
+    maps[1, 0, :20] = 0.0  # half of pad 0 touches: a quarter of both faces
+    maps[2] = 0.4  # 1.2 mm everywhere
+    assert contact_share(maps, 1e-3).tolist() == [0.0, 0.25, 0.0]
+    assert contact_share(maps, 1.2e-3)[2] == 1.0  # at the gap's edge (float32 maps)
+    for bad in (0.0, -1e-3, 4e-3, float("nan")):
+        with pytest.raises(ValueError, match="gap_m"):
+            contact_share(maps, bad)
+    with pytest.raises(ValueError, match="shape"):
+        contact_share(maps[:, 0], 1e-3)
+
+
+def test_the_contact_share_regression_recovers_a_power_law_per_object():
+    """g = c_o · s^a_o · w^b_o per object is fitted exactly from the training rows and predicts the test rows' E;
+    a noisy g is not; an object without training rows is refused."""
+    import pandas as pd
+
+    from ymlab.analysis import contact_share_predictions, with_errors
+
+    rng = np.random.default_rng(0)
+    n = 120
+    obj = np.repeat(["box", "ball"], n // 2)
+    share, width = rng.uniform(0.2, 1.0, n), rng.uniform(0.03, 0.08, n)
+    law = {"box": (2e-4, 0.8, -0.5), "ball": (5e-5, 0.3, 0.4)}
+    g = np.array([law[o][0] * s ** law[o][1] * w ** law[o][2] for o, s, w in zip(obj, share, width)])
+    E = rng.uniform(2e4, 5e5, n)
+    index = pd.DataFrame({"sample": np.arange(n), "object": obj, "grasp_id": np.arange(n) % 60, "E_pa": E, "force_n": E * g,
+                          "distance_initial_m": width})
+    tr, te = np.arange(0, n, 2), np.arange(1, n, 2)
+    p = with_errors(contact_share_predictions(index, share, tr, te))
+    assert p.error_pct.max() < 1e-4 and list(p["sample"]) == list(te)
+    noisy = index.assign(force_n=index.force_n * np.exp(rng.normal(0, 0.05, n)))
+    assert with_errors(contact_share_predictions(noisy, share, tr, te)).error_pct.max() > 1.0
+    with pytest.raises(ValueError, match="no training rows"):
+        contact_share_predictions(index, share, tr[obj[tr] == "box"], te)
+    with pytest.raises(ValueError, match="share"):
+        contact_share_predictions(index, np.where(np.arange(n) == 3, 0.0, share), tr, te)
