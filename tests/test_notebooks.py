@@ -493,3 +493,31 @@ def test_18_what_limits_new_grasps(quick_run):
     for x in r["combined_runs"]:
         if x["option"] in conditions:  # a network alone: its test number from section 2
             assert x["95 % (%)"] == pytest.approx(own[(x["option"], x["seed"])], rel=1e-12)
+
+
+def test_19_tactile_new_shapes(quick_run):
+    r = quick_run[0]["19_tactile_new_shapes"]["results"]
+    p = QUICK_PARAMETERS["19_tactile_new_shapes"]
+    candidates = r["candidates"]
+    assert set(candidates) == {"baseline", "mirror", "mirror, mirrored views", "tactile maps"}
+    runs = r["runs"]
+    sets = {"family test shapes", "thesis's four, gmsh mesh", "thesis's four, ftetwild mesh"}
+    assert {(x["candidate"], x["test set"], x["seed"]) for x in runs} == {(c, s, seed) for c in candidates for s in sets for seed in p["SEEDS"]}
+    for x in runs:
+        q = [x[k] for k in ("68 % (%)", "95 % (%)", "99.7 % (%)")]
+        assert all(math.isfinite(v) and v >= 0 for v in q) and q == sorted(q)
+    for s in sets:
+        assert len({x["samples"] for x in runs if x["test set"] == s}) == 1  # every candidate on the same test samples
+    val = {}
+    for x in runs:
+        if x["test set"] == "family test shapes":
+            val.setdefault(x["candidate"], []).append(x["validation 95 % (%)"])
+    assert r["chosen"] == min(val, key=lambda c: sum(val[c]) / len(val[c]))  # chosen on validation only
+    views = {(x["test set"], x["seed"]): x["95 % (%)"] for x in runs if x["candidate"] == "mirror, mirrored views"}
+    plain = {(x["test set"], x["seed"]): x["95 % (%)"] for x in runs if x["candidate"] == "mirror"}
+    assert views != plain  # the mirrored views change the estimates of the same runs
+    # the baseline and the mirror are notebook 12's runs: where notebook 12 tested them, the numbers agree
+    r12 = {(x["configuration"], x["test set"], x["seed"]): x["95 % (%)"] for x in quick_run[0]["12_model_selection"]["results"]["runs"]}
+    shared = [(x, r12[(x["candidate"], x["test set"], x["seed"])]) for x in runs if (x["candidate"], x["test set"], x["seed"]) in r12]
+    assert shared and all(x["95 % (%)"] == pytest.approx(v, rel=1e-6) for x, v in shared)
+    assert {x["kind or object"] for x in r["by_kind"]} <= {"ellipsoid", "superquadric", "tube", "egg", "capsule", "box", "blob", *("banana", "lemon", "orange", "rectangle")}

@@ -50,6 +50,9 @@ def test_a_box_face_reads_zero_a_tilt_its_slope_and_an_overhang_the_clip():
     A, _ = _grid()
     assert np.abs(maps[0] - np.tan(t) * (A - A.min())).max() < 1e-9
     assert np.abs(maps[1] - np.tan(t) * (A.max() - A)).max() < 1e-9  # the opposite face tilts the other way
+    # columns run along b = c × a = −y here: a centre 3 mm from the +y edge leaves the first 4 columns (b < −3 mm) off the face
+    maps = gap_maps(box.vertices, box.faces, [0, 0.022, 0], [1, 0, 0], [0, 0, 1])
+    assert (maps[:, :, :4] >= TACTILE_CLIP_M).all() and np.abs(maps[:, :, 4:]).max() < 1e-12
 
 
 def test_refusals():
@@ -83,6 +86,8 @@ def test_a_datasets_maps_are_the_grasps_gap_maps_shared_by_their_samples(tiny_da
     assert len(same) > 1 and all(np.array_equal(maps[j], maps[3]) for j in same)
     other = np.flatnonzero(index.object.to_numpy()[rows] != obj)[0]
     assert not np.allclose(maps[other], maps[3])
+    twice = dataset_tactile_maps(tiny_dataset, index, [k, k, int(rows[other])])  # a repeated row gets its maps twice
+    assert np.array_equal(twice[0], maps[3]) and np.array_equal(twice[1], maps[3]) and np.array_equal(twice[2], maps[other])
 
 
 def test_the_tactile_branch_is_an_input_the_model_needs_and_uses():
@@ -115,8 +120,23 @@ def test_training_with_tactile_maps_records_them_and_evaluate_repeats_its_predic
     p = r.predictions.set_index("sample")
     again = evaluate(tmp_path / "run", tiny_dataset).set_index("sample")
     np.testing.assert_allclose(again.E_pred_pa.to_numpy(), p.loc[again.index, "E_pred_pa"].to_numpy(), rtol=1e-4)
-    plain = train(tiny_dataset, preset("cpu", epochs=2, image_size=32), tmp_path / "plain", progress=False)
-    assert not np.allclose(plain.predictions.E_pred_pa, r.predictions.E_pred_pa, rtol=1e-3)  # the maps change the model
+    # training feeds each row its grasp's maps, and the trained model's estimate depends on them
+    from ymlab.training import _Batches
+
+    model, norm, _ = load_model(tmp_path / "run")
+    rows = np.arange(len(load_index(tiny_dataset)))
+    d0, d1, s, _, _, _, tac, idx = next(_Batches(tiny_dataset, load_index(tiny_dataset), rows, cfg, norm).batches(rows, len(rows)))
+    np.testing.assert_array_equal(tac.numpy(), dataset_tactile_maps(tiny_dataset, load_index(tiny_dataset), rows[idx]))
+    with torch.no_grad():
+        assert not torch.allclose(model(d0, d1, s, tac), model(d0, d1, s, torch.ones_like(tac)), rtol=1e-4)
+    # a dataset whose pads (or ymlab.tactile's pitch) differ from the run's is refused
+    import shutil
+
+    shutil.copytree(tmp_path / "run", tmp_path / "other_pads")
+    meta["tactile_pad_m"] = [0.0196, 0.0096]  # the same 40 x 20 grid at another pitch
+    (tmp_path / "other_pads" / "config.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="pads"):
+        evaluate(tmp_path / "other_pads", tiny_dataset)
     from ymlab.dataset import SqueezeDataset
 
     index = load_index(tiny_dataset)
@@ -147,26 +167,27 @@ def test_contact_share_counts_the_faces_within_the_gap():
 
 
 def test_the_contact_share_regression_recovers_a_power_law_per_object():
-    """g = c_o · s^a_o · w^b_o per object is fitted exactly from the training rows and predicts the test rows' E;
-    a noisy g is not; an object without training rows is refused."""
+    """g = c_o · s^a_o · w^b_o per object is fitted from the training rows and predicts the test rows' E to within
+    the ridge's shrinkage (one sample's weight in 500: < 0.5 %); a noisy g is not; an object without training
+    rows is refused."""
     import pandas as pd
 
     from ymlab.analysis import contact_share_predictions, with_errors
 
     rng = np.random.default_rng(0)
-    n = 120
+    n = 2000
     obj = np.repeat(["box", "ball"], n // 2)
     share, width = rng.uniform(0.2, 1.0, n), rng.uniform(0.03, 0.08, n)
     law = {"box": (2e-4, 0.8, -0.5), "ball": (5e-5, 0.3, 0.4)}
     g = np.array([law[o][0] * s ** law[o][1] * w ** law[o][2] for o, s, w in zip(obj, share, width)])
     E = rng.uniform(2e4, 5e5, n)
-    index = pd.DataFrame({"sample": np.arange(n), "object": obj, "grasp_id": np.arange(n) % 60, "E_pa": E, "force_n": E * g,
+    index = pd.DataFrame({"sample": np.arange(n), "object": obj, "grasp_id": np.arange(n) % 1000, "E_pa": E, "force_n": E * g,
                           "distance_initial_m": width})
     tr, te = np.arange(0, n, 2), np.arange(1, n, 2)
     p = with_errors(contact_share_predictions(index, share, tr, te))
-    assert p.error_pct.max() < 1e-4 and list(p["sample"]) == list(te)
+    assert p.error_pct.max() < 0.5 and list(p["sample"]) == list(te)
     noisy = index.assign(force_n=index.force_n * np.exp(rng.normal(0, 0.05, n)))
-    assert with_errors(contact_share_predictions(noisy, share, tr, te)).error_pct.max() > 1.0
+    assert with_errors(contact_share_predictions(noisy, share, tr, te)).error_pct.max() > 5.0
     with pytest.raises(ValueError, match="no training rows"):
         contact_share_predictions(index, share, tr[obj[tr] == "box"], te)
     with pytest.raises(ValueError, match="share"):

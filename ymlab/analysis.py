@@ -294,10 +294,8 @@ def mean_g_predictions(index: pd.DataFrame, train_rows, rows, split_name: str = 
     g = (source.force_n / source.E_pa).to_numpy()
     train_rows, rows = np.asarray(train_rows, int), np.asarray(rows, int)
     per_object = pd.Series(g[train_rows]).groupby(source.object.to_numpy()[train_rows]).mean()
-    sub = index.iloc[rows]
-    g_bar = sub.object.map(per_object).fillna(float(g[train_rows].mean())).to_numpy()
-    return pd.DataFrame({"split": split_name, "object": sub.object.to_numpy(), "grasp_id": sub.grasp_id.to_numpy(), "sample": sub["sample"].to_numpy(),
-                         "E_true_pa": sub.E_pa.to_numpy(), "E_pred_pa": sub.force_n.to_numpy() / g_bar})
+    g_bar = index.object.iloc[rows].map(per_object).fillna(float(g[train_rows].mean())).to_numpy()
+    return _g_predictions(index, rows, g_bar, np.log((index.force_n / index.E_pa).to_numpy()[rows]), split_name)
 
 
 def principal_curvatures(points_m, normals, p_m, n, radius_m: float = 0.008, max_angle_deg: float = 60.0) -> tuple[float, float]:
@@ -372,6 +370,22 @@ def _geometry_design(geom: pd.DataFrame, hertz_only: bool) -> np.ndarray:
                      np.log(kc[:, 0] / kc[:, 1]) + np.log(kc[:, 2] / kc[:, 3]), flat], axis=1)
 
 
+def _ridge_fit_predict(features_train, y, features_predict) -> np.ndarray:
+    """y at ``features_predict`` from a linear fit to (``features_train``, ``y``): features standardised on the
+    training rows (a constant one left at scale 1), a ridge penalty of one sample's weight on the slopes (negligible
+    for hundreds of rows; it keeps a fit on a few grasps, or on features that barely vary, from extrapolating
+    wildly), the intercept free. With no feature columns: the mean of y."""
+    y = np.asarray(y, float)
+    Xt, Xp = np.asarray(features_train, float), np.asarray(features_predict, float)
+    if Xt.shape[1] == 0:
+        return np.full(len(Xp), y.mean())
+    mu, sd = Xt.mean(axis=0), Xt.std(axis=0)
+    sd[sd == 0] = 1.0
+    A = np.vstack([(Xt - mu) / sd, np.eye(Xt.shape[1])])
+    coef = np.linalg.lstsq(A, np.concatenate([y - y.mean(), np.zeros(Xt.shape[1])]), rcond=None)[0]
+    return y.mean() + (Xp - mu) / sd @ coef
+
+
 def _g_predictions(index: pd.DataFrame, rows, g_per_pa, log_g_true, split_name: str) -> pd.DataFrame:
     """A predictions table of ``rows`` from an estimate of g (N/Pa) per row: E = F / g."""
     sub = index.iloc[rows]
@@ -393,38 +407,30 @@ def geometry_predictions(index: pd.DataFrame, geom: pd.DataFrame, train_rows, ro
     log_g = np.log((index.force_n / index.E_pa).to_numpy())
     X = _geometry_design(geom, hertz_only)
     offset = np.log(geom.g_hertz_per_pa.to_numpy()) if hertz_only else np.zeros(len(geom))
-    y = log_g[train_rows] - offset[train_rows]
-    # standardised features with a ridge penalty of one sample's weight: negligible for thousands of rows, and it
-    # keeps a fit on a few grasps (fewer than the features) from extrapolating wildly
-    mu, sd = X[train_rows, 1:].mean(axis=0), X[train_rows, 1:].std(axis=0)
-    sd[sd == 0] = 1.0
-    Z = lambda r: (X[r, 1:] - mu) / sd  # noqa: E731
-    A = np.vstack([Z(train_rows), np.eye(X.shape[1] - 1)])
-    coef = np.linalg.lstsq(A, np.concatenate([y - y.mean(), np.zeros(X.shape[1] - 1)]), rcond=None)[0] if X.shape[1] > 1 else np.zeros(0)
-    return _g_predictions(index, rows, np.exp(y.mean() + Z(rows) @ coef + offset[rows]), log_g[rows], split_name)
+    fitted = _ridge_fit_predict(X[train_rows, 1:], log_g[train_rows] - offset[train_rows], X[rows, 1:])
+    return _g_predictions(index, rows, np.exp(fitted + offset[rows]), log_g[rows], split_name)
 
 
 def contact_share_predictions(index: pd.DataFrame, share, train_rows, rows, split_name: str = "test") -> pd.DataFrame:
     """A tactile-feature baseline for objects seen in training: per object, log g = β₀ + β₁ log s + β₂ log w fitted
     by least squares on the training rows' measured log(F/E), with s the pads' contact share
     (:func:`ymlab.tactile.contact_share`, one value per row of ``index``, in (0, 1]) and w the initial tip distance
-    (m); then E = F / g. A ridge penalty of 1e-9 per row on the slopes keeps an object whose grasps share one width
-    solvable. ValueError for an object of ``rows`` without training rows, or a share outside (0, 1]."""
+    (m); then E = F / g. The fit is :func:`geometry_predictions`' (standardised features, a ridge penalty of one
+    sample's weight), per object. ValueError for an object of ``rows`` without training rows, or a share outside
+    (0, 1]."""
     train_rows, rows = np.asarray(train_rows), np.asarray(rows)
     share = np.asarray(share, float)
     if share.shape != (len(index),) or not ((share > 0) & (share <= 1)).all():
         raise ValueError("share must hold one contact share in (0, 1] per row of the index (a grasp whose pads touch nothing has no g)")
     obj = index.object.astype(str).to_numpy()
     log_g = np.log((index.force_n / index.E_pa).to_numpy())
-    X = np.stack([np.ones(len(index)), np.log(share), np.log(index.distance_initial_m.to_numpy())], axis=1)
+    X = np.stack([np.log(share), np.log(index.distance_initial_m.to_numpy())], axis=1)
     g = np.full(len(rows), np.nan)
     for name in np.unique(obj[rows]):
         fit, here = train_rows[obj[train_rows] == name], obj[rows] == name
         if len(fit) == 0:
             raise ValueError(f"{name}: no training rows; this baseline is for objects seen in training")
-        A = X[fit]
-        beta = np.linalg.solve(A.T @ A + np.diag([0.0, 1e-9, 1e-9]) * len(fit), A.T @ log_g[fit])
-        g[here] = np.exp(X[rows[here]] @ beta)
+        g[here] = np.exp(_ridge_fit_predict(X[fit], log_g[fit], X[rows[here]]))
     return _g_predictions(index, rows, g, log_g[rows], split_name)
 
 

@@ -83,20 +83,24 @@ def gap_maps(vertices_m, faces, center_m, closing, approach, pad: PadGeometry = 
 
 def dataset_tactile_maps(folder: str | Path, index, rows, pixel_m: float = TACTILE_PIXEL_M, clip_m: float = TACTILE_CLIP_M) -> np.ndarray:
     """The tactile input of a dataset's ``rows`` (N, 2, rows, columns): :func:`gap_maps` / ``clip_m`` (0: touching,
-    1: the gel sees nothing), from the folder's meshes (their surfaces, as the FEM squeezed them) and grasps,
-    computed once per (object, grasp) and shared by that grasp's samples."""
+    1: the gel sees nothing), from the surfaces of the folder's meshes (the undeformed meshes its FEM used) and its
+    grasps, computed once per (object, grasp) and shared by that grasp's samples. ``rows`` are positions in
+    ``index``."""
     from .store import DatasetFolder
 
     store = DatasetFolder(folder)
     pad = store.config().squeeze.gripper.pad
-    sub = index.iloc[np.asarray(rows)]
+    sub = index.iloc[np.asarray(rows)].reset_index(drop=True)  # labels = positions in rows (a row may repeat)
     out = np.zeros((len(sub), 2, *tactile_shape(pad, pixel_m)), np.float32)
     for obj, g in sub.groupby("object", sort=False):
         surface, grasps = store.mesh(obj).surface(), store.grasps(obj)
         for gid, gg in g.groupby("grasp_id", sort=False):
             grasp = grasps[int(gid)]
-            maps = gap_maps(surface.vertices, surface.faces, grasp.center_m, grasp.closing, grasp.approach, pad, pixel_m, clip_m)
-            out[sub.index.get_indexer(gg.index)] = (maps / clip_m).astype(np.float32)
+            try:
+                maps = gap_maps(surface.vertices, surface.faces, grasp.center_m, grasp.closing, grasp.approach, pad, pixel_m, clip_m)
+            except ValueError as e:
+                raise ValueError(f"{folder}: {obj} grasp {gid}: {e}") from e
+            out[gg.index.to_numpy()] = (maps / clip_m).astype(np.float32)
     return out
 
 

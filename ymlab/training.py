@@ -39,7 +39,7 @@ from .store import DEPTH_KEYS, DatasetFolder, atomic_path
 from .model import (Normalizer, SiameseRegressor, augment_depth_images, check_dropout, loss_fn, mirror_average_output, mirror_pairs, predict_E,
                     predict_nu)
 from .sensors import SensorNoise
-from .tactile import dataset_tactile_maps, tactile_shape
+from .tactile import TACTILE_CLIP_M, TACTILE_PIXEL_M, dataset_tactile_maps, tactile_shape
 
 
 #: The seed stream of the training-time augmentation noise: epoch e of a run with seed s draws from [s, AUGMENT_STREAM, e].
@@ -454,8 +454,10 @@ def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after
     out.mkdir(parents=True, exist_ok=True)  # only once the inputs are checked: a failed start leaves no folder
     dataset = {"folder": str(folder), "config_hash": config_hash(data_config), "samples": len(index)}
     meta = {"train": asdict(config), "normalizer": norm.to_dict(), "dataset": dataset, "conventions": conventions(data_config)}
-    if model.tactile is not None:
-        meta["tactile_shape"] = list(model.tactile.shape)
+    if model.tactile is not None:  # what the tactile maps were made with: evaluate checks a dataset's pads against it
+        pad = data_config.squeeze.gripper.pad
+        meta.update(tactile_shape=list(model.tactile.shape), tactile_pad_m=[pad.length_m, pad.width_m], tactile_pixel_m=TACTILE_PIXEL_M,
+                    tactile_clip_m=TACTILE_CLIP_M)
     (out / "config.json").write_text(json.dumps(meta, indent=2))
     bar = tqdm(range(start, config.epochs), disable=not progress, desc=f"train {config.backbone}/{config.head}", initial=start, total=config.epochs)
     done_here = 0
@@ -540,6 +542,8 @@ def load_model(out_dir: str | Path, device: str = "cpu"):
     meta = json.loads((out / "config.json").read_text())
     cfg = run_config(out)
     shape = meta.get("tactile_shape")
+    if cfg.tactile != (shape is not None):
+        raise ValueError(f"{out}: config.json says tactile={cfg.tactile} but {'has no' if shape is None else 'has a'} tactile_shape; the run is damaged")
     model = SiameseRegressor(cfg.backbone, cfg.head, cfg.image_size, predict_nu=cfg.predict_nu, dropout=cfg.dropout,
                              tactile_shape=None if shape is None else tuple(shape))
     model.load_state_dict(torch.load(out / "best.pt", map_location=device))
@@ -560,9 +564,12 @@ def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: Sen
     if abs(squeeze.camera.r_m - norm.camera_r_m) > 1e-12 or abs(squeeze.approach_gap_m - norm.approach_gap_m) > 1e-12:
         raise ValueError(f"{folder}: camera distance or approach gap differ from those the model in {run_dir} was trained with")
     _warn_if_camera_blind(noise, squeeze.camera.r_m)
-    if model.tactile is not None and tactile_shape(squeeze.gripper.pad) != model.tactile.shape:
-        raise ValueError(f"{folder}: its pads give tactile maps of {tactile_shape(squeeze.gripper.pad)} pixels, the model in {run_dir} takes "
-                         f"{model.tactile.shape}")
+    if model.tactile is not None:
+        meta = json.loads((Path(run_dir) / "config.json").read_text())
+        pad, made = squeeze.gripper.pad, (meta["tactile_pad_m"], meta["tactile_pixel_m"], meta["tactile_clip_m"])
+        if not np.allclose(made[0], [pad.length_m, pad.width_m], rtol=0, atol=1e-12) or made[1:] != (TACTILE_PIXEL_M, TACTILE_CLIP_M):
+            raise ValueError(f"{folder}: its pads ({pad.length_m} x {pad.width_m} m) or ymlab.tactile's pitch and clip differ from those the "
+                             f"tactile model in {run_dir} was trained with (pads {made[0][0]} x {made[0][1]} m, pitch {made[1]} m, clip {made[2]} m)")
     rows = np.arange(len(index)) if rows is None else np.asarray(rows)
     dev = _device(device)
     model.to(dev)
