@@ -520,4 +520,7 @@ def test_19_tactile_new_shapes(quick_run):
     r12 = {(x["configuration"], x["test set"], x["seed"]): x["95 % (%)"] for x in quick_run[0]["12_model_selection"]["results"]["runs"]}
     shared = [(x, r12[(x["candidate"], x["test set"], x["seed"])]) for x in runs if (x["candidate"], x["test set"], x["seed"]) in r12]
     assert shared and all(x["95 % (%)"] == pytest.approx(v, rel=1e-6) for x, v in shared)
-    assert {x["kind or object"] for x in r["by_kind"]} <= {"ellipsoid", "superquadric", "tube", "egg", "capsule", "box", "blob", *("banana", "lemon", "orange", "rectangle")}
+    groups = {x["kind or object"] for x in r["by_kind"]}
+    assert {"banana", "lemon", "orange", "rectangle"} <= groups  # the thesis's four, every one tested
+    assert groups - {"banana", "lemon", "orange", "rectangle"} and groups <= {"ellipsoid", "superquadric", "tube", "egg", "capsule", "box", "blob",
+                                                                           "banana", "lemon", "orange", "rectangle"}

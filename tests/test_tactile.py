@@ -137,6 +137,8 @@ def test_training_with_tactile_maps_records_them_and_evaluate_repeats_its_predic
     (tmp_path / "other_pads" / "config.json").write_text(json.dumps(meta))
     with pytest.raises(ValueError, match="pads"):
         evaluate(tmp_path / "other_pads", tiny_dataset)
+    with pytest.raises(ValueError, match="other tactile maps"):  # nor is such a run carried on with these maps
+        train(tiny_dataset, cfg, tmp_path / "other_pads", progress=False)
     from ymlab.dataset import SqueezeDataset
 
     index = load_index(tiny_dataset)

@@ -458,6 +458,12 @@ def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after
         pad = data_config.squeeze.gripper.pad
         meta.update(tactile_shape=list(model.tactile.shape), tactile_pad_m=[pad.length_m, pad.width_m], tactile_pixel_m=TACTILE_PIXEL_M,
                     tactile_clip_m=TACTILE_CLIP_M)
+        if start > 0 and (out / "config.json").exists():  # a run made with other maps must not be carried on with these
+            before = json.loads((out / "config.json").read_text())
+            keys = ("tactile_pad_m", "tactile_pixel_m", "tactile_clip_m")
+            if any(k in before and before[k] != meta[k] for k in keys):
+                raise ValueError(f"{out}: trained with other tactile maps ({ {k: before.get(k) for k in keys} }) than these "
+                                 f"({ {k: meta[k] for k in keys} }); choose another folder")
     (out / "config.json").write_text(json.dumps(meta, indent=2))
     bar = tqdm(range(start, config.epochs), disable=not progress, desc=f"train {config.backbone}/{config.head}", initial=start, total=config.epochs)
     done_here = 0
@@ -566,6 +572,8 @@ def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: Sen
     _warn_if_camera_blind(noise, squeeze.camera.r_m)
     if model.tactile is not None:
         meta = json.loads((Path(run_dir) / "config.json").read_text())
+        if not {"tactile_pad_m", "tactile_pixel_m", "tactile_clip_m"} <= set(meta):
+            raise ValueError(f"{run_dir}: a tactile run that predates recording its pads and maps; reload it once with train() to record them")
         pad, made = squeeze.gripper.pad, (meta["tactile_pad_m"], meta["tactile_pixel_m"], meta["tactile_clip_m"])
         if not np.allclose(made[0], [pad.length_m, pad.width_m], rtol=0, atol=1e-12) or made[1:] != (TACTILE_PIXEL_M, TACTILE_CLIP_M):
             raise ValueError(f"{folder}: its pads ({pad.length_m} x {pad.width_m} m) or ymlab.tactile's pitch and clip differ from those the "
