@@ -143,11 +143,38 @@ def test_training_with_tactile_maps_records_them_and_evaluate_repeats_its_predic
 
     index = load_index(tiny_dataset)
     item = SqueezeDataset(tiny_dataset)[0]
-    with pytest.raises(ValueError, match="tactile maps"):
-        estimate(tmp_path / "run", item["depth_initial"][0].numpy(), item["depth_final"][0].numpy(), float(index.force_n[0]),
-                 float(index.distance_final_m[0]), float(index.distance_initial_m[0]))
+    # estimate on one squeeze: the tactile model needs the sample's gap maps (m) and then repeats evaluate's estimate
+    args = (item["depth_initial"][0].numpy(), item["depth_final"][0].numpy(), float(index.force_n[0]), float(index.distance_final_m[0]),
+            float(index.distance_initial_m[0]))
+    with pytest.raises(ValueError, match="give them"):
+        estimate(tmp_path / "run", *args)
+    gaps_m = dataset_tactile_maps(tiny_dataset, index, [0])[0] * TACTILE_CLIP_M
+    E = estimate(tmp_path / "run", *args, tactile=gaps_m)["E_pa"]
+    assert E == pytest.approx(float(again.E_pred_pa[int(index["sample"][0])]), rel=1e-4)
+    unseen = np.where(gaps_m >= TACTILE_CLIP_M, np.nan, gaps_m)  # NaN: nothing seen, read as the clip
+    assert estimate(tmp_path / "run", *args, tactile=unseen)["E_pa"] == pytest.approx(E, rel=1e-6)
+    for bad, why in ((gaps_m[:, :-1], "shape"), (-gaps_m - 1e-4, ">= 0"), (np.full_like(gaps_m, np.inf), "finite")):
+        with pytest.raises(ValueError, match=why):
+            estimate(tmp_path / "run", *args, tactile=bad)
+    train(tiny_dataset, preset("cpu", epochs=1, image_size=32), tmp_path / "plain", progress=False)
+    with pytest.raises(ValueError, match="without tactile maps"):
+        estimate(tmp_path / "plain", *args, tactile=gaps_m)
+    with pytest.raises(ValueError, match="mirrored views"):
+        estimate(tmp_path / "run", *args, tactile=gaps_m, mirror_average=True)
+    np.save(tmp_path / "gaps.npy", gaps_m)
+    for name, x in (("d0.npy", args[0]), ("d1.npy", args[1])):
+        np.save(tmp_path / name, x)
+    main_args = ["estimate", "--model", str(tmp_path / "run"), "--depth-initial", str(tmp_path / "d0.npy"), "--depth-final", str(tmp_path / "d1.npy"),
+                 "--force", str(args[2]), "--distance", str(args[3]), "--distance-initial", str(args[4]), "--tactile", str(tmp_path / "gaps.npy")]
     from ymlab.__main__ import main
 
+    import contextlib
+    import io
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(main_args) in (0, 3)  # 3: printed with a warning (a two-epoch model's g is out of its range)
+    assert json.loads(out.getvalue().splitlines()[0])["E_pa"] == pytest.approx(E, rel=1e-6)
     assert main(["train", str(tiny_dataset), "--epochs", "1", "--image-size", "32", "--tactile", "--out", str(tmp_path / "cli")]) == 0
     meta = json.loads((tmp_path / "cli" / "config.json").read_text())
     assert meta["train"]["tactile"] is True and meta["tactile_shape"] == [40, 20]

@@ -229,7 +229,8 @@ def _cmd_estimate(args):
         pass
     r = estimate(args.model if len(args.model) > 1 else args.model[0], args.depth_initial, args.depth_final, force, args.distance,
                  args.distance_initial, rate_hz=args.rate, camera_r_m=args.camera_distance, camera_fovy_deg=args.camera_fov,
-                 squeeze_m=args.squeeze, approach_gap_m=args.approach_gap, depth_unit_m=args.depth_unit, mirror_average=args.mirror_average)
+                 squeeze_m=args.squeeze, approach_gap_m=args.approach_gap, depth_unit_m=args.depth_unit, mirror_average=args.mirror_average,
+                 tactile=args.tactile)
     print(json.dumps(r))
     for w in r["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
@@ -398,6 +399,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(flag, type=float, help=f"the measurement's {what}: checked against the model's (optional)")
     p.add_argument("--mirror-average", action="store_true", help="average each model's estimate over the four mirrored views of the image pair "
                    "(for models trained with --augment-mirror)")
+    p.add_argument("--tactile", help="for models trained with --tactile: a .npy of the two pads' gap maps before the squeeze (m), shape "
+                   "(2, rows, columns) on ymlab.tactile's grid, NaN where the sensor sees nothing")
     p.set_defaults(func=_cmd_estimate)
 
     p = sub.add_parser("notebooks", help="run the numbered notebooks in order with papermill")

@@ -196,13 +196,16 @@ def depth_warnings(depth_m: np.ndarray, camera_r_m: float, name: str = "depth_in
 
 def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: float, distance_initial_m: float, rate_hz: float | None = None,
              camera_r_m: float | None = None, camera_fovy_deg: float | None = None, squeeze_m: float | None = None,
-             approach_gap_m: float | None = None, depth_unit_m: float = PNG_DEPTH_UNIT_M, mirror_average: bool = False) -> dict:
+             approach_gap_m: float | None = None, depth_unit_m: float = PNG_DEPTH_UNIT_M, mirror_average: bool = False, tactile=None) -> dict:
     """E (Pa) from one squeeze with the best model of a training folder (``data/training/<preset>_<split>``), or
     with several (an ensemble, e.g. the seeds of one configuration): then E is their geometric mean and
     ``E_spread_rel`` the standard deviation of their log E, a lower bound on the uncertainty. ν too where the
     models predict it (else ``"nu": None``). Depth PNGs are read at ``depth_unit_m`` metres per count. With
     ``mirror_average`` each model's output is averaged over the four mirrored views of the image pair
     (:func:`ymlab.model.mirror_average_output`; meant for models trained with the mirror augmentation).
+    ``tactile``: for models trained with the pads' tactile maps (``TrainConfig.tactile``), the two pads' gap maps
+    in m before the squeeze (an array or a ``.npy`` file of shape (2, rows, columns), on :mod:`ymlab.tactile`'s
+    grid; NaN where the sensor sees nothing); refused for other models.
 
     Declare the measurement's conventions (``camera_r_m``, ``camera_fovy_deg``, ``squeeze_m``,
     ``approach_gap_m``) to have them checked against the model's (:func:`check_conventions`); the result lists the
@@ -213,6 +216,7 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
     import torch
 
     from .model import mirror_average_output, predict_E, predict_nu
+    from .tactile import normalised_maps
     from .training import _resize, load_model, run_conventions
 
     dirs = [Path(model_dir)] if isinstance(model_dir, (str, Path)) else [Path(d) for d in model_dir]
@@ -243,13 +247,18 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
     Es, nus, warnings = [], [], []
     for d in dirs:
         model, norm, cfg = load_model(d)
-        if model.tactile is not None:
-            raise ValueError(f"model: {d} was trained with the pads' tactile maps (TrainConfig.tactile); estimate takes no tactile measurements")
+        if (model.tactile is None) != (tactile is None):
+            raise ValueError(f"model: {d} was trained with the pads' tactile maps (TrainConfig.tactile): give them (tactile, --tactile)"
+                             if tactile is None else f"tactile: {d} was trained without tactile maps; leave them out")
+        extra = []
+        if tactile is not None:
+            maps = np.load(tactile) if isinstance(tactile, (str, Path)) else tactile
+            extra = [torch.from_numpy(normalised_maps(maps, shape=model.tactile.shape))[None]]
         imgs = [norm.images(_resize(torch.from_numpy(x)[None, None], cfg.image_size)) for x in (d0, d1)]
         Ft = torch.tensor([F], dtype=torch.float32)
         scal = norm.scalars(Ft, torch.tensor([dist0], dtype=torch.float32), torch.tensor([dist1], dtype=torch.float32))
         with torch.no_grad():
-            out = mirror_average_output(model, imgs[0], imgs[1], scal) if mirror_average else model(imgs[0], imgs[1], scal)
+            out = mirror_average_output(model, imgs[0], imgs[1], scal, *extra) if mirror_average else model(imgs[0], imgs[1], scal, *extra)
         nu = predict_nu(norm, out)
         E = float(predict_E(model, norm, out, Ft)[0])
         if not (np.isfinite(E) and E > 0) or (nu is not None and not np.isfinite(float(nu[0]))):

@@ -100,8 +100,23 @@ def dataset_tactile_maps(folder: str | Path, index, rows, pixel_m: float = TACTI
                 maps = gap_maps(surface.vertices, surface.faces, grasp.center_m, grasp.closing, grasp.approach, pad, pixel_m, clip_m)
             except ValueError as e:
                 raise ValueError(f"{folder}: {obj} grasp {gid}: {e}") from e
-            out[gg.index.to_numpy()] = (maps / clip_m).astype(np.float32)
+            out[gg.index.to_numpy()] = normalised_maps(maps, clip_m)
     return out
+
+
+def normalised_maps(maps_m, clip_m: float = TACTILE_CLIP_M, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """The network's tactile input from two gap maps in m (2, rows, columns; pad 0, the one at −c that closes
+    along c, first): gap / ``clip_m`` in [0, 1], a gap beyond the clip or NaN (the gel sees nothing there) read as
+    1. ValueError for another shape than ``shape`` (where given) or a negative or infinite gap."""
+    maps = np.asarray(maps_m, float)
+    if maps.ndim != 3 or maps.shape[0] != 2 or (shape is not None and maps.shape[1:] != tuple(shape)):
+        want = f"(2, {shape[0]}, {shape[1]})" if shape is not None else "(2, rows, columns)"
+        raise ValueError(f"tactile: gap maps of shape {maps.shape}; the model takes {want}: pad 0's and pad 1's gaps (m) on the "
+                         f"grid of ymlab.tactile ({TACTILE_PIXEL_M} m pixels, rows along the pad's length)")
+    seen = ~np.isnan(maps)
+    if np.isinf(maps).any() or (maps[seen] < 0).any():
+        raise ValueError("tactile: gaps must be finite and >= 0 m (NaN where the sensor sees nothing)")
+    return (np.minimum(np.where(seen, maps, clip_m), clip_m) / clip_m).astype(np.float32)
 
 
 def contact_share(maps, gap_m: float, clip_m: float = TACTILE_CLIP_M) -> np.ndarray:
