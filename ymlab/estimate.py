@@ -245,20 +245,18 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
             raise ValueError(f"model: {d} was trained with other conventions than {dirs[0]}; an ensemble needs one camera and squeeze")
         check_conventions(other, declared, str(d))
     Es, nus, warnings = [], [], []
+    maps = None if tactile is None else (np.load(tactile) if isinstance(tactile, (str, Path)) else np.asarray(tactile))
     for d in dirs:
         model, norm, cfg = load_model(d)
-        if (model.tactile is None) != (tactile is None):
+        if (model.tactile is None) != (maps is None):
             raise ValueError(f"model: {d} was trained with the pads' tactile maps (TrainConfig.tactile): give them (tactile, --tactile)"
-                             if tactile is None else f"tactile: {d} was trained without tactile maps; leave them out")
-        extra = []
-        if tactile is not None:
-            maps = np.load(tactile) if isinstance(tactile, (str, Path)) else tactile
-            extra = [torch.from_numpy(normalised_maps(maps, shape=model.tactile.shape))[None]]
+                             if maps is None else f"tactile: {d} was trained without tactile maps; leave them out")
+        tac = None if maps is None else torch.from_numpy(normalised_maps(maps, shape=model.tactile.shape))[None]
         imgs = [norm.images(_resize(torch.from_numpy(x)[None, None], cfg.image_size)) for x in (d0, d1)]
         Ft = torch.tensor([F], dtype=torch.float32)
         scal = norm.scalars(Ft, torch.tensor([dist0], dtype=torch.float32), torch.tensor([dist1], dtype=torch.float32))
         with torch.no_grad():
-            out = mirror_average_output(model, imgs[0], imgs[1], scal, *extra) if mirror_average else model(imgs[0], imgs[1], scal, *extra)
+            out = mirror_average_output(model, imgs[0], imgs[1], scal, tac) if mirror_average else model(imgs[0], imgs[1], scal, tac)
         nu = predict_nu(norm, out)
         E = float(predict_E(model, norm, out, Ft)[0])
         if not (np.isfinite(E) and E > 0) or (nu is not None and not np.isfinite(float(nu[0]))):

@@ -252,7 +252,7 @@ def _evaluate(model, norm, data: _Batches, device, batch_size=256, mirror_averag
     forward = (lambda *x: mirror_average_output(model, *x)) if mirror_average else model  # noqa: E731
     with torch.no_grad():
         for d0, d1, s, E, F, nu, tac, idx in data.batches(np.arange(len(data)), batch_size):
-            out = forward(d0.to(device), d1.to(device), s.to(device), *([] if tac is None else [tac.to(device)])).cpu()
+            out = forward(d0.to(device), d1.to(device), s.to(device), None if tac is None else tac.to(device)).cpu()
             losses.append(float(loss_fn(model, norm, out, E, F, nu)) * len(idx))
             preds[idx] = predict_E(model, norm, out, F).numpy()
             if model.predict_nu:
@@ -305,7 +305,7 @@ def _train_epoch(model, opt, norm, data: "_Batches", epoch: int, config: TrainCo
         if config.augment_mirror:
             d0, d1 = mirror_pairs(d0, d1, augment)
         opt.zero_grad()
-        out = model(d0.to(device), d1.to(device), s.to(device), *([] if tac is None else [tac.to(device)]))
+        out = model(d0.to(device), d1.to(device), s.to(device), None if tac is None else tac.to(device))
         loss = loss_fn(model, norm, out, E.to(device), F.to(device), nu.to(device))
         loss.backward()
         opt.step()
@@ -446,7 +446,8 @@ def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after
     _warn_if_camera_blind(noise, data_config.squeeze.camera.r_m)
     train_data = _Batches(folder, index, tr, config, norm, noise)
     val_data = _Batches(folder, index, va, config, norm, noise)
-    model = model_for(config, data_config).to(device)
+    pad = data_config.squeeze.gripper.pad
+    model = model_for(config, tactile_shape(pad) if config.tactile else None).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs) if config.lr_schedule == "cosine" else None
     ckpt = out / "checkpoint.pt"
@@ -455,15 +456,12 @@ def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after
     dataset = {"folder": str(folder), "config_hash": config_hash(data_config), "samples": len(index)}
     meta = {"train": asdict(config), "normalizer": norm.to_dict(), "dataset": dataset, "conventions": conventions(data_config)}
     if model.tactile is not None:  # what the tactile maps were made with: evaluate checks a dataset's pads against it
-        pad = data_config.squeeze.gripper.pad
-        meta.update(tactile_shape=list(model.tactile.shape), tactile_pad_m=[pad.length_m, pad.width_m], tactile_pixel_m=TACTILE_PIXEL_M,
-                    tactile_clip_m=TACTILE_CLIP_M)
+        meta.update(tactile_shape=list(model.tactile.shape), **_tactile_record(pad))
         if start > 0 and (out / "config.json").exists():  # a run made with other maps must not be carried on with these
             before = json.loads((out / "config.json").read_text())
-            keys = ("tactile_pad_m", "tactile_pixel_m", "tactile_clip_m")
-            if any(k in before and before[k] != meta[k] for k in keys):
-                raise ValueError(f"{out}: trained with other tactile maps ({ {k: before.get(k) for k in keys} }) than these "
-                                 f"({ {k: meta[k] for k in keys} }); choose another folder")
+            if any(k in before and before[k] != v for k, v in _tactile_record(pad).items()):
+                raise ValueError(f"{out}: trained with other tactile maps ({ {k: before.get(k) for k in _tactile_record(pad)} }) than these "
+                                 f"({_tactile_record(pad)}); choose another folder")
     (out / "config.json").write_text(json.dumps(meta, indent=2))
     bar = tqdm(range(start, config.epochs), disable=not progress, desc=f"train {config.backbone}/{config.head}", initial=start, total=config.epochs)
     done_here = 0
@@ -535,11 +533,18 @@ def run_config(out_dir: str | Path) -> TrainConfig:
     return TrainConfig(**train_cfg)
 
 
-def model_for(config: TrainConfig, data_config) -> SiameseRegressor:
-    """The untrained network of ``config`` for a dataset of configuration ``data_config``: with ``config.tactile``
-    its tactile branch takes maps of the shape the dataset's pads give (:func:`ymlab.tactile.tactile_shape`)."""
-    shape = tactile_shape(data_config.squeeze.gripper.pad) if config.tactile else None
-    return SiameseRegressor(config.backbone, config.head, config.image_size, predict_nu=config.predict_nu, dropout=config.dropout, tactile_shape=shape)
+def model_for(config: TrainConfig, tactile_maps_shape: tuple[int, int] | None = None) -> SiameseRegressor:
+    """The untrained network of ``config``; with ``config.tactile`` its tactile branch takes maps of
+    ``tactile_maps_shape`` (rows, columns; :func:`ymlab.tactile.tactile_shape` of the dataset's pads)."""
+    if config.tactile != (tactile_maps_shape is not None):
+        raise ValueError(f"a model with tactile={config.tactile} takes {'a' if config.tactile else 'no'} tactile maps' shape")
+    return SiameseRegressor(config.backbone, config.head, config.image_size, predict_nu=config.predict_nu, dropout=config.dropout,
+                            tactile_shape=None if tactile_maps_shape is None else tuple(tactile_maps_shape))
+
+
+def _tactile_record(pad) -> dict:
+    """What a tactile run's maps were made with (written to its ``config.json``): the pads (m), the pitch and the clip."""
+    return {"tactile_pad_m": [pad.length_m, pad.width_m], "tactile_pixel_m": TACTILE_PIXEL_M, "tactile_clip_m": TACTILE_CLIP_M}
 
 
 def load_model(out_dir: str | Path, device: str = "cpu"):
@@ -550,8 +555,7 @@ def load_model(out_dir: str | Path, device: str = "cpu"):
     shape = meta.get("tactile_shape")
     if cfg.tactile != (shape is not None):
         raise ValueError(f"{out}: config.json says tactile={cfg.tactile} but {'has no' if shape is None else 'has a'} tactile_shape; the run is damaged")
-    model = SiameseRegressor(cfg.backbone, cfg.head, cfg.image_size, predict_nu=cfg.predict_nu, dropout=cfg.dropout,
-                             tactile_shape=None if shape is None else tuple(shape))
+    model = model_for(cfg, shape)
     model.load_state_dict(torch.load(out / "best.pt", map_location=device))
     model.eval()
     return model, Normalizer(**meta["normalizer"]), cfg
@@ -572,12 +576,13 @@ def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: Sen
     _warn_if_camera_blind(noise, squeeze.camera.r_m)
     if model.tactile is not None:
         meta = json.loads((Path(run_dir) / "config.json").read_text())
-        if not {"tactile_pad_m", "tactile_pixel_m", "tactile_clip_m"} <= set(meta):
+        here = _tactile_record(squeeze.gripper.pad)
+        if not set(here) <= set(meta):
             raise ValueError(f"{run_dir}: a tactile run that predates recording its pads and maps; reload it once with train() to record them")
-        pad, made = squeeze.gripper.pad, (meta["tactile_pad_m"], meta["tactile_pixel_m"], meta["tactile_clip_m"])
-        if not np.allclose(made[0], [pad.length_m, pad.width_m], rtol=0, atol=1e-12) or made[1:] != (TACTILE_PIXEL_M, TACTILE_CLIP_M):
-            raise ValueError(f"{folder}: its pads ({pad.length_m} x {pad.width_m} m) or ymlab.tactile's pitch and clip differ from those the "
-                             f"tactile model in {run_dir} was trained with (pads {made[0][0]} x {made[0][1]} m, pitch {made[1]} m, clip {made[2]} m)")
+        made = {k: meta[k] for k in here}
+        if not np.allclose(made["tactile_pad_m"], here["tactile_pad_m"], rtol=0, atol=1e-12) or any(made[k] != here[k] for k in here if k != "tactile_pad_m"):
+            raise ValueError(f"{folder}: its pads or ymlab.tactile's pitch and clip ({here}) differ from those the tactile model in {run_dir} "
+                             f"was trained with ({made})")
     rows = np.arange(len(index)) if rows is None else np.asarray(rows)
     dev = _device(device)
     model.to(dev)
