@@ -524,3 +524,31 @@ def test_19_tactile_new_shapes(quick_run):
     assert {"banana", "lemon", "orange", "rectangle"} <= groups  # the thesis's four, every one tested
     assert groups - {"banana", "lemon", "orange", "rectangle"} and groups <= {"ellipsoid", "superquadric", "tube", "egg", "capsule", "box", "blob",
                                                                            "banana", "lemon", "orange", "rectangle"}
+
+
+def test_20_four_levels(quick_run):
+    from ymlab.references import monotone_sequence, observed_orders
+
+    r = quick_run[0]["20_four_levels"]["results"]
+    p = QUICK_PARAMETERS["20_four_levels"]
+    rows = r["rows"]
+    assert len(rows) == r["grasps"] == len(p["THESIS_OBJECTS"]) * p["THESIS_GRASPS"] + p["FAMILY_MEMBERS"]
+    assert [row["object"] for row in rows] == r["objects"] == ["lemon", "ellipsoid-0"]
+    assert r["sizes_near_mm"] == pytest.approx([p["SIZE_NEAR_M"] * 1e3 * 2 ** (-k / 2) for k in range(p["LEVELS"])])
+    for row in rows:
+        g = [row[f"g_level{k}"] for k in range(p["LEVELS"])]
+        assert all(math.isfinite(x) and x > 0 for x in g + [row["g_mesh"]])
+        orders = observed_orders(r["sizes_near_mm"], g)
+        assert row["monotone_all"] == monotone_sequence(g)
+        assert row["order_previous"] == pytest.approx(orders[-2], nan_ok=True) and row["order"] == pytest.approx(orders[-1], nan_ok=True)
+        best = row["g_extrapolated"] if row["reliable"] else g[-1]
+        assert row["mesh_over_best"] == pytest.approx(row["g_mesh"] / best, rel=1e-12)
+        assert row["last_step"] == pytest.approx(g[-1] / g[-2] - 1, rel=1e-12)
+        assert row["finest_three_spread"] == pytest.approx(max(g[-3:]) / min(g[-3:]) - 1, rel=1e-12)
+        assert row["finest_three_spread"] >= abs(row["last_step"]) - 1e-12
+        if row["reliable"]:  # Richardson from the three finest: g∞ = g₃ + (g₃ − g₂) / (r^p − 1)
+            assert best == pytest.approx(g[-1] + (g[-1] - g[-2]) / (math.sqrt(2) ** row["order"] - 1), rel=1e-9)
+            assert 0.5 <= row["order"] <= 4 and (best - g[-1]) * (g[-1] - g[-2]) > 0  # beyond the finest, the way the sequence goes
+    assert r["monotone_all"] == sum(bool(row["monotone_all"]) for row in rows)
+    assert r["reliable"] == sum(bool(row["reliable"]) for row in rows)
+    assert set(r["mesh_over_best"]) == {"thesis", "family"}

@@ -107,3 +107,56 @@ def test_hertz_two_contacts_in_series_reduce_to_one_contact_at_half_the_squeeze(
     R2 = np.array([0.01, 0.025, 1.0])  # a flatter second contact is stiffer: it takes less of the squeeze
     F = hertz_two_contact_force_n(1e5, 0.3, 0.025, R2, 6e-4)
     assert np.all(np.diff(F) > 0) and F[0] < hertz_force_n(1e5, 0.3, 0.025, 3e-4) < F[2]
+
+
+def test_observed_orders_agree_in_the_asymptotic_range_and_drift_before_it():
+    from ymlab.references import monotone_sequence, observed_orders
+
+    h = 2e-3 * 2 ** (-np.arange(5) / 2)
+    assert observed_orders(h, 2.0 + 0.5e3 * h ** 1.5) == pytest.approx([1.5, 1.5, 1.5], rel=1e-9)
+    assert observed_orders(h[::-1], (2.0 + 0.5e3 * h ** 1.5)[::-1]) == pytest.approx([1.5] * 3, rel=1e-9)  # any order of levels
+    mixed = observed_orders(h, 2.0 + 10.0 * h + 4e4 * h ** 2)  # the h² term dominates at first: p falls from near 2 towards 1
+    assert all(1.0 < p < 2.0 for p in mixed) and mixed == sorted(mixed, reverse=True)
+    assert monotone_sequence(2.0 + 0.5e3 * h ** 1.5) and monotone_sequence([1.0, 0.8, 0.7, 0.66])
+    wobbly = [1.0, 0.9, 0.95, 0.93, 0.92]
+    orders = observed_orders(h, wobbly)
+    assert math.isnan(orders[0]) and math.isnan(orders[1]) and orders[2] == pytest.approx(math.log(2) / math.log(math.sqrt(2)))
+    assert not monotone_sequence(wobbly) and not monotone_sequence([1.0, 0.99, 0.97]) and not monotone_sequence([1.0])
+    with pytest.raises(ValueError, match="one size for each value"):
+        observed_orders(h[:3], [1.0, 0.9])
+
+
+def test_mesh_bias_cases_measure_each_grasp_once_and_resume_from_the_cache(tmp_path, monkeypatch):
+    import ymlab.references as references
+    from ymlab.grasps import GraspSamplerConfig
+    from ymlab.meshes import object_mesh
+    from ymlab.references import BiasCase, mesh_bias_cases, observed_orders
+
+    case = BiasCase("lemon", "ftetwild", GraspSamplerConfig(n_grasps=1, seed=1), 0)
+    field = SizeField(16e-3, (), 8e-3, 11e-3, 0.4)
+    table = mesh_bias_cases([case], 0.003, field, levels=4, cache_dir=tmp_path, progress=False)
+    row = table.iloc[0]
+    g = [row[f"g_level{k}"] for k in range(4)]
+    tets = [row[f"n_tets_level{k}"] for k in range(4)]
+    assert all(x > 0 for x in g) and tets == sorted(tets) and tets[-1] > 3 * tets[0]
+    assert row.n_tets_mesh == object_mesh("lemon").n_tets and row.mesher == "ftetwild"
+    assert row.mesh_over_finest == pytest.approx(row.g_mesh / g[-1], rel=1e-12)
+    sizes = [8e-3 * 2 ** (-k / 2) for k in range(4)]
+    expected = observed_orders(sizes, g)
+    assert (math.isnan(row.order_previous) and math.isnan(expected[0])) or row.order_previous == pytest.approx(expected[0], rel=1e-9)
+    assert len(list(tmp_path.glob("lemon_ftetwild_0_*.json"))) == 1
+
+    def refuse(*args):
+        raise AssertionError("a cached grasp was measured again")
+
+    monkeypatch.setattr(references, "_bias_case_row", refuse)
+    again = mesh_bias_cases([case], 0.003, field, levels=4, cache_dir=tmp_path, progress=False)
+    assert again.equals(table)
+    with pytest.raises(RuntimeError, match="measured again"):  # another setting is another study: not read from the cache
+        mesh_bias_cases([case], 0.003, field, levels=4, friction=0.5, cache_dir=tmp_path, progress=False)
+    monkeypatch.undo()
+    bad = BiasCase("lemon", "ftetwild", GraspSamplerConfig(n_grasps=1, seed=1), 3)
+    with pytest.raises(RuntimeError, match="1 of 2 refinement studies failed.*lemon grasp 3: ValueError: .*no grasp 3"):
+        mesh_bias_cases([case, bad], 0.003, field, levels=4, cache_dir=tmp_path, progress=False)  # the good one is read back
+    with pytest.raises(ValueError, match="at least one case"):
+        mesh_bias_cases([], 0.003, field)

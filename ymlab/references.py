@@ -109,6 +109,26 @@ def richardson(sizes_m, values) -> Richardson:
     return Richardson(float(f[2] - d2 / (r ** p - 1.0)), float(p), True, r)
 
 
+def observed_orders(sizes_m, values) -> list[float]:
+    """The observed order p of every three consecutive levels of a refinement sequence (coarsest triple first; a
+    constant ratio per triple as in :func:`richardson`), NaN for a triple that is not monotone. With four levels or
+    more, orders that agree say the sequence is in its asymptotic range; orders that drift say it is not yet."""
+    h = np.asarray(sizes_m, float)
+    f = np.asarray(values, float)
+    if len(h) != len(f):
+        raise ValueError("observed_orders needs one size for each value")
+    order = np.argsort(-h)
+    h, f = h[order], f[order]
+    return [richardson(h[k:k + 3], f[k:k + 3]).order for k in range(len(h) - 2)]
+
+
+def monotone_sequence(values) -> bool:
+    """Whether a sequence (coarsest first) converges monotonically over all its levels: every change of the same
+    sign, each smaller than the one before."""
+    d = np.diff(np.asarray(values, float))
+    return bool(len(d) >= 1 and (np.all(d > 0) or np.all(d < 0)) and np.all(np.abs(d[1:]) < np.abs(d[:-1])))
+
+
 def grasp_contacts_m(surface, grasp) -> np.ndarray:
     """(2, 3) the points where the grasp's closing axis leaves the surface on pad 0's side (−c) and pad 1's (+c)."""
     c = np.asarray(grasp.closing, float) / np.linalg.norm(grasp.closing)
@@ -150,6 +170,10 @@ class RefinementStudy:
 
     rows: list
     estimate: Richardson | None
+
+    def sizes_and_values(self) -> tuple[list, list]:
+        """The levels' sizes near the contacts (m) and their g (N/Pa), coarsest first."""
+        return [r["size_near_m"] for r in self.rows], [r["g_n_per_pa"] for r in self.rows]
 
     def relative_error(self, g_n_per_pa: float) -> float:
         """(g − g∞)/g∞ of a force per pascal on another mesh (the dataset's, say); ValueError without an estimate
@@ -220,10 +244,116 @@ def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, le
             row.update(order=est.order, monotone=est.monotone, reliable=est.reliable,
                        g_extrapolated=est.value if est.reliable else float("nan"),
                        mesh_over_extrapolated=on_mesh / est.value if est.reliable else float("nan"))
+        if len(study.rows) >= 4:  # the order of the triple before the finest, and monotone over every level
+            row.update(order_previous=observed_orders(*study.sizes_and_values())[-2], monotone_all=monotone_sequence(study.sizes_and_values()[1]))
         if neohookean:
             nh = squeeze(mesh, squeeze_m=squeeze_m, material=Material(1e5, 0.3, "neohookean"), friction=friction, **grasp.squeeze_args())
             row.update(g_neohookean=nh.force_n / 1e5, neohookean_over_linear=nh.force_n / 1e5 / on_mesh)
         rows.append(row)
         if progress:
             progress(row)
+    return pd.DataFrame(rows)
+
+
+@dataclass(frozen=True)
+class BiasCase:
+    """One grasp whose dataset mesh is checked against a refinement sequence: grasp ``index`` of those that
+    ``sampler`` (:class:`ymlab.grasps.GraspSamplerConfig`) draws on the built-in object ``name`` (one of the four or
+    a family member), and the ``mesher`` of the dataset mesh it is compared with (:func:`ymlab.meshes.object_mesh`)."""
+
+    name: str
+    mesher: str
+    sampler: object
+    index: int = 0
+
+    def key(self, **settings) -> str:
+        """A file name that changes with the case and with every setting of the study."""
+        import dataclasses
+        import hashlib
+        import json
+
+        text = json.dumps(dict(case=dataclasses.asdict(self), **settings), sort_keys=True, default=repr)
+        return f"{self.name}_{self.mesher}_{self.index}_{hashlib.sha256(text.encode()).hexdigest()[:12]}"
+
+
+def _bias_case_row(case: BiasCase, squeeze_m: float, base, levels: int, friction: float, first_level: int) -> dict:
+    """:func:`mesh_bias_table`'s row for one :class:`BiasCase`, with the case's mesher and sampler seed."""
+    from .grasps import sample_grasps
+    from .meshes import object_mesh
+    from .objects import make_object
+    from .threads import blas_threads
+
+    with blas_threads():
+        surface = make_object(case.name)
+        grasps = sample_grasps(surface, case.name, case.sampler)
+        if case.index >= len(grasps):
+            raise ValueError(f"{case.name}: the sampler drew {len(grasps)} grasps, so there is no grasp {case.index}")
+        table = mesh_bias_table(case.name, surface, object_mesh(case.name, mesher=case.mesher), [grasps[case.index]], squeeze_m, base,
+                                levels=levels, friction=friction, first_level=first_level)
+    row = table.iloc[0].to_dict()
+    row.update(mesher=case.mesher, sampler_mu=case.sampler.mu, sampler_seed=case.sampler.seed)
+    return {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
+
+
+def mesh_bias_cases(cases, squeeze_m: float, base, levels: int = 4, friction: float = 0.7, first_level: int = 0, cache_dir=None,
+                    workers: int = 1, progress: bool = True):
+    """:func:`mesh_bias_table` over many :class:`BiasCase` grasps, one row each in the order given, on ``workers``
+    processes (one BLAS thread each). With ``cache_dir``, each row is written there as it finishes (JSON, keyed by
+    the case and the study's settings) and read back on a later call, so an interrupted study loses at most the
+    grasps in progress. A case that fails does not stop the others; the error names every failed case."""
+    import json
+    import multiprocessing as mp
+    import os
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from pathlib import Path
+
+    import pandas as pd
+    from tqdm.auto import tqdm
+
+    from .store import atomic_path
+    from .threads import die_with_parent
+
+    cases = list(cases)
+    if not cases:
+        raise ValueError("mesh_bias_cases needs at least one case")
+    settings = dict(squeeze_m=squeeze_m, base=base, levels=levels, friction=friction, first_level=first_level)
+    paths = [Path(cache_dir) / f"{c.key(**settings)}.json" if cache_dir else None for c in cases]
+    rows = [json.loads(p.read_text()) if p is not None and p.exists() else None for p in paths]
+    todo = [k for k, r in enumerate(rows) if r is None]
+    if cache_dir:
+        Path(cache_dir).mkdir(parents=True, exist_ok=True)
+    bar = tqdm(total=len(cases), initial=len(cases) - len(todo), unit="grasp", desc="refinement studies", disable=not progress)
+
+    def done(k, row):
+        rows[k] = row
+        if paths[k] is not None:
+            with atomic_path(paths[k]) as tmp:
+                Path(tmp).write_text(json.dumps(row))
+        bar.update(1)
+
+    args = (squeeze_m, base, levels, friction, first_level)
+    failed = {}  # case label -> the error; the other cases still finish and are cached
+
+    def attempt(k, get_row):
+        try:
+            done(k, get_row())
+        except Exception as exc:  # noqa: BLE001 - reported below with the case's name
+            failed[f"{cases[k].name} grasp {cases[k].index}"] = f"{type(exc).__name__}: {exc}"
+            bar.write(f"{cases[k].name} grasp {cases[k].index} failed: {exc}")
+
+    try:
+        if workers > 1 and len(todo) > 1:
+            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=mp.get_context("spawn"), initializer=die_with_parent,
+                                     initargs=(os.getpid(),)) as ex:
+                futures = {ex.submit(_bias_case_row, cases[k], *args): k for k in todo}
+                for f in as_completed(futures):
+                    attempt(futures[f], f.result)
+        else:
+            for k in todo:
+                attempt(k, lambda k=k: _bias_case_row(cases[k], *args))
+    finally:
+        bar.close()
+    if failed:
+        raise RuntimeError(f"{len(failed)} of {len(cases)} refinement studies failed (the others are cached): "
+                           + "; ".join(f"{name}: {why}" for name, why in failed.items()))
     return pd.DataFrame(rows)
