@@ -424,3 +424,30 @@ def test_a_mirrored_object_under_the_mirrored_grasp_gives_the_same_force(lemon_m
     assert np.abs(b.steps[-1].displacement_m - a.steps[-1].displacement_m @ M).max() <= 1e-9 * scale
     unmirrored = squeeze(mirrored, center, closing, approach, 0.004, Material(1e5, 0.3), friction=friction)
     assert abs(unmirrored.force_n / a.force_n - 1) > 5e-3  # the grasp matters: measured 2.3-2.5 % apart
+
+
+def test_flexibility_between_retained_dofs_grows_consistently_and_gives_back_their_displacements():
+    from ymlab.fem import Material, _Flexibility, _supported_stiffness
+    from ymlab.meshes import box_tet_mesh
+
+    mesh = box_tet_mesh([0.04, 0.03, 0.02], [6, 5, 4])
+    supported = _supported_stiffness(mesh, Material(1e5, 0.3))
+    support = np.unique(supported.s // 3)
+    top = np.flatnonzero(np.isclose(mesh.nodes[:, 2], mesh.nodes[:, 2].max()))
+    dofs = lambda nodes: (3 * np.unique(np.concatenate([support, nodes]))[:, None] + np.arange(3)).ravel()  # noqa: E731
+    grown = _Flexibility(supported)
+    for k in (5, 17, len(top)):  # retained nodes added in three steps, as contact spreads
+        r = dofs(top[:k])
+        S = grown.stiffness(r)
+    assert grown.C.shape == (len(r) - 6, len(r) - 6) and np.allclose(grown.C, grown.C.T, rtol=1e-10, atol=1e-12 * np.abs(grown.C).max())  # m x m, not 3N x m
+    assert np.allclose(S, _Flexibility(supported).stiffness(r), rtol=1e-9, atol=1e-9 * np.abs(S).max())  # the same as all at once
+    rng = np.random.default_rng(0)
+    U_r = rng.normal(size=(len(r), 2)) * 1e-4
+    U = grown.fields(r, S, U_r)
+    assert U.shape == (3 * mesh.n_nodes, 2)
+    assert np.allclose(U[r], U_r, rtol=0, atol=1e-9 * np.abs(U_r).max())  # the field passes through the retained displacements
+    free = np.setdiff1d(np.arange(3 * mesh.n_nodes), r)
+    from ymlab.fem import linear_stiffness
+
+    K = linear_stiffness(mesh, Material(1e5, 0.3))
+    assert np.abs(K[free] @ U).max() < 1e-8 * np.abs(K[r] @ U).max()  # no load on the DOFs not retained

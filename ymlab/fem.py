@@ -736,29 +736,51 @@ def _supported_stiffness(mesh: TetMesh, material: Material) -> _SupportedStiffne
 
 
 class _Flexibility:
-    """Columns of the flexibility C = K_f⁻¹ of the 3-2-1-supported stiffness, computed on demand.
+    """The flexibility C = K_f⁻¹ of the 3-2-1-supported stiffness between the retained DOFs, computed on demand.
 
     For retained nodes r (containing the supports) the stiffness condensed onto r is S = Lᵀ C_ff⁻¹ L, where
     L removes the rigid motion fixing the six support DOFs s (L u = u_f − R_f R_s⁻¹ u_s) and f = r \\ s.
+    Only C between retained DOFs is kept (m × m for m of them, symmetric: the block between earlier and newer
+    DOFs comes from the newer columns), not the full columns (3N × m): a fine mesh with a large contact patch
+    needs megabytes, not gigabytes. The columns are solved for in blocks of :attr:`BLOCK` right-hand sides.
     """
+
+    BLOCK = 256
 
     def __init__(self, supported: _SupportedStiffness):
         self.s, self.free_dofs, self.solve, self.R, self.n = supported.s, supported.free_dofs, supported.solve, supported.R, supported.n
-        self.cols = np.zeros((self.n, 0))
+        self.dofs = np.zeros(0, np.int64)  # the DOFs whose flexibility is known, in the order of C's rows
+        self.C = np.zeros((0, 0))
         self.col_of = {}
 
+    def _columns(self, dofs, rows):
+        """C[rows][:, dofs] from K_f⁻¹ applied to unit vectors at ``dofs`` (free DOFs), in blocks."""
+        out = np.empty((len(rows), len(dofs)))
+        at = np.searchsorted(self.free_dofs, rows)
+        keep = (at < len(self.free_dofs)) & (self.free_dofs[np.minimum(at, len(self.free_dofs) - 1)] == rows)  # support rows are 0
+        for a in range(0, len(dofs), self.BLOCK):
+            part = dofs[a:a + self.BLOCK]
+            E = np.zeros((len(self.free_dofs), len(part)))
+            E[np.searchsorted(self.free_dofs, part), np.arange(len(part))] = 1.0
+            X = self.solve(E)
+            out[:, a:a + len(part)] = 0.0
+            out[keep, a:a + len(part)] = X[at[keep]]
+        return out
+
     def ensure(self, dofs):
-        new = [d for d in dofs if d not in self.col_of and d not in set(self.s)]
-        if not new:
+        support = set(self.s.tolist())
+        new = np.array([d for d in dict.fromkeys(int(d) for d in dofs) if d not in self.col_of and d not in support], np.int64)
+        if not len(new):
             return
-        E = np.zeros((len(self.free_dofs), len(new)))
-        pos = np.searchsorted(self.free_dofs, new)
-        E[pos, np.arange(len(new))] = 1.0
-        block = np.zeros((self.n, len(new)))
-        block[self.free_dofs] = self.solve(E)
-        for k, d in enumerate(new):
-            self.col_of[d] = self.cols.shape[1] + k
-        self.cols = np.hstack([self.cols, block])
+        m0 = len(self.dofs)
+        dofs_all = np.concatenate([self.dofs, new])
+        C = np.empty((len(dofs_all), len(dofs_all)))
+        C[:m0, :m0] = self.C
+        C[:, m0:] = self._columns(new, dofs_all)
+        C[m0:, :m0] = C[:m0, m0:].T
+        for k, d in enumerate(new.tolist()):
+            self.col_of[d] = m0 + k
+        self.dofs, self.C = dofs_all, C
 
     def stiffness(self, r_dofs: np.ndarray):
         """S (len(r), len(r)) on retained DOFs r (which contain the six support DOFs)."""
@@ -766,7 +788,7 @@ class _Flexibility:
         is_s = np.isin(r_dofs, self.s)
         f = r_dofs[~is_s]
         ci = np.array([self.col_of[d] for d in f])
-        Cff = self.cols[f][:, ci]
+        Cff = self.C[np.ix_(ci, ci)]
         Rs_inv = np.linalg.inv(self.R[self.s])
         L = np.zeros((len(f), len(r_dofs)))
         L[:, np.flatnonzero(~is_s)] = np.eye(len(f))
@@ -776,14 +798,19 @@ class _Flexibility:
         return 0.5 * (S + S.T)
 
     def fields(self, r_dofs: np.ndarray, S: np.ndarray, U_r: np.ndarray) -> np.ndarray:
-        """Full displacement fields (3N, k) from retained displacements U_r (len(r), k): no load elsewhere."""
+        """Full displacement fields (3N, k) from retained displacements U_r (len(r), k): no load elsewhere, so
+        u = K_f⁻¹ P on the free DOFs (one solve, P = S U_r the retained DOFs' nodal forces) plus the rigid motion
+        that puts the supports where U_r has them."""
         P = S @ U_r  # nodal forces on the retained DOFs
         is_s = np.isin(r_dofs, self.s)
         f = r_dofs[~is_s]
-        ci = np.array([self.col_of[d] for d in f])
         s_pos = [int(np.flatnonzero(r_dofs == d)[0]) for d in self.s]
         q = np.linalg.solve(self.R[self.s], U_r[s_pos])
-        return self.cols[:, ci] @ P[~is_s] + self.R @ q
+        B = np.zeros((len(self.free_dofs), U_r.shape[1]))
+        B[np.searchsorted(self.free_dofs, f)] = P[~is_s]
+        U = np.zeros((self.n, U_r.shape[1]))
+        U[self.free_dofs] = self.solve(B)
+        return U + self.R @ q
 
 
 class _SqueezeProblem:
