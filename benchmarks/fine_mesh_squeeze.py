@@ -3,9 +3,10 @@ notebooks 02, 17 and 20): seconds and peak memory of each squeeze, each in a fre
 
 The mesh is gmsh's, graded to ``--size-near`` (m) within 11 mm of the grasp's contacts and 3 x that far away
 (``references.graded_mesh``); the grasp is the first of the thesis sampler with seed 1 (notebook 02's first
-reference grasp). Meshing is not timed. Prints one JSON line. No target is set by an issue: the FEM keeps the
-flexibility only between the nodes in contact (``fem._Flexibility``), so memory grows with the contact patch
-squared, not with the mesh times the patch.
+reference grasp). Meshing is not timed, but the peak memory is the process's, meshing included. Prints one JSON
+line. No target is set by an issue: the FEM keeps the flexibility only between the DOFs in contact
+(``fem._Flexibility``), so its memory is about the contact DOFs squared plus the mesh times one block of
+right-hand sides, not the mesh times the contact DOFs.
 Usage: python benchmarks/fine_mesh_squeeze.py [--size-near 1e-3] [--objects banana lemon orange rectangle]
 """
 import argparse

@@ -426,9 +426,11 @@ def test_a_mirrored_object_under_the_mirrored_grasp_gives_the_same_force(lemon_m
     assert abs(unmirrored.force_n / a.force_n - 1) > 5e-3  # the grasp matters: measured 2.3-2.5 % apart
 
 
-def test_flexibility_between_retained_dofs_grows_consistently_and_gives_back_their_displacements():
+def test_flexibility_between_retained_dofs_grows_consistently_and_gives_back_their_displacements(monkeypatch):
     from ymlab.fem import Material, _Flexibility, _supported_stiffness
     from ymlab.meshes import box_tet_mesh
+
+    monkeypatch.setattr(_Flexibility, "BLOCK", 16)  # several blocks of right-hand sides per growth step
 
     mesh = box_tet_mesh([0.04, 0.03, 0.02], [6, 5, 4])
     supported = _supported_stiffness(mesh, Material(1e5, 0.3))

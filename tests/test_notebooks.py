@@ -545,10 +545,9 @@ def test_20_four_levels(quick_run):
         assert row["mesh_over_best"] == pytest.approx(row["g_mesh"] / best, rel=1e-12)
         assert row["last_step"] == pytest.approx(g[-1] / g[-2] - 1, rel=1e-12)
         assert row["finest_three_spread"] == pytest.approx(max(g[-3:]) / min(g[-3:]) - 1, rel=1e-12)
-        assert row["finest_three_spread"] >= abs(row["last_step"]) - 1e-12
         if row["reliable"]:  # Richardson from the three finest: g∞ = g₃ + (g₃ − g₂) / (r^p − 1)
             assert best == pytest.approx(g[-1] + (g[-1] - g[-2]) / (math.sqrt(2) ** row["order"] - 1), rel=1e-9)
-            assert 0.5 <= row["order"] <= 4 and (best - g[-1]) * (g[-1] - g[-2]) > 0  # beyond the finest, the way the sequence goes
+            assert 0.5 <= row["order"] <= 4
     assert r["monotone_all"] == sum(bool(row["monotone_all"]) for row in rows)
     assert r["reliable"] == sum(bool(row["reliable"]) for row in rows)
     assert set(r["mesh_over_best"]) == {"thesis", "family"}

@@ -155,8 +155,10 @@ def test_mesh_bias_cases_measure_each_grasp_once_and_resume_from_the_cache(tmp_p
     with pytest.raises(RuntimeError, match="measured again"):  # another setting is another study: not read from the cache
         mesh_bias_cases([case], 0.003, field, levels=4, friction=0.5, cache_dir=tmp_path, progress=False)
     monkeypatch.undo()
+    real = references._bias_case_row
+    monkeypatch.setattr(references, "_bias_case_row", lambda c, *a: refuse() if c == case else real(c, *a))  # the good one is read back
     bad = BiasCase("lemon", "ftetwild", GraspSamplerConfig(n_grasps=1, seed=1), 3)
     with pytest.raises(RuntimeError, match="1 of 2 refinement studies failed.*lemon grasp 3: ValueError: .*no grasp 3"):
-        mesh_bias_cases([case, bad], 0.003, field, levels=4, cache_dir=tmp_path, progress=False)  # the good one is read back
+        mesh_bias_cases([case, bad], 0.003, field, levels=4, cache_dir=tmp_path, progress=False)
     with pytest.raises(ValueError, match="at least one case"):
         mesh_bias_cases([], 0.003, field)

@@ -11,7 +11,8 @@ NEED_GB=7
 cd "$(dirname "$0")/.."
 if [ ! -f "$VENV/.ymlab-installed" ]; then
     parent="$(dirname "$(realpath -m "$VENV")")"
-    free_kb="$(df -Pk "$parent" | awk 'NR==2 {print $4}')"
+    while [ ! -d "$parent" ]; do parent="$(dirname "$parent")"; done  # the nearest folder that exists
+    free_kb="$(df -Pk "$parent" 2>/dev/null | awk 'NR==2 {print $4}' || true)"
     if [ -n "$free_kb" ] && [ "$free_kb" -lt $((NEED_GB * 1024 * 1024)) ]; then
         echo "ymlab setup: warning: $((free_kb / 1024)) MB free under $parent; the environment needs about ${NEED_GB} GB" \
              "(torch's CUDA build). The install below may stop with 'No space left on device'." >&2

@@ -741,11 +741,13 @@ class _Flexibility:
     For retained nodes r (containing the supports) the stiffness condensed onto r is S = Lᵀ C_ff⁻¹ L, where
     L removes the rigid motion fixing the six support DOFs s (L u = u_f − R_f R_s⁻¹ u_s) and f = r \\ s.
     Only C between retained DOFs is kept (m × m for m of them, symmetric: the block between earlier and newer
-    DOFs comes from the newer columns), not the full columns (3N × m): a fine mesh with a large contact patch
-    needs megabytes, not gigabytes. The columns are solved for in blocks of :attr:`BLOCK` right-hand sides.
+    DOFs comes from the newer columns), not the full columns (3N × m). The columns are solved for in blocks of
+    at most :attr:`BLOCK` right-hand sides, fewer on large meshes (:attr:`BLOCK_BYTES` per dense block), so
+    the memory is about m² plus 3N × the block, not 3N × m.
     """
 
     BLOCK = 256
+    BLOCK_BYTES = 2 ** 27
 
     def __init__(self, supported: _SupportedStiffness):
         self.s, self.free_dofs, self.solve, self.R, self.n = supported.s, supported.free_dofs, supported.solve, supported.R, supported.n
@@ -758,8 +760,9 @@ class _Flexibility:
         out = np.empty((len(rows), len(dofs)))
         at = np.searchsorted(self.free_dofs, rows)
         keep = (at < len(self.free_dofs)) & (self.free_dofs[np.minimum(at, len(self.free_dofs) - 1)] == rows)  # support rows are 0
-        for a in range(0, len(dofs), self.BLOCK):
-            part = dofs[a:a + self.BLOCK]
+        block = int(np.clip(self.BLOCK_BYTES // (8 * len(self.free_dofs)), 16, self.BLOCK))
+        for a in range(0, len(dofs), block):
+            part = dofs[a:a + block]
             E = np.zeros((len(self.free_dofs), len(part)))
             E[np.searchsorted(self.free_dofs, part), np.arange(len(part))] = 1.0
             X = self.solve(E)

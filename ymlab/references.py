@@ -255,6 +255,11 @@ def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, le
     return pd.DataFrame(rows)
 
 
+#: Part of every :class:`BiasCase` cache key: raise it when a change to the FEM or to the rows' columns should
+#: make cached rows be measured again.
+BIAS_CACHE_VERSION = 1
+
+
 @dataclass(frozen=True)
 class BiasCase:
     """One grasp whose dataset mesh is checked against a refinement sequence: grasp ``index`` of those that
@@ -272,7 +277,7 @@ class BiasCase:
         import hashlib
         import json
 
-        text = json.dumps(dict(case=dataclasses.asdict(self), **settings), sort_keys=True, default=repr)
+        text = json.dumps(dict(case=dataclasses.asdict(self), version=BIAS_CACHE_VERSION, **settings), sort_keys=True, default=repr)
         return f"{self.name}_{self.mesher}_{self.index}_{hashlib.sha256(text.encode()).hexdigest()[:12]}"
 
 
@@ -300,7 +305,8 @@ def mesh_bias_cases(cases, squeeze_m: float, base, levels: int = 4, friction: fl
     """:func:`mesh_bias_table` over many :class:`BiasCase` grasps, one row each in the order given, on ``workers``
     processes (one BLAS thread each). With ``cache_dir``, each row is written there as it finishes (JSON, keyed by
     the case and the study's settings) and read back on a later call, so an interrupted study loses at most the
-    grasps in progress. A case that fails does not stop the others; the error names every failed case."""
+    grasps in progress. A case that raises does not stop the others; the error names every failed case. A worker
+    that is killed (out of memory, say) breaks the pool, and every case not yet finished is named as failed."""
     import json
     import multiprocessing as mp
     import os
@@ -343,17 +349,21 @@ def mesh_bias_cases(cases, squeeze_m: float, base, levels: int = 4, friction: fl
 
     try:
         if workers > 1 and len(todo) > 1:
-            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=mp.get_context("spawn"), initializer=die_with_parent,
-                                     initargs=(os.getpid(),)) as ex:
+            ex = ProcessPoolExecutor(min(workers, len(todo)), mp_context=mp.get_context("spawn"), initializer=die_with_parent,
+                                     initargs=(os.getpid(),))
+            try:
                 futures = {ex.submit(_bias_case_row, cases[k], *args): k for k in todo}
                 for f in as_completed(futures):
-                    attempt(futures[f], f.result)
+                    attempt(futures[f], f.result)  # a worker killed (for memory, say) breaks the pool: every case left fails
+            finally:
+                ex.shutdown(wait=False, cancel_futures=True)  # an interrupt does not wait for the cases still queued
         else:
             for k in todo:
                 attempt(k, lambda k=k: _bias_case_row(cases[k], *args))
     finally:
         bar.close()
     if failed:
-        raise RuntimeError(f"{len(failed)} of {len(cases)} refinement studies failed (the others are cached): "
+        kept = f"the others are cached in {cache_dir}" if cache_dir else "the others' rows are not kept: pass cache_dir to keep them"
+        raise RuntimeError(f"{len(failed)} of {len(cases)} refinement studies failed ({kept}): "
                            + "; ".join(f"{name}: {why}" for name, why in failed.items()))
     return pd.DataFrame(rows)
