@@ -756,18 +756,15 @@ class _Flexibility:
         self.col_of = {}
 
     def _columns(self, dofs, rows):
-        """C[rows][:, dofs] from K_f⁻¹ applied to unit vectors at ``dofs`` (free DOFs), in blocks."""
+        """C[rows][:, dofs] from K_f⁻¹ applied to unit vectors at ``dofs``, in blocks (both free DOFs)."""
         out = np.empty((len(rows), len(dofs)))
         at = np.searchsorted(self.free_dofs, rows)
-        keep = (at < len(self.free_dofs)) & (self.free_dofs[np.minimum(at, len(self.free_dofs) - 1)] == rows)  # support rows are 0
         block = int(np.clip(self.BLOCK_BYTES // (8 * len(self.free_dofs)), 16, self.BLOCK))
         for a in range(0, len(dofs), block):
             part = dofs[a:a + block]
             E = np.zeros((len(self.free_dofs), len(part)))
             E[np.searchsorted(self.free_dofs, part), np.arange(len(part))] = 1.0
-            X = self.solve(E)
-            out[:, a:a + len(part)] = 0.0
-            out[keep, a:a + len(part)] = X[at[keep]]
+            out[:, a:a + len(part)] = self.solve(E)[at]
         return out
 
     def ensure(self, dofs):

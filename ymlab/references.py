@@ -245,7 +245,8 @@ def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, le
                        g_extrapolated=est.value if est.reliable else float("nan"),
                        mesh_over_extrapolated=on_mesh / est.value if est.reliable else float("nan"))
         if len(study.rows) >= 4:  # the order of the triple before the finest, and monotone over every level
-            row.update(order_previous=observed_orders(*study.sizes_and_values())[-2], monotone_all=monotone_sequence(study.sizes_and_values()[1]))
+            sizes, values = study.sizes_and_values()
+            row.update(order_previous=observed_orders(sizes, values)[-2], monotone_all=monotone_sequence(values))
         if neohookean:
             nh = squeeze(mesh, squeeze_m=squeeze_m, material=Material(1e5, 0.3, "neohookean"), friction=friction, **grasp.squeeze_args())
             row.update(g_neohookean=nh.force_n / 1e5, neohookean_over_linear=nh.force_n / 1e5 / on_mesh)
