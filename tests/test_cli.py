@@ -81,7 +81,14 @@ def test_squeeze_refined_around_the_grasp_gives_a_lower_force_than_the_dataset_m
     default = json.loads(cli(*args).stdout)
     refined = json.loads(cli(*args, "--refine", "0.0015").stdout)
     assert refined["n_tets"] > default["n_tets"] and min(refined["contact_nodes"]) > 2 * max(default["contact_nodes"])
-    assert 0.6 < refined["force_n"] / default["force_n"] < 0.95  # measured: 0.83
+    assert 0.6 < refined["force_n"] / default["force_n"] < 0.95  # measured: 0.86
+    # the refined mesh follows the pads' outline: a plain graded mesh's nodes stop short of it and press less
+    plain = json.loads(cli(*args, "--refine", "0.0015", "--plain-mesh").stdout)
+    assert 0.9 < plain["force_n"] / refined["force_n"] < 0.995  # measured: 0.974
+    mortar = json.loads(cli(*args, "--refine", "0.0015", "--contact", "mortar").stdout)
+    assert mortar["force_n"] == pytest.approx(refined["force_n"], rel=0.01)  # measured: 0.1 % apart
+    alone = cli(*args, "--plain-mesh")
+    assert alone.returncode == 2 and "--plain-mesh goes with --refine" in alone.stderr
     bad = cli(*args, "--refine", "0.2")
     assert bad.returncode == 2 and "--refine must be an element size" in bad.stderr
     both = cli(*args, "--refine", "0.0015", "--edge-length-r", "0.1")

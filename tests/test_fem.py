@@ -18,8 +18,8 @@ BIG_PADS = PadGeometry(length_m=0.05, width_m=0.05, thickness_m=0.002)
 L = 0.02  # cube side (m)
 
 
-def cube_squeeze(mesh, strain, material, friction=0.0, n_steps=4):
-    return squeeze(mesh, [0, 0, 0], [1, 0, 0], [0, 0, 1], strain * L, material, BIG_PADS, friction=friction, n_steps=n_steps)
+def cube_squeeze(mesh, strain, material, friction=0.0, n_steps=4, contact="node"):
+    return squeeze(mesh, [0, 0, 0], [1, 0, 0], [0, 0, 1], strain * L, material, BIG_PADS, friction=friction, n_steps=n_steps, contact=contact)
 
 
 def test_linear_cube_matches_hooke(cube_mesh):
@@ -35,10 +35,11 @@ def test_linear_cube_matches_hooke(cube_mesh):
     assert r.steps[-1].displacement_m[top, 1] == pytest.approx(0.3 * strain * L / 2, rel=1e-6)
 
 
-def test_neohookean_cube_matches_closed_form(cube_mesh):
+@pytest.mark.parametrize("contact", ["node", "mortar"])
+def test_neohookean_cube_matches_closed_form(cube_mesh, contact):
     mat = Material(5e4, 0.3, "neohookean")
     strain = 0.2
-    r = cube_squeeze(cube_mesh, strain, mat, n_steps=4)
+    r = cube_squeeze(cube_mesh, strain, mat, n_steps=4, contact=contact)
     for k, step in enumerate(r.steps, start=1):
         stretch = 1 - strain * k / len(r.steps)
         expected = -uniaxial_neohookean_stress(stretch, mat) * L * L
@@ -453,3 +454,64 @@ def test_flexibility_between_retained_dofs_grows_consistently_and_gives_back_the
 
     K = linear_stiffness(mesh, Material(1e5, 0.3))
     assert np.abs(K[free] @ U).max() < 1e-8 * np.abs(K[r] @ U).max()  # no load on the DOFs not retained
+
+
+@pytest.mark.parametrize("friction", [0.0, 0.7])
+def test_mortar_contact_on_a_whole_face_is_hooke_and_in_equilibrium(cube_mesh, lemon_mesh, friction):
+    """With pads larger than the cube's faces, every mortar point's weighted gap closing is every face node's gap
+    closing (the face's mass matrix is invertible): uniform compression, F = E A ε, as with node contact."""
+    E, strain = 3.1e4, 0.01
+    r = cube_squeeze(cube_mesh, strain, Material(E, 0.3), n_steps=2, contact="mortar")
+    assert r.force_n == pytest.approx(E * L * L * strain, rel=1e-9)
+    lemon = squeeze(lemon_mesh, [0.004, 0, 0.002], [0, 1, 0.1], [0, 0, 1], 0.005, Material(1e5, 0.3), friction=friction, contact="mortar")
+    for step in lemon.steps:
+        f0, f1 = step.normal_force_n
+        assert f0 > 0 and abs(f0 - f1) / f0 < 1e-6
+        assert np.linalg.norm(np.vstack(step.contact_forces_n).sum(axis=0)) < 1e-6 * f0
+        for pad, (f, stick) in enumerate(zip(step.contact_forces_n, step.sticking)):
+            n = lemon.frame[0] * (1 if pad == 0 else -1)
+            fn = f @ n
+            assert (fn > -1e-9 * f0).all()  # each node's share of non-negative point forces
+            assert (np.linalg.norm(f - np.outer(fn, n), axis=1) <= friction * fn * (1 + 1e-8) + 1e-12 * f0).all()
+
+
+def test_mortar_points_integrate_the_pad_rectangle_cut_through_the_elements():
+    """A 6 × 5 mm pad on a 20 mm cube's face of 5 mm elements: the mortar points' ∫ N_i dA add up to the pad's
+    area, cut through the elements, and each point is a weighted average (rows of P non-negative, summing to 1)."""
+    from ymlab.fem import pad_contact_points
+    from ymlab.gripper import grasp_frame
+    from ymlab.meshes import box_tet_mesh
+
+    mesh = box_tet_mesh((0.02, 0.02, 0.02), (4, 4, 4))
+    frame = grasp_frame([1, 0, 0], [0, 0, 1])
+    pads = PadGeometry(length_m=0.006, width_m=0.005)
+    for centre in ([0, 0, 0], [0, 0.0013, -0.0021]):
+        pts = pad_contact_points(mesh, centre, frame, pads, "mortar")
+        for k in (0, 1):
+            assert pts.area_m2[pts.pad == k].sum() == pytest.approx(0.006 * 0.005, rel=1e-12)
+        P = pts.P.toarray()
+        assert (P >= 0).all() and np.allclose(P.sum(axis=1), 1, atol=1e-12)
+        nodes = pad_contact_points(mesh, centre, frame, pads, "node")
+        assert len(pts) > len(nodes)  # the nodes whose elements the outline cuts
+    with pytest.raises(ValueError, match="contact must be one of"):
+        pad_contact_points(mesh, [0, 0, 0], frame, pads, "segment")
+
+
+def test_mortar_force_grows_smoothly_with_the_pad_where_node_contact_steps():
+    """A pad narrower than the cube's face, widened from 9 to 11 mm on 2.5 mm elements: with node contact the force
+    takes two values (a row of nodes is in or out at 10 mm); with mortar contact it grows at every step, though not
+    evenly (its weighted gaps still press the elements the outline cuts; the outline-following mesh is exact)."""
+    from ymlab.meshes import box_tet_mesh
+
+    mesh = box_tet_mesh((0.02, 0.02, 0.02), (8, 8, 8))
+    widths = np.linspace(0.009, 0.011, 5)
+
+    def force(w, contact):
+        pads = PadGeometry(length_m=0.012, width_m=w)
+        return squeeze(mesh, [0, 0, 0], [1, 0, 0], [0, 0, 1], 0.001, Material(1e5, 0.3), pads, friction=0.7, n_steps=2,
+                       contact=contact).force_n
+
+    node = np.array([force(w, "node") for w in widths])
+    mortar = np.array([force(w, "mortar") for w in widths])
+    assert len(np.unique(np.round(node / node[0], 9))) == 2
+    assert (np.diff(mortar) > 1e-3 * mortar[0]).all()

@@ -162,3 +162,37 @@ def test_mesh_bias_cases_measure_each_grasp_once_and_resume_from_the_cache(tmp_p
         mesh_bias_cases([case, bad], 0.003, field, levels=4, cache_dir=tmp_path, progress=False)
     with pytest.raises(ValueError, match="at least one case"):
         mesh_bias_cases([], 0.003, field)
+
+
+def test_a_mesh_that_follows_the_pads_outline_covers_the_footprint_to_its_edges():
+    """A ball of radius 25 mm cut along the four planes through a grasp's pad edges: still closed, with the same
+    area and volume and no face across a plane. gmsh's mesh in those patches has footprint nodes reaching the pad's
+    edges (10 and 5 mm from the centre, to 1 nm); a plain graded mesh's stop short. On the outline-following mesh,
+    node contact and mortar contact (which integrates over the exact rectangle) agree within 1 % (measured 0.6 %);
+    on the plain mesh, node contact's shrunk footprint sets them 3 % apart."""
+    from ymlab.fem import pad_footprint_nodes
+    from ymlab.gripper import grasp_frame
+    from ymlab.meshes import cut_surface
+    from ymlab.references import graded_mesh, pad_outline_planes
+
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=R)
+    grasp = Grasp(np.array([0.0013, -0.0007, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    planes = pad_outline_planes(grasp)
+    cut, patches = cut_surface(ball, planes)
+    assert cut.is_watertight and len(cut.faces) > len(ball.faces) and len(patches) == len(cut.faces)
+    assert cut.area == pytest.approx(ball.area, rel=1e-12) and cut.volume == pytest.approx(ball.volume, rel=1e-12)
+    for n, o in planes:
+        d = (cut.vertices[cut.faces] - o) @ n
+        assert not ((d.max(axis=1) > 1e-12) & (d.min(axis=1) < -1e-12)).any()  # no face crosses the plane
+    frame = grasp_frame(grasp.closing, grasp.approach)
+    g, reach = {}, {}
+    for conform in (False, True):
+        mesh = graded_mesh(ball, grasp, 3e-3, conform=conform)
+        rel = mesh.nodes[pad_footprint_nodes(mesh, grasp.center_m, frame) == 0] - grasp.center_m
+        reach[conform] = np.abs(rel @ frame[1:].T).max(axis=0)
+        for contact in ("node", "mortar"):
+            g[conform, contact] = squeeze(mesh, squeeze_m=3e-3, material=Material(E, NU), contact=contact, **grasp.squeeze_args()).force_n / E
+    assert reach[True] == pytest.approx([0.010, 0.005], abs=1e-9)
+    assert (reach[False] < np.array([0.010, 0.005]) - 1e-5).all()
+    assert abs(g[True, "node"] / g[True, "mortar"] - 1) < 0.01
+    assert abs(g[False, "node"] / g[False, "mortar"] - 1) > 2 * abs(g[True, "node"] / g[True, "mortar"] - 1)

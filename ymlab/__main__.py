@@ -39,6 +39,8 @@ def _vec(text: str):
 def _cmd_squeeze(args):
     from .fem import Material, squeeze
 
+    if args.plain_mesh and args.refine is None:
+        raise ValueError("--plain-mesh goes with --refine (the default fTetWild mesh never follows the pads' outline)")
     if args.refine is None:
         mesh = _mesh(args)
     else:
@@ -53,10 +55,11 @@ def _cmd_squeeze(args):
         if args.edge_length_r_given:
             raise ValueError("--refine meshes with gmsh around the grasp; --edge-length-r sets fTetWild's mesh: give one of them")
         grasp = Grasp(np.asarray(args.center, float), np.asarray(args.closing, float), np.asarray(args.approach, float))
-        mesh = graded_mesh(load_surface(args.object, args.scale), grasp, args.refine)
+        mesh = graded_mesh(load_surface(args.object, args.scale), grasp, args.refine, conform=not args.plain_mesh)
     friction = math.inf if args.friction == "bonded" else float(args.friction)
     r = squeeze(
-        mesh, args.center, args.closing, args.approach, args.squeeze, Material(args.E, args.nu, args.model), friction=friction, n_steps=args.steps
+        mesh, args.center, args.closing, args.approach, args.squeeze, Material(args.E, args.nu, args.model), friction=friction, n_steps=args.steps,
+        contact=args.contact,
     )
     print(
         json.dumps(
@@ -278,7 +281,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=20, help="load steps")
     p.add_argument("--refine", type=float, default=None, metavar="SIZE_M",
                    help="mesh with gmsh, SIZE_M (m) under the pads' footprint, graded to 3 x SIZE_M: e.g. 0.0014 gives forces a few "
-                        "per cent above the converged (README, 'Forces in absolute terms'), where the default fTetWild mesh gives 10-35 %%")
+                        "per cent above the converged (README, 'Forces in absolute terms'), where the default fTetWild mesh gives 10-35 %%; "
+                        "the mesh follows the pads' outline (notebook 20) unless --plain-mesh")
+    p.add_argument("--plain-mesh", action="store_true", help="with --refine: a graded mesh that ignores where the pads end")
+    p.add_argument("--contact", default="node", choices=["node", "mortar"],
+                   help="node: the surface nodes inside the pads' rectangle; mortar: weighted gaps over the exact rectangle")
     p.set_defaults(func=_cmd_squeeze)
 
     p = sub.add_parser("grasps", help="sample antipodal grasps on an object and write them to HDF5")

@@ -12,6 +12,11 @@ displacement over the step is zero) while |f_t| ≤ μ f_n, and slips with f_t =
 direction s otherwise; ``friction=math.inf`` gives bonded pads. The object is otherwise free (gravity 0):
 rigid motions that no active constraint blocks are removed by constraints that carry no force.
 
+Where the contact patch reaches a pad's edge (a 10 mm pad on a curved object under a few mm), the force follows
+the footprint: node contact presses the surface nodes inside the rectangle, so its footprint stops short of the
+edges by up to an element unless the mesh has nodes on the outline (:func:`ymlab.references.pad_conforming_mesh`).
+``contact="mortar"`` imposes instead one weighted gap per node over the exact rectangle (:func:`pad_contact_points`).
+
 For the linear model the stiffness is condensed onto the nodes that come into contact, as they come, using
 columns of the flexibility of a statically determinate (3-2-1) support from one sparse factorisation: the contact
 iterations and all load steps reuse it. The Neo-Hookean model condenses its tangent onto a band of candidate
@@ -291,28 +296,35 @@ class _Linearised:
 
 
 class _ContactSet:
-    """Active-set state of the retained nodes and the solver of one linearised contact problem."""
+    """Active-set state of the retained contact points and the solver of one linearised contact problem.
 
-    def __init__(self, X, pad_of, frame, friction, length_scale):
+    A contact point p moves with the retained nodes j as u_p = Σ_j P[p, j] u_j (rows of P sum to 1): with node
+    contact P is the identity; with mortar contact row p is node p's weighted average over the pad
+    (:func:`pad_contact_points`). Its constraint force acts on the nodes as P[p, j] times the point's force."""
+
+    def __init__(self, X, pad_of, frame, friction, length_scale, P=None):
         self.X = X  # (n, 3) reference positions of retained nodes
-        self.pad_of = pad_of  # -1: cannot touch, 0 / 1: may touch that pad
+        self.P = np.eye(len(X)) if P is None else np.asarray(P, float)  # (points, n) interpolation weights
+        self.Xp = self.P @ X  # (points, 3) reference positions of the contact points
+        self.pad_of = pad_of  # per point: -1: cannot touch, 0 / 1: may touch that pad
         c = frame[0]
         self.normals = np.stack([c, -c])
         self.tangents = frame[1:]
         self.mu = friction
-        self.status = np.zeros(len(X), int)  # NodeStatus of every retained node
-        self.slip_dir = np.zeros((len(X), 3))
-        self.anchor = np.zeros((len(X), 3))
+        n = len(pad_of)
+        self.status = np.zeros(n, int)  # NodeStatus of every retained point
+        self.slip_dir = np.zeros((n, 3))
+        self.anchor = np.zeros((n, 3))
         self.tol_gap = 1e-12 * length_scale
-        self.force = np.zeros((len(X), 3))
-        self.lam_n = np.zeros(len(X))
-        self.slip_w = np.zeros(len(X))  # |tangential slip| of the last iterate (m)
+        self.force = np.zeros((n, 3))
+        self.lam_n = np.zeros(n)
+        self.slip_w = np.zeros(n)  # |tangential slip| of the last iterate (m)
         self.length_scale = length_scale
         self.rigid_reaction = 0.0
         self.band = 0.0
 
     def start_step(self, u):
-        self.anchor = u.copy()
+        self.anchor = self.P @ u
 
     def snapshot(self) -> dict:
         """The active-set state, to :meth:`restore` after a failed solve."""
@@ -329,25 +341,34 @@ class _ContactSet:
             tail = now[n0:] if k == "anchor" else np.zeros_like(now[n0:])
             setattr(self, k, np.concatenate([v, tail]))  # a copy: the snapshot stays as it was
 
-    def add_nodes(self, X, pad_of, u):
-        """Retain more nodes (inactive, anchored at their displacement ``u`` at the start of the step)."""
-        k = len(X)
+    def add(self, X, P, pad_of, u):
+        """Retain more nodes (reference positions X) and points (rows P over all retained nodes, new ones last),
+        inactive and anchored where the nodes' displacement ``u`` (all retained nodes) puts them."""
+        k = len(pad_of)
         self.X = np.vstack([self.X, X])
+        self.P = np.vstack([np.hstack([self.P, np.zeros((len(self.P), len(X)))]), P])
+        self.Xp = np.vstack([self.Xp, P @ self.X])
         self.pad_of = np.concatenate([self.pad_of, pad_of])
         self.status = np.concatenate([self.status, np.zeros(k, int)])
         self.slip_dir = np.vstack([self.slip_dir, np.zeros((k, 3))])
-        self.anchor = np.vstack([self.anchor, u])
+        self.anchor = np.vstack([self.anchor, P @ u])
         self.force = np.vstack([self.force, np.zeros((k, 3))])
         self.lam_n = np.concatenate([self.lam_n, np.zeros(k)])
         self.slip_w = np.concatenate([self.slip_w, np.zeros(k)])
 
-    def gaps(self, y, pad_offsets):
-        """Signed gap of every retained node to its pad (m); +inf where it cannot touch."""
+    def gaps(self, u, pad_offsets):
+        """Signed gap of every retained point to its pad (m) for the nodes' displacement u (n, 3); +inf where it
+        cannot touch."""
+        y = self.Xp + self.P @ u
         g = np.full(len(y), np.inf)
         for k in (0, 1):
             sel = self.pad_of == k
             g[sel] = y[sel] @ self.normals[k] - pad_offsets[k]
         return g
+
+    def node_forces(self, points) -> np.ndarray:
+        """(n, 3) the forces of ``points`` (indices or a mask) on the retained nodes (N)."""
+        return self.P[points].T @ self.force[points]
 
     @property
     def has_friction_law(self) -> bool:
@@ -403,18 +424,18 @@ class _ContactSet:
             self.lam_n[:] = 0.0
             self.lam_n[sys_.act] = lam_n
             if not changed:
-                self.force = np.zeros((len(self.X), 3))
+                self.force = np.zeros((len(self.pad_of), 3))
                 self.force[sys_.act] = lam_n[:, None] * sys_.nrm + ft
                 return sys_.du, it
         raise ContactConvergenceError(f"contact active set did not converge in {max_iter} iterations", max_iter)
 
     def _linearise(self, u, pad_offsets) -> _Linearised:
-        """Constraint rows of the active set: each active node's gap closed, each sticking node anchored."""
+        """Constraint rows of the active set: each active point's gap closed, each sticking point anchored."""
         n = len(self.X)
         act = np.flatnonzero(self.status > NodeStatus.FREE)
         if len(act) == 0:
-            # start from the nodes closest to each pad
-            g = self.gaps(self.X + u, pad_offsets)
+            # start from the points closest to each pad
+            g = self.gaps(u, pad_offsets)
             for k in (0, 1):
                 sel = np.flatnonzero(self.pad_of == k)
                 self.status[sel[np.argmin(g[sel])]] = NodeStatus.STICK
@@ -426,20 +447,20 @@ class _ContactSet:
         F = np.zeros((m, 3 * n))
         target = np.zeros(m)
         rows = np.arange(len(act))
-        dofs = 3 * act[:, None] + np.arange(3)
-        G[rows[:, None], dofs] = nrm
+        W = self.P[act]
+        G[rows] = (W[:, :, None] * nrm[:, None, :]).reshape(len(act), 3 * n)
         fdir = nrm.copy()
         slip = self.status[act] == NodeStatus.SLIP
         fdir[slip] -= self.mu * self.slip_dir[act[slip]]
-        F[rows[:, None], dofs] = fdir
-        y = self.X + u
+        F[rows] = (W[:, :, None] * fdir[:, None, :]).reshape(len(act), 3 * n)
+        y = self.Xp + self.P @ u
         target[rows] = -((y[act] * nrm).sum(1) - pad_offsets[self.pad_of[act]])
+        Ws = self.P[stick]
         for t_i, t in enumerate(self.tangents):
             r_t = len(act) + 2 * np.arange(len(stick)) + t_i
-            sd = 3 * stick[:, None] + np.arange(3)
-            G[r_t[:, None], sd] = t
-            F[r_t[:, None], sd] = t
-            target[r_t] = (self.anchor[stick] - u[stick]) @ t
+            G[r_t] = (Ws[:, :, None] * t).reshape(len(stick), 3 * n)
+            F[r_t] = G[r_t]
+            target[r_t] = (self.anchor[stick] - Ws @ u) @ t
         return _Linearised(act, stick, slip, nrm, G, F, target)
 
     def _free_modes(self, G, u, current_modes) -> np.ndarray:
@@ -468,8 +489,11 @@ class _ContactSet:
                 s_j = self.slip_dir[j]
                 k = self.mu * max(self.lam_n[j], 0.0) / max(self.slip_w[j], 1e-9 * self.length_scale)
                 Pk = k * (P_t - np.outer(s_j, s_j))
-                A[3 * j : 3 * j + 3, 3 * j : 3 * j + 3] += Pk
-                rhs[3 * j : 3 * j + 3] -= Pk @ (u[j] - self.anchor[j])
+                nodes = np.flatnonzero(self.P[j])
+                w = self.P[j, nodes]
+                dofs = (3 * nodes[:, None] + np.arange(3)).ravel()
+                A[np.ix_(dofs, dofs)] += np.kron(np.outer(w, w), Pk)
+                rhs[dofs] -= np.kron(w, Pk @ (w @ u[nodes] - self.anchor[j]))
         A[: 3 * n, 3 * n : 3 * n + m] = -sys_.F.T
         A[: 3 * n, 3 * n + m :] = -Q
         A[3 * n : 3 * n + m, : 3 * n] = sys_.G
@@ -496,12 +520,12 @@ class _ContactSet:
         new_dir = self.slip_dir.copy()
         lam_n = sys_.lam[: len(sys_.act)]
         new[sys_.act[lam_n < -(1e-10 + band) * sys_.scale]] = NodeStatus.FREE
-        g_new = self.gaps(self.X + u + sys_.du, pad_offsets)
+        g_new = self.gaps(u + sys_.du, pad_offsets)
         entering = np.flatnonzero((self.status == NodeStatus.FREE) & (g_new < -(self.tol_gap + band * self.length_scale)))
         new[entering] = NodeStatus.STICK
-        # a node touching down mid-step sticks where it lands (not where it was at the start of the step)
+        # a point touching down mid-step sticks where it lands (not where it was at the start of the step)
         new_anchor = self.anchor.copy()
-        new_anchor[entering] = u[entering] + sys_.du[entering]
+        new_anchor[entering] = self.P[entering] @ (u + sys_.du)
         return new, new_dir, new_anchor
 
     def _friction_update(self, sys_: _Linearised, u, band, new, new_dir) -> np.ndarray:
@@ -525,7 +549,7 @@ class _ContactSet:
         new_dir[j] = -ft_stick[over] / mag[over, None]
         # slipping nodes: slip must go along s; update s from the actual slip
         sj = act[slip]
-        w = (u[sj] + du[sj] - self.anchor[sj]) @ self.tangents.T @ self.tangents
+        w = (self.P[sj] @ (u + du) - self.anchor[sj]) @ self.tangents.T @ self.tangents
         reversed_ = (w * self.slip_dir[sj]).sum(1) < 0
         new[sj[reversed_]] = np.where(new[sj[reversed_]] > NodeStatus.FREE, NodeStatus.STICK, NodeStatus.FREE)
         wn = np.linalg.norm(w, axis=1)
@@ -567,12 +591,15 @@ def squeeze(
     friction: float = 0.7,
     n_steps: int = 20,
     newton_tol: float = 1e-10,
+    contact: str = "node",
 ) -> FEMSqueezeResult:
     """Quasi-static squeeze of ``mesh`` between two pads closing along ``closing`` by ``squeeze_m`` (m) in total.
 
     The pads start touching the object (gap 0 at the outermost node within each pad's footprint) and each
     moves by ``squeeze_m / 2`` in ``n_steps`` equal load steps. ``friction`` is Coulomb's μ (0: frictionless,
-    ``math.inf``: bonded). Raises TypeError if ``material`` is not a :class:`Material`, ValueError for a squeeze
+    ``math.inf``: bonded). ``contact`` is how non-penetration is imposed (:data:`CONTACTS`, :func:`pad_contact_points`):
+    "node" at the surface nodes inside the pad's footprint, "mortar" as the gap's weighted averages over the
+    pad's exact rectangle. Raises TypeError if ``material`` is not a :class:`Material`, ValueError for a squeeze
     past the object's width, pads that touch nothing, a bad frame or a grasp that cannot hold the object, and
     :class:`ContactConvergenceError` (naming the load step) if the contact iteration does not converge. BLAS runs on ``$YMLAB_BLAS_THREADS`` threads (1 by default; :mod:`ymlab.threads`).
     """
@@ -589,22 +616,22 @@ def squeeze(
     if center.shape != (3,) or not np.isfinite(center).all():
         raise ValueError("center_m must be a finite 3-vector (m)")
 
-    X = mesh.nodes
-    pad_of_node = pad_footprint_nodes(mesh, center, frame, pads)
-    if not ((pad_of_node == 0).any() and (pad_of_node == 1).any()):
+    points = pad_contact_points(mesh, center, frame, pads, contact)
+    if not ((points.pad == 0).any() and (points.pad == 1).any()):
         raise ValueError("the pads never touch the object: no surface node lies within a pad's footprint on both sides "
-                         f"({int((pad_of_node == 0).sum())} and {int((pad_of_node == 1).sum())} nodes); the mesh is too coarse "
+                         f"({int((points.pad == 0).sum())} and {int((points.pad == 1).sum())} contact points); the mesh is too coarse "
                          "there, or the grasp misses the object")
-    h0 = float((X[pad_of_node == 0] @ c).min())
-    h1 = float((X[pad_of_node == 1] @ c).max())
+    h0, h1 = points.first_touch_m
     width = h1 - h0
     if not (np.isfinite(squeeze_m) and 0 < squeeze_m < width):
         raise ValueError(f"squeeze must be in (0, {width:.4g}) m (the object's width between the pads), got {squeeze_m}")
 
-    problem = _SqueezeProblem(mesh, material, frame, friction, pad_of_node, h0, h1, float(squeeze_m), int(n_steps), newton_tol)
+    problem = _SqueezeProblem(mesh, material, frame, friction, points, h0, h1, float(squeeze_m), int(n_steps), newton_tol)
     steps = problem.run_linear() if material.model == "linear" else problem.run_neohookean()
     f_ref = material.E_pa * squeeze_m * min(pads.length_m, pads.width_m)
-    if min(s.normal_force_n.min() for s in steps) <= 1e-6 * f_ref:
+    # mortar points are averages over the pad, so the first load step may end before any of them touches
+    held = [s.normal_force_n.min() > 1e-6 * f_ref for s in steps]
+    if not all(held[held.index(True):] if contact == "mortar" and any(held) else held):
         raise ValueError(
             "the grasp cannot hold the object: it turns or slides out of the pads with (almost) no force "
             f"(friction {friction}); use an antipodal grasp or more friction"
@@ -612,6 +639,11 @@ def squeeze(
     result = FEMSqueezeResult(mesh, material, pads, center, frame, float(friction), float(squeeze_m), width, steps, np.array([h0, h1]))
     result.seconds = time.perf_counter() - t0
     return result
+
+
+#: Nodes this close (m) outside a pad's outline count as inside it: those of a mesh made to follow the outline
+#: (:func:`ymlab.references.graded_mesh` with ``conform``) lie on it up to rounding.
+FOOTPRINT_TOL_M = 1e-9
 
 
 def pad_footprint_nodes(mesh: TetMesh, center_m, frame: np.ndarray, pads: PadGeometry = PadGeometry()) -> np.ndarray:
@@ -622,12 +654,150 @@ def pad_footprint_nodes(mesh: TetMesh, center_m, frame: np.ndarray, pads: PadGeo
     rel = mesh.nodes - np.asarray(center_m, float)
     surf = np.zeros(mesh.n_nodes, bool)
     surf[mesh.surface_nodes] = True
-    inside = surf & (np.abs(rel @ a) <= pads.length_m / 2) & (np.abs(rel @ b) <= pads.width_m / 2)
+    tol = FOOTPRINT_TOL_M  # a node on the outline (a mesh made to follow it) is inside
+    inside = surf & (np.abs(rel @ a) <= pads.length_m / 2 + tol) & (np.abs(rel @ b) <= pads.width_m / 2 + tol)
     side = rel @ c
     pad_of_node = np.full(mesh.n_nodes, -1)
     pad_of_node[inside & (side < 0)] = 0
     pad_of_node[inside & (side > 0)] = 1
     return pad_of_node
+
+
+CONTACTS = ("node", "mortar")
+"""How :func:`squeeze` imposes non-penetration (:func:`pad_contact_points`)."""
+
+
+@dataclass
+class ContactPoints:
+    """The points of a surface that may touch each pad: u_p = Σ_j P[p, j] u_j over the mesh's nodes (rows of P
+    sum to 1). ``first_touch_m``: where each pad first touches along c (pad 0's lowest, pad 1's highest c · x, m);
+    ``area_m2``: mortar points' ∫ N_i dA over the pad (m², on the pad's plane; None for node contact)."""
+
+    P: sp.csr_matrix  # (points, N)
+    pad: np.ndarray  # (points,) 0 or 1
+    first_touch_m: tuple
+    area_m2: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return self.P.shape[0]
+
+    def nodes(self, points) -> np.ndarray:
+        """The nodes (sorted) that ``points`` (indices) move with."""
+        return np.unique(self.P[points].indices)
+
+
+def pad_contact_points(mesh: TetMesh, center_m, frame: np.ndarray, pads: PadGeometry = PadGeometry(),
+                       contact: str = "node") -> ContactPoints:
+    """The contact points of a grasp (rows (c, a, b) of ``frame``; :class:`ContactPoints`).
+
+    "node": the surface nodes within each pad's rectangle (:func:`pad_footprint_nodes`). Which nodes fall inside
+    changes in steps with the mesh, so the contact's footprint is the pad's only to within an element, and where
+    the patch reaches the pad's edge g moves with it (7 % per mm of pad width on the lemon).
+
+    "mortar": one point per surface node i whose shape function N_i overlaps a pad, the weighted average
+    P[i, j] = M_ij / Σ_j M_ij with M_ij = ∫ N_i N_j dA over the surface facing the pad, clipped to the pad's exact
+    rectangle (projected on the pad's plane). Its gap is the average gap weighted by N_i over the pad, so the
+    footprint is the pad's rectangle, cut through the elements (the mortar method's weak non-penetration).
+    """
+    if contact not in CONTACTS:
+        raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
+    c = frame[0]
+    pad_of_node = pad_footprint_nodes(mesh, center_m, frame, pads)
+    X = mesh.nodes
+    if contact == "node":
+        nodes = np.flatnonzero(pad_of_node >= 0)
+        P = sp.csr_matrix((np.ones(len(nodes)), (np.arange(len(nodes)), nodes)), shape=(len(nodes), mesh.n_nodes))
+        first = tuple(float((X[pad_of_node == k] @ c).min(initial=np.inf) if k == 0 else (X[pad_of_node == k] @ c).max(initial=-np.inf))
+                      for k in (0, 1))
+        return ContactPoints(P, pad_of_node[nodes], first)
+    return _mortar_points(mesh, center_m, frame, pads)
+
+
+def _clip_rectangle(poly: np.ndarray, bary: np.ndarray, half: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Sutherland–Hodgman: polygon ``poly`` (k, 2) with its vertices' barycentric weights ``bary`` (k, 3), clipped to
+    |x| ≤ half[0], |y| ≤ half[1]."""
+    for axis in (0, 1):
+        for sign in (1.0, -1.0):
+            if not len(poly):
+                break
+            d = half[axis] - sign * poly[:, axis]  # ≥ 0 inside
+            out_p, out_b = [], []
+            for i in range(len(poly)):
+                j = (i + 1) % len(poly)
+                if d[i] >= 0:
+                    out_p.append(poly[i])
+                    out_b.append(bary[i])
+                if (d[i] >= 0) != (d[j] >= 0):
+                    t = d[i] / (d[i] - d[j])
+                    out_p.append(poly[i] + t * (poly[j] - poly[i]))
+                    out_b.append(bary[i] + t * (bary[j] - bary[i]))
+            poly, bary = np.array(out_p).reshape(-1, 2), np.array(out_b).reshape(-1, 3)
+    return poly, bary
+
+
+def _cross2(u, v):
+    """The z component of u × v for 2-vectors (stacked on the last axis)."""
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def _mortar_points(mesh: TetMesh, center_m, frame: np.ndarray, pads: PadGeometry) -> ContactPoints:
+    """:func:`pad_contact_points`'s "mortar" points. ∫ f g dA of linear f, g over a triangle of area A with vertex
+    values fₖ, gₖ is A/12 (Σ fₖ gₖ + Σ fₖ Σ gₖ); a triangle cut by the pad's outline is split into a fan."""
+    c, a, b = frame
+    rel = mesh.nodes - np.asarray(center_m, float)
+    st = np.stack([rel @ a, rel @ b], axis=1)  # coordinates in the pad's plane (m)
+    half = (pads.length_m / 2, pads.width_m / 2)
+    faces = mesh.surface_faces
+    x = mesh.nodes[faces]
+    normal = np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0])
+    side = rel[faces].mean(axis=1) @ c
+    rows, pad_rows, first, areas = [], [], [], []
+    for k, outward in ((0, -c), (1, c)):
+        sel = np.flatnonzero((normal @ outward > 0) & ((side < 0) if k == 0 else (side > 0)))
+        f = faces[sel]
+        q = st[f]  # (m, 3, 2)
+        lo, hi = q.min(axis=1), q.max(axis=1)
+        touching = np.all(hi >= -np.array(half), axis=1) & np.all(lo <= np.array(half), axis=1)
+        inside = np.all(np.abs(q) <= np.array(half), axis=(1, 2))
+        M = {}
+        top = []
+        area = 0.5 * np.abs(_cross2(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]))
+        whole = np.array([[2.0, 1, 1], [1, 2, 1], [1, 1, 2]]) / 12
+        for t in np.flatnonzero(inside):
+            M[t] = area[t] * whole
+            top.append(rel[f[t]] @ c)
+        for t in np.flatnonzero(touching & ~inside):
+            poly, bary = _clip_rectangle(q[t], np.eye(3), half)
+            if len(poly) < 3:
+                continue
+            Mt = np.zeros((3, 3))
+            for i in range(1, len(poly) - 1):
+                B = bary[[0, i, i + 1]]
+                A = 0.5 * abs(_cross2(poly[i] - poly[0], poly[i + 1] - poly[0]))
+                s_ = B.sum(axis=0)
+                Mt += A / 12 * (B.T @ B + np.outer(s_, s_))
+            if Mt.sum() > 0:
+                M[t] = Mt
+                top.append(bary @ (rel[f[t]] @ c))
+        if not M:
+            first.append(np.inf if k == 0 else -np.inf)
+            continue
+        ts = np.array(list(M))
+        blocks = np.array([M[t] for t in ts])  # (m, 3, 3)
+        r = np.repeat(f[ts], 3, axis=1).ravel()
+        cc = np.tile(f[ts], (1, 3)).ravel()
+        Mk = sp.csr_matrix((blocks.ravel(), (r, cc)), shape=(mesh.n_nodes, mesh.n_nodes))
+        total = np.asarray(Mk.sum(axis=1)).ravel()
+        keep = np.flatnonzero(total > 1e-9 * total.max())
+        Pk = sp.diags(1.0 / total[keep]) @ Mk[keep]
+        rows.append(Pk.tocsr())
+        pad_rows.append(np.full(len(keep), k))
+        areas.append(total[keep])
+        t_all = np.concatenate(top) + float(np.asarray(center_m, float) @ c)
+        first.append(float(t_all.min() if k == 0 else t_all.max()))
+    P = sp.vstack(rows).tocsr() if rows else sp.csr_matrix((0, mesh.n_nodes))
+    cat = lambda parts, dtype: np.concatenate(parts) if parts else np.zeros(0, dtype)  # noqa: E731
+    return ContactPoints(P, cat(pad_rows, int), tuple(first), cat(areas, float))
 
 
 def _support_dofs(X: np.ndarray) -> np.ndarray:
@@ -814,12 +984,32 @@ class _Flexibility:
 
 
 class _SqueezeProblem:
-    def __init__(self, mesh, material, frame, friction, pad_of_node, h0, h1, squeeze_m, n_steps, newton_tol):
+    def __init__(self, mesh, material, frame, friction, points: ContactPoints, h0, h1, squeeze_m, n_steps, newton_tol):
         self.mesh, self.material, self.frame, self.friction = mesh, material, frame, friction
-        self.pad_of_node, self.h0, self.h1, self.squeeze_m, self.n_steps = pad_of_node, h0, h1, squeeze_m, n_steps
+        self.points, self.h0, self.h1, self.squeeze_m, self.n_steps = points, h0, h1, squeeze_m, n_steps
+        self.Xp = points.P @ mesh.nodes  # (points, 3) reference positions of the contact points
         self.newton_tol = newton_tol
         self.size = float(np.ptp(mesh.nodes, axis=0).max())
         self.c = frame[0]
+
+    def point_gaps(self, U, points, p0, p1):
+        """Gaps (m) of ``points`` (indices) to their pads for the nodes' displacement U (N, 3)."""
+        y = self.Xp[points] + self.points.P[points] @ U
+        return np.where(self.points.pad[points] == 0, y @ self.c - p0, p1 - y @ self.c)
+
+    def local_weights(self, points, retained) -> np.ndarray:
+        """Dense rows of P for ``points`` over the ``retained`` nodes (which contain every node they move with)."""
+        return self.points.P[points][:, retained].toarray()
+
+    def retain(self, contact, retained, is_ret, points, U):
+        """Add ``points`` and the nodes they move with to the contact set (anchored where U puts them); returns the
+        retained nodes."""
+        nodes = self.points.nodes(points)
+        new = nodes[~is_ret[nodes]]
+        retained = np.concatenate([retained, new])
+        is_ret[new] = True
+        contact.add(self.mesh.nodes[new], self.local_weights(points, retained), self.points.pad[points], U[retained])
+        return retained
 
     def pad_positions(self, k):
         """Positions (m) of the two pad faces along c after load step k."""
@@ -828,23 +1018,20 @@ class _SqueezeProblem:
         return p0, p1
 
     def penetrating(self, U, p0, p1, exclude, margin=0.0):
-        """Eligible nodes (not in ``exclude``) closer to a pad than ``margin`` (m) for displacement U (N, 3).
+        """Contact points (not in the mask ``exclude``) closer to a pad than ``margin`` (m) for displacement U (N, 3).
 
-        Returns an empty array unless some node penetrates; then every node within the margin is returned.
+        Returns an empty array unless some point penetrates; then every point within the margin is returned.
         """
-        cand = np.flatnonzero((self.pad_of_node >= 0) & ~exclude)
-        y = self.mesh.nodes[cand] + U[cand]
-        gap = np.where(self.pad_of_node[cand] == 0, y @ self.c - p0, p1 - y @ self.c)
+        cand = np.flatnonzero(~exclude)
+        gap = self.point_gaps(U, cand, p0, p1)
         if not (gap < -1e-9 * self.size).any():
             return cand[:0]
         return cand[gap < max(margin, -1e-9 * self.size)]
 
     def near_pads(self, U, p0, p1, exclude, margin):
-        """Eligible nodes (not in ``exclude``) within ``margin`` (m) of their pad for displacement U (N, 3)."""
-        cand = np.flatnonzero((self.pad_of_node >= 0) & ~exclude)
-        y = self.mesh.nodes[cand] + U[cand]
-        gap = np.where(self.pad_of_node[cand] == 0, y @ self.c - p0, p1 - y @ self.c)
-        return cand[gap < margin]
+        """Contact points (not in the mask ``exclude``) within ``margin`` (m) of their pad for displacement U (N, 3)."""
+        cand = np.flatnonzero(~exclude)
+        return cand[self.point_gaps(U, cand, p0, p1) < margin]
 
     def run_linear(self):
         """Linear elasticity: one factorisation; nodes are retained (condensed onto) as they come into contact."""
@@ -853,12 +1040,19 @@ class _SqueezeProblem:
         support_nodes = np.unique(flex.s // 3)
         start = []
         for pad, sign in ((0, 1), (1, -1)):
-            sel = np.flatnonzero(self.pad_of_node == pad)
-            start.append(sel[np.argmin(sign * (mesh.nodes[sel] @ self.c))])
-        retained = np.unique(np.concatenate([support_nodes, start]))
-        contact = _ContactSet(mesh.nodes[retained], self.pad_of_node[retained], self.frame, self.friction, self.size)
+            sel = np.flatnonzero(self.points.pad == pad)
+            start.append(sel[np.argmin(sign * (self.Xp[sel] @ self.c))])
+        retained = np.unique(np.concatenate([support_nodes, self.points.nodes(start)]))
         is_ret = np.zeros(mesh.n_nodes, bool)
         is_ret[retained] = True
+        # the points that move with retained nodes alone (the start points among them), in the order of their nodes
+        held = np.asarray(self.points.P[:, ~is_ret].sum(axis=1)).ravel() == 0
+        first = np.flatnonzero(held)
+        first = first[np.argsort(self.points.P[first].indices[self.points.P[first].indptr[:-1]], kind="stable")]
+        in_set = np.zeros(len(self.points), bool)
+        in_set[first] = True
+        contact = _ContactSet(mesh.nodes[retained], self.points.pad[first], self.frame, self.friction, self.size,
+                              P=self.local_weights(first, retained))
 
         def solve_to(k, U_prev):
             # from U_prev (the state at the start) to the pads' positions at load level k
@@ -879,12 +1073,11 @@ class _SqueezeProblem:
                 iters += it
                 band = max(band, contact.band)
                 U = flex.fields(r_dofs, S, (u_r + du.ravel())[:, None])[:, 0].reshape(-1, 3)
-                missed = self.penetrating(U, p0, p1, is_ret, margin=self.squeeze_m / self.n_steps)
+                missed = self.penetrating(U, p0, p1, in_set, margin=self.squeeze_m / self.n_steps)
                 if not missed.size:
                     return U, iters, band
-                retained = np.concatenate([retained, missed])
-                is_ret[missed] = True
-                contact.add_nodes(mesh.nodes[missed], self.pad_of_node[missed], U_prev[missed])
+                retained = self.retain(contact, retained, is_ret, missed, U_prev)
+                in_set[missed] = True
 
         def advance(k0, k1, U_prev, halvings=0):
             # solve_to(k1); where the contact iteration fails, the two halves of [k0, k1] in turn.
@@ -920,16 +1113,15 @@ class _SqueezeProblem:
             except ContactConvergenceError as exc:
                 if "step_halvings" in exc.context:
                     exc.context["halved_load_step"] = f"{k}/{self.n_steps}"
-                near = self.near_pads(U, *self.pad_positions(k), is_ret, NEAR_PAD_MARGIN_R * self.squeeze_m) if NEAR_PAD_MARGIN_R > 0 else []
+                near = self.near_pads(U, *self.pad_positions(k), in_set, NEAR_PAD_MARGIN_R * self.squeeze_m) if NEAR_PAD_MARGIN_R > 0 else []
                 if widened or not len(near):
                     raise
-                # the last resort (NEAR_PAD_MARGIN_R): retain the nodes near the pads, free until they touch,
+                # the last resort (NEAR_PAD_MARGIN_R): retain the points near the pads, free until they touch,
                 # and solve this load step again from its start
                 widened = True
                 contact.restore(snap)
-                retained = np.concatenate([retained, near])
-                is_ret[near] = True
-                contact.add_nodes(mesh.nodes[near], self.pad_of_node[near], U[near])
+                retained = self.retain(contact, retained, is_ret, near, U)
+                in_set[near] = True
                 try:
                     U_k, iters, band, halvings = advance(k - 1, k, U)
                 except ContactConvergenceError as again:
@@ -943,26 +1135,25 @@ class _SqueezeProblem:
 
     def run_neohookean(self):
         """Finite strain: Newton iterations; the tangent is condensed onto a band of candidate nodes each time."""
-        mesh, c = self.mesh, self.c
-        X = mesh.nodes
         band = 1.5 * self.squeeze_m + 1e-6 * self.size
-        near = np.zeros(mesh.n_nodes, bool)
-        near[(self.pad_of_node == 0) & (X @ c - self.h0 <= band)] = True
-        near[(self.pad_of_node == 1) & (self.h1 - X @ c <= band)] = True
+        near = self.point_gaps(np.zeros_like(self.mesh.nodes), np.arange(len(self.points)), self.h0, self.h1) <= band
         while True:
             steps, missed = self._neohookean_pass(near)
             if not missed.size:
                 return steps
-            near[missed] = True  # a node outside the band touched: retain it and solve again
+            near[missed] = True  # a point outside the band touched: retain it and solve again
 
     def _neohookean_pass(self, near):
+        """One pass with the contact points ``near`` (mask); returns the steps and the other points that touched."""
         mesh = self.mesh
-        retained = np.union1d(np.flatnonzero(near), np.unique(_support_dofs(mesh.nodes) // 3))
+        pts = np.flatnonzero(near)
+        retained = np.union1d(self.points.nodes(pts), np.unique(_support_dofs(mesh.nodes) // 3))
         is_ret = np.zeros(mesh.n_nodes, bool)
         is_ret[retained] = True
         c_dofs = (3 * retained[:, None] + np.arange(3)).ravel()
         i_dofs = (3 * np.flatnonzero(~is_ret)[:, None] + np.arange(3)).ravel()
-        contact = _ContactSet(mesh.nodes[retained], np.where(near[retained], self.pad_of_node[retained], -1), self.frame, self.friction, self.size)
+        contact = _ContactSet(mesh.nodes[retained], self.points.pad[pts], self.frame, self.friction, self.size,
+                              P=self.local_weights(pts, retained))
         G = shape_gradients(mesh)
         u = np.zeros(3 * mesh.n_nodes)
         steps = []
@@ -1008,10 +1199,12 @@ class _SqueezeProblem:
         nodes_k, forces_k, stick_k, fn, ft = [], [], [], np.zeros(2), np.zeros((2, 3))
         for pad in (0, 1):
             sel = (contact.status > 0) & (contact.pad_of == pad)
-            f = contact.force[sel]
-            nodes_k.append(retained[sel])
+            touching = np.flatnonzero(np.abs(contact.P[sel]).sum(axis=0) > 0)  # retained nodes, in their order
+            f = contact.node_forces(sel)[touching]
+            nodes_k.append(retained[touching])
             forces_k.append(f)
-            stick_k.append(contact.status[sel] == 1)
+            slipping = np.abs(contact.P[sel & (contact.status == NodeStatus.SLIP)]).sum(axis=0) > 0
+            stick_k.append(~slipping[touching])
             normal = contact.normals[pad]
             fn[pad] = float((f @ normal).sum())
             ft[pad] = (f - np.outer(f @ normal, normal)).sum(axis=0)

@@ -460,32 +460,68 @@ def _gmsh_volume_mesh(build, size: SizeField, threads: int, netgen: bool = False
     return _compact(coords.reshape(-1, 3), index[conn.astype(np.int64).reshape(-1, 4)])
 
 
-def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float | SizeField, threads: int = 1, netgen: bool = False) -> TetMesh:
+def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float | SizeField, threads: int = 1, netgen: bool = False,
+                        patches: np.ndarray | None = None) -> TetMesh:
     """Tetrahedralise a closed surface with gmsh, target edge length ``size_m`` (m, or a :class:`SizeField`
     that refines around points, e.g. a grasp's contacts).
 
     The surface is classified into patches and reparametrised, so gmsh remeshes it at the target size too. An
     independent mesher from fTetWild, and deterministic for a fixed thread count: used where a mesh must not be
     fTetWild's (stress and convergence studies, references). ``netgen`` adds Netgen's optimiser (about 3 × the
-    time), which removes the slivers gmsh's own optimiser leaves on some surfaces.
+    time), which removes the slivers gmsh's own optimiser leaves on some surfaces. ``patches`` (one label per
+    face, e.g. from :func:`cut_surface`) fixes the patches instead: their boundaries become lines of mesh edges.
     """
     if not surface.is_watertight:
         raise ValueError("gmsh_tetrahedralize needs a closed (watertight) surface")
     size = size_m if isinstance(size_m, SizeField) else SizeField(float(size_m))
     V = np.asarray(surface.vertices, float)
     F = np.asarray(surface.faces, np.int64)
+    if patches is not None and np.shape(patches) != (len(F),):
+        raise ValueError(f"patches needs one label per face ({len(F)}), got shape {np.shape(patches)}")
 
     def build(gmsh):
-        s = gmsh.model.addDiscreteEntity(2)
-        gmsh.model.mesh.addNodes(2, s, np.arange(1, len(V) + 1), V.ravel())
-        gmsh.model.mesh.addElementsByType(s, 2, [], (F + 1).ravel())
-        gmsh.model.mesh.classifySurfaces(np.pi, True, True, np.pi)
+        if patches is None:
+            s = gmsh.model.addDiscreteEntity(2)
+            gmsh.model.mesh.addNodes(2, s, np.arange(1, len(V) + 1), V.ravel())
+            gmsh.model.mesh.addElementsByType(s, 2, [], (F + 1).ravel())
+            gmsh.model.mesh.classifySurfaces(np.pi, True, True, np.pi)
+        else:
+            for k, label in enumerate(np.unique(patches)):
+                s = gmsh.model.addDiscreteEntity(2)
+                if k == 0:
+                    gmsh.model.mesh.addNodes(2, s, np.arange(1, len(V) + 1), V.ravel())
+                gmsh.model.mesh.addElementsByType(s, 2, [], (F[patches == label] + 1).ravel())
+            gmsh.model.mesh.createTopology()
         gmsh.model.mesh.createGeometry()
         loop = gmsh.model.geo.addSurfaceLoop([t for _, t in gmsh.model.getEntities(2)])
         gmsh.model.geo.addVolume([loop])
         gmsh.model.geo.synchronize()
 
     return _gmsh_volume_mesh(build, size, threads, netgen)
+
+
+def cut_surface(surface: trimesh.Trimesh, planes) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """``surface`` with its triangles split where each plane (normal, point; m) crosses them, so every plane's
+    trace on it is a line of edges, and a patch label per face: faces in the same connected region between the
+    planes and on the same side of every plane share one. :func:`gmsh_tetrahedralize` with these ``patches``
+    keeps the traces as lines of mesh edges (a pad's outline, for :func:`ymlab.references.graded_mesh`)."""
+    mesh = trimesh.Trimesh(surface.vertices, surface.faces, process=False)
+    planes = [(np.asarray(n, float) / np.linalg.norm(n), np.asarray(o, float)) for n, o in planes]
+    for n, o in planes:
+        parts = [trimesh.intersections.slice_faces_plane(mesh.vertices, mesh.faces, sign * n, o)[:2] for sign in (1.0, -1.0)]
+        mesh = trimesh.Trimesh(np.vstack([parts[0][0], parts[1][0]]), np.vstack([parts[0][1], parts[1][1] + len(parts[0][0])]),
+                               process=False)
+        mesh.merge_vertices(digits_vertex=12)
+        mesh.remove_unreferenced_vertices()
+    if not mesh.is_watertight:
+        raise ValueError("cutting the surface along the planes left it open")
+    centroid = mesh.triangles_center
+    side = np.zeros(len(mesh.faces), np.int64)
+    for k, (n, o) in enumerate(planes):
+        side |= ((centroid - o) @ n > 0).astype(np.int64) << k
+    same = side[mesh.face_adjacency[:, 0]] == side[mesh.face_adjacency[:, 1]]
+    regions = trimesh.graph.connected_component_labels(mesh.face_adjacency[same], node_count=len(mesh.faces))
+    return mesh, regions
 
 
 def gmsh_sphere(radius_m: float, size: float | SizeField, threads: int = 1) -> TetMesh:
@@ -522,12 +558,12 @@ def gmsh_object_mesh(surface: trimesh.Trimesh, edge_length_r: float = GMSH_EDGE_
     return gmsh_without_slivers(surface, edge_length_r * float(np.linalg.norm(surface.extents)))
 
 
-def gmsh_without_slivers(surface: trimesh.Trimesh, size_m: float | SizeField) -> TetMesh:
-    """:func:`gmsh_tetrahedralize` at ``size_m``, made again with Netgen's optimiser where a dihedral angle is below
-    :data:`MIN_DIHEDRAL_DEG`; a RuntimeWarning where one stays below it."""
-    mesh = gmsh_tetrahedralize(surface, size_m)
+def gmsh_without_slivers(surface: trimesh.Trimesh, size_m: float | SizeField, patches: np.ndarray | None = None) -> TetMesh:
+    """:func:`gmsh_tetrahedralize` at ``size_m`` (with its ``patches``), made again with Netgen's optimiser where a
+    dihedral angle is below :data:`MIN_DIHEDRAL_DEG`; a RuntimeWarning where one stays below it."""
+    mesh = gmsh_tetrahedralize(surface, size_m, patches=patches)
     if float(mesh.min_dihedral_deg().min()) < MIN_DIHEDRAL_DEG:
-        mesh = gmsh_tetrahedralize(surface, size_m, netgen=True)
+        mesh = gmsh_tetrahedralize(surface, size_m, netgen=True, patches=patches)
         worst = float(mesh.min_dihedral_deg().min())
         if worst < MIN_DIHEDRAL_DEG:
             import warnings

@@ -143,12 +143,13 @@ def grasp_contacts_m(surface, grasp) -> np.ndarray:
 
 
 def graded_mesh(surface, grasp, size_near_m: float, near_m: float | None = None, size_far_m: float | None = None, grade: float = 0.4,
-                pads=None):
+                pads=None, conform: bool = False):
     """A gmsh mesh of ``surface`` graded around the contacts (:func:`grasp_contacts_m`) of ``grasp``, or of every
     grasp of a sequence (e.g. an object's :class:`ymlab.grasps.GraspSet`): ``size_near_m`` (m) within ``near_m`` of
     them (default: the pads' half-diagonal, so the whole footprint is fine), growing by ``grade`` per metre to
     ``size_far_m`` (default 3 × ``size_near_m``), without slivers (:func:`ymlab.meshes.gmsh_without_slivers`). What
-    ``python -m ymlab squeeze --refine`` meshes with, and a dataset with ``contact_size_m`` (:class:`ymlab.dataset.DatasetConfig`)."""
+    ``python -m ymlab squeeze --refine`` meshes with, and a dataset with ``contact_size_m`` (:class:`ymlab.dataset.DatasetConfig`).
+    With ``conform`` (one grasp), the mesh follows the pads' outline (:func:`pad_conforming_mesh`)."""
     from .gripper import PadGeometry
     from .meshes import SizeField, gmsh_without_slivers
 
@@ -159,7 +160,34 @@ def graded_mesh(surface, grasp, size_near_m: float, near_m: float | None = None,
     near = 0.5 * math.hypot(pads.length_m, pads.width_m) if near_m is None else near_m
     far = 3.0 * size_near_m if size_far_m is None else size_far_m
     points = np.vstack([grasp_contacts_m(surface, g) for g in grasps])
-    return gmsh_without_slivers(surface, SizeField(far, tuple(map(tuple, points)), size_near_m, near, grade))
+    field = SizeField(far, tuple(map(tuple, points)), size_near_m, near, grade)
+    if conform:
+        if len(grasps) != 1:
+            raise ValueError("a mesh can follow the pads' outline of one grasp only")
+        return pad_conforming_mesh(surface, grasps[0], field, pads)
+    return gmsh_without_slivers(surface, field)
+
+
+def pad_outline_planes(grasp, pads=None) -> list:
+    """The four planes (normal, point; m) through the edges of a grasp's pads: ±L/2 along the approach a and ±W/2
+    along b = c × a from the grasp's centre (:class:`ymlab.gripper.PadGeometry`)."""
+    from .gripper import PadGeometry, grasp_frame
+
+    pads = pads or PadGeometry()
+    _, a, b = grasp_frame(grasp.closing, grasp.approach)
+    centre = np.asarray(grasp.center_m, float)
+    return [(n, centre + s * h * n) for n, h in ((a, pads.length_m / 2), (b, pads.width_m / 2)) for s in (1.0, -1.0)]
+
+
+def pad_conforming_mesh(surface, grasp, size, pads=None):
+    """A gmsh mesh of ``surface`` at ``size`` (m or :class:`ymlab.meshes.SizeField`) whose surface nodes follow the
+    outline of the grasp's pads: the surface is cut along :func:`pad_outline_planes` and meshed in patches
+    (:func:`ymlab.meshes.cut_surface`), so the nodes inside a pad's footprint cover it to its edges and node
+    contact resolves the footprint exactly, not to within an element."""
+    from .meshes import cut_surface, gmsh_without_slivers
+
+    cut, patches = cut_surface(surface, pad_outline_planes(grasp, pads))
+    return gmsh_without_slivers(cut, size, patches=patches)
 
 
 @dataclass
@@ -184,11 +212,14 @@ class RefinementStudy:
 
 
 def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ratio: float = math.sqrt(2.0), nu: float = 0.3,
-                     friction: float = 0.7, pads=None, mesher=None, progress=None, first_level: int = 0) -> RefinementStudy:
+                     friction: float = 0.7, pads=None, mesher=None, progress=None, first_level: int = 0, contact: str = "node",
+                     conform: bool = False) -> RefinementStudy:
     """Squeeze ``grasp`` by ``squeeze_m`` (m) on ``levels`` gmsh meshes of ``surface`` whose size field is ``base``
     (a :class:`ymlab.meshes.SizeField`, re-centred on the grasp's contacts) scaled by 1, 1/ratio, 1/ratio², …,
     and extrapolate g = F/E (N/Pa) from three levels or more; ``first_level`` skips the coarsest. ``mesher(surface, size_field)`` defaults to gmsh
-    (:func:`ymlab.meshes.gmsh_tetrahedralize`); ``progress(row)`` is called after each level."""
+    (:func:`ymlab.meshes.gmsh_tetrahedralize`); ``progress(row)`` is called after each level; ``contact``: "node" or
+    "mortar" (:func:`ymlab.fem.pad_contact_points`); with ``conform`` every level follows the pads' outline (the surface
+    cut along :func:`pad_outline_planes`, meshed in patches by ``mesher(surface, size_field, patches=…)``)."""
     import dataclasses
     import time
 
@@ -198,6 +229,12 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
 
     mesher = mesher or gmsh_tetrahedralize
     pads = pads or PadGeometry()
+    if conform:
+        from .meshes import cut_surface
+
+        cut, patches = cut_surface(surface, pad_outline_planes(grasp, pads))
+        plain = mesher
+        mesher = lambda _, level: plain(cut, level, patches=patches)  # noqa: E731
     field = dataclasses.replace(base, points_m=tuple(map(tuple, grasp_contacts_m(surface, grasp))))
     E = 1e5
     rows = []
@@ -208,7 +245,7 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
         level = field.scaled(scale)
         t = time.perf_counter()
         mesh = mesher(surface, level)
-        r = squeeze(mesh, squeeze_m=squeeze_m, material=Material(E, nu), pads=pads, friction=friction, **grasp.squeeze_args())
+        r = squeeze(mesh, squeeze_m=squeeze_m, material=Material(E, nu), pads=pads, friction=friction, contact=contact, **grasp.squeeze_args())
         rows.append(dict(scale=scale, size_near_m=level.size_near_m, n_tets=mesh.n_tets, g_n_per_pa=r.force_n / E,
                          seconds=time.perf_counter() - t))
         if progress:
@@ -219,20 +256,24 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
 
 
 def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, levels: int = 4, friction: float = 0.7,
-                    neohookean: bool = False, progress=None, first_level: int = 0):
+                    neohookean: bool = False, progress=None, first_level: int = 0, contact: str = "node", conform: bool = False):
     """One row per grasp: g = F/E (N/Pa) on ``mesh`` (the dataset's, say) and on each level of
     :func:`refinement_study`, the extrapolation, and ``mesh / finest`` and ``mesh / extrapolated``: the factor by
     which ``mesh`` overstates the force (and a model-based estimate inverting with it understates E). With
     ``neohookean``, also g of the Neo-Hookean solid on ``mesh`` and ``neohookean_over_linear``: the linear model's
-    own error at this squeeze (finite strain and rotation), on the same mesh."""
+    own error at this squeeze (finite strain and rotation), on the same mesh. ``contact`` is the FEM's contact on
+    every mesh ("node" or "mortar", :func:`ymlab.fem.pad_contact_points`); ``conform``: the levels follow the pads'
+    outline (:func:`refinement_study`)."""
     import pandas as pd
 
     from .fem import Material, squeeze
 
     rows = []
     for grasp in grasps:
-        on_mesh = squeeze(mesh, squeeze_m=squeeze_m, material=Material(1e5, 0.3), friction=friction, **grasp.squeeze_args()).force_n / 1e5
-        study = refinement_study(surface, grasp, squeeze_m, base, levels=levels, friction=friction, first_level=first_level)
+        on_mesh = squeeze(mesh, squeeze_m=squeeze_m, material=Material(1e5, 0.3), friction=friction, contact=contact,
+                          **grasp.squeeze_args()).force_n / 1e5
+        study = refinement_study(surface, grasp, squeeze_m, base, levels=levels, friction=friction, first_level=first_level, contact=contact,
+                                 conform=conform)
         row = dict(object=name, grasp=grasp.index, g_mesh=on_mesh, n_tets_mesh=mesh.n_tets)
         for k, level in enumerate(study.rows, start=first_level):
             row[f"g_level{k}"] = level["g_n_per_pa"]
@@ -248,12 +289,29 @@ def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, le
             sizes, values = study.sizes_and_values()
             row.update(order_previous=observed_orders(sizes, values)[-2], monotone_all=monotone_sequence(values))
         if neohookean:
-            nh = squeeze(mesh, squeeze_m=squeeze_m, material=Material(1e5, 0.3, "neohookean"), friction=friction, **grasp.squeeze_args())
+            nh = squeeze(mesh, squeeze_m=squeeze_m, material=Material(1e5, 0.3, "neohookean"), friction=friction, contact=contact,
+                         **grasp.squeeze_args())
             row.update(g_neohookean=nh.force_n / 1e5, neohookean_over_linear=nh.force_n / 1e5 / on_mesh)
         rows.append(row)
         if progress:
             progress(row)
     return pd.DataFrame(rows)
+
+
+def sequence_columns(table, levels: int):
+    """Add to a :func:`mesh_bias_table` (or :func:`mesh_bias_cases`) table, in place, what its sequences say against
+    the best value of each grasp, ``best`` (g∞ where the extrapolation is reliable, else the finest of ``levels``):
+    ``level{k}_over_best``, ``mesh_over_best``, ``last_step`` (the finest level over the one before, − 1) and
+    ``finest_three_spread`` (max / min − 1 over the three finest: how much they still move). Returns the table."""
+    g = [f"g_level{k}" for k in range(levels)]
+    reliable = table.reliable.fillna(False).astype(bool) if "reliable" in table else False
+    table["best"] = table.g_extrapolated.where(reliable, table[g[-1]]) if "g_extrapolated" in table else table[g[-1]]
+    for k in range(levels):
+        table[f"level{k}_over_best"] = table[g[k]] / table.best
+    table["last_step"] = table[g[-1]] / table[g[-2]] - 1
+    table["finest_three_spread"] = table[g[-3:]].max(axis=1) / table[g[-3:]].min(axis=1) - 1
+    table["mesh_over_best"] = table.g_mesh / table.best
+    return table
 
 
 #: Part of every :class:`BiasCase` cache key: raise it when a change to the FEM or to the rows' columns should
@@ -282,7 +340,8 @@ class BiasCase:
         return f"{self.name}_{self.mesher}_{self.index}_{hashlib.sha256(text.encode()).hexdigest()[:12]}"
 
 
-def _bias_case_row(case: BiasCase, squeeze_m: float, base, levels: int, friction: float, first_level: int) -> dict:
+def _bias_case_row(case: BiasCase, squeeze_m: float, base, levels: int, friction: float, first_level: int, contact: str = "node",
+                   conform: bool = False) -> dict:
     """:func:`mesh_bias_table`'s row for one :class:`BiasCase`, with the case's mesher and sampler seed."""
     from .grasps import sample_grasps
     from .meshes import object_mesh
@@ -295,19 +354,20 @@ def _bias_case_row(case: BiasCase, squeeze_m: float, base, levels: int, friction
         if case.index >= len(grasps):
             raise ValueError(f"{case.name}: the sampler drew {len(grasps)} grasps, so there is no grasp {case.index}")
         table = mesh_bias_table(case.name, surface, object_mesh(case.name, mesher=case.mesher), [grasps[case.index]], squeeze_m, base,
-                                levels=levels, friction=friction, first_level=first_level)
+                                levels=levels, friction=friction, first_level=first_level, contact=contact, conform=conform)
     row = table.iloc[0].to_dict()
-    row.update(mesher=case.mesher, sampler_mu=case.sampler.mu, sampler_seed=case.sampler.seed)
+    row.update(mesher=case.mesher, sampler_mu=case.sampler.mu, sampler_seed=case.sampler.seed, contact=contact, conform=conform)
     return {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
 
 
 def mesh_bias_cases(cases, squeeze_m: float, base, levels: int = 4, friction: float = 0.7, first_level: int = 0, cache_dir=None,
-                    workers: int = 1, progress: bool = True):
+                    workers: int = 1, progress: bool = True, contact: str = "node", conform: bool = False):
     """:func:`mesh_bias_table` over many :class:`BiasCase` grasps, one row each in the order given, on ``workers``
     processes (one BLAS thread each). With ``cache_dir``, each row is written there as it finishes (JSON, keyed by
     the case and the study's settings) and read back on a later call, so an interrupted study loses at most the
     grasps in progress. A case that raises does not stop the others; the error names every failed case. A worker
-    that is killed (out of memory, say) breaks the pool, and every case not yet finished is named as failed."""
+    that is killed (out of memory, say) breaks the pool, and every case not yet finished is named as failed.
+    ``contact`` and ``conform``: as in :func:`mesh_bias_table`."""
     import json
     import multiprocessing as mp
     import os
@@ -324,6 +384,10 @@ def mesh_bias_cases(cases, squeeze_m: float, base, levels: int = 4, friction: fl
     if not cases:
         raise ValueError("mesh_bias_cases needs at least one case")
     settings = dict(squeeze_m=squeeze_m, base=base, levels=levels, friction=friction, first_level=first_level)
+    if contact != "node":  # node contact's rows on plain meshes keep the keys they were cached under
+        settings["contact"] = contact
+    if conform:
+        settings["conform"] = True
     paths = [Path(cache_dir) / f"{c.key(**settings)}.json" if cache_dir else None for c in cases]
     rows = [json.loads(p.read_text()) if p is not None and p.exists() else None for p in paths]
     todo = [k for k, r in enumerate(rows) if r is None]
@@ -338,7 +402,7 @@ def mesh_bias_cases(cases, squeeze_m: float, base, levels: int = 4, friction: fl
                 Path(tmp).write_text(json.dumps(row))
         bar.update(1)
 
-    args = (squeeze_m, base, levels, friction, first_level)
+    args = (squeeze_m, base, levels, friction, first_level, contact, conform)
     failed = {}  # case label -> the error; the other cases still finish and are cached
 
     def attempt(k, get_row):
