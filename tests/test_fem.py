@@ -459,10 +459,15 @@ def test_flexibility_between_retained_dofs_grows_consistently_and_gives_back_the
 @pytest.mark.parametrize("friction", [0.0, 0.7])
 def test_mortar_contact_on_a_whole_face_is_hooke_and_in_equilibrium(cube_mesh, lemon_mesh, friction):
     """With pads larger than the cube's faces, every mortar point's weighted gap closing is every face node's gap
-    closing (the face's mass matrix is invertible): uniform compression, F = E A ε, as with node contact."""
+    closing (the face's mass matrix is invertible): frictionless, the same squeeze as node contact, uniform
+    compression F = E A ε; with friction, close to it; and on the lemon, equilibrium and the cone at every node."""
     E, strain = 3.1e4, 0.01
-    r = cube_squeeze(cube_mesh, strain, Material(E, 0.3), n_steps=2, contact="mortar")
-    assert r.force_n == pytest.approx(E * L * L * strain, rel=1e-9)
+    r = cube_squeeze(cube_mesh, strain, Material(E, 0.3), friction=friction, n_steps=2, contact="mortar")
+    node = cube_squeeze(cube_mesh, strain, Material(E, 0.3), friction=friction, n_steps=2)
+    if friction == 0:
+        assert r.force_n == pytest.approx(node.force_n, rel=1e-9) and r.force_n == pytest.approx(E * L * L * strain, rel=1e-9)
+    else:  # the edge nodes slip; weighted points slip otherwise (measured 0.7 % apart)
+        assert r.force_n == pytest.approx(node.force_n, rel=0.02) and r.force_n > E * L * L * strain
     lemon = squeeze(lemon_mesh, [0.004, 0, 0.002], [0, 1, 0.1], [0, 0, 1], 0.005, Material(1e5, 0.3), friction=friction, contact="mortar")
     for step in lemon.steps:
         f0, f1 = step.normal_force_n
@@ -477,7 +482,8 @@ def test_mortar_contact_on_a_whole_face_is_hooke_and_in_equilibrium(cube_mesh, l
 
 def test_mortar_points_integrate_the_pad_rectangle_cut_through_the_elements():
     """A 6 × 5 mm pad on a 20 mm cube's face of 5 mm elements: the mortar points' ∫ N_i dA add up to the pad's
-    area, cut through the elements, and each point is a weighted average (rows of P non-negative, summing to 1)."""
+    area, cut through the elements, and their first moment to the area times the pad's centre (∫ x dA = Σ_i x_i
+    ∫ N_i dA on a flat face); each point is a weighted average (rows of P non-negative, summing to 1)."""
     from ymlab.fem import pad_contact_points
     from ymlab.gripper import grasp_frame
     from ymlab.meshes import box_tet_mesh
@@ -488,7 +494,10 @@ def test_mortar_points_integrate_the_pad_rectangle_cut_through_the_elements():
     for centre in ([0, 0, 0], [0, 0.0013, -0.0021]):
         pts = pad_contact_points(mesh, centre, frame, pads, "mortar")
         for k in (0, 1):
-            assert pts.area_m2[pts.pad == k].sum() == pytest.approx(0.006 * 0.005, rel=1e-12)
+            on = pts.pad == k
+            assert pts.area_m2[on].sum() == pytest.approx(0.006 * 0.005, rel=1e-12)
+            moment = pts.area_m2[on] @ (pts.P[np.flatnonzero(on)] @ mesh.nodes)
+            assert moment[1:] == pytest.approx(0.006 * 0.005 * np.array(centre[1:]), abs=1e-15)
         P = pts.P.toarray()
         assert (P >= 0).all() and np.allclose(P.sum(axis=1), 1, atol=1e-12)
         nodes = pad_contact_points(mesh, centre, frame, pads, "node")

@@ -250,6 +250,8 @@ def _cmd_notebooks(args):
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line's parser: one sub-command per pipeline stage."""
+    from .fem import CONTACTS
+
     ap = argparse.ArgumentParser(prog="python -m ymlab", description=__doc__)
     ap.add_argument("--debug", action="store_true", help="show the traceback of an error")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -284,7 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "per cent above the converged (README, 'Forces in absolute terms'), where the default fTetWild mesh gives 10-35 %%; "
                         "the mesh follows the pads' outline (notebook 20) unless --plain-mesh")
     p.add_argument("--plain-mesh", action="store_true", help="with --refine: a graded mesh that ignores where the pads end")
-    p.add_argument("--contact", default="node", choices=["node", "mortar"],
+    p.add_argument("--contact", default="node", choices=list(CONTACTS),
                    help="node: the surface nodes inside the pads' rectangle; mortar: weighted gaps over the exact rectangle")
     p.set_defaults(func=_cmd_squeeze)
 

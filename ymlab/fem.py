@@ -165,7 +165,9 @@ class SqueezeStep:
 
     ``normal_force_n[k]`` is the magnitude of pad k's normal force on the object and ``tangential_force_n[k]``
     the vector sum of its tangential (friction) forces; ``contact_nodes[k]`` are the node indices touching pad
-    k, ``contact_forces_n[k]`` their force vectors on the object and ``sticking[k]`` whether each sticks.
+    k, ``contact_forces_n[k]`` their force vectors on the object and ``sticking[k]`` whether each sticks. With
+    mortar contact they are the nodes that share the forces of pad k's contact points (some just outside the
+    rectangle), and a node sticks unless a slipping point moves it.
     """
 
     gap_m: float
@@ -281,10 +283,10 @@ class NodeStatus(IntEnum):
 
 @dataclass
 class _Linearised:
-    """One iteration's constraint system: active nodes, their rows and the solution of the KKT system."""
+    """One iteration's constraint system: active contact points, their rows and the solution of the KKT system."""
 
-    act: np.ndarray  # active node indices
-    stick: np.ndarray  # active nodes that stick (anchored tangentially)
+    act: np.ndarray  # active point indices
+    stick: np.ndarray  # active points that stick (anchored tangentially)
     slip: np.ndarray  # mask over ``act``: slipping
     nrm: np.ndarray  # (len(act), 3) pad normals of the active nodes
     G: np.ndarray  # (m, 3n) constraint rows: normal gaps, then two tangents per sticking node
@@ -331,7 +333,7 @@ class _ContactSet:
         return {k: np.copy(getattr(self, k)) for k in self._STATE}
 
     def restore(self, snap: dict) -> None:
-        """Back to ``snap``; nodes retained since it was taken stay retained, inactive, with their anchors."""
+        """Back to ``snap``; points retained since it was taken stay retained, inactive, with their anchors."""
         n0 = len(snap["status"])
         for k, v in snap.items():
             if not np.ndim(v):
@@ -433,12 +435,13 @@ class _ContactSet:
         """Constraint rows of the active set: each active point's gap closed, each sticking point anchored."""
         n = len(self.X)
         act = np.flatnonzero(self.status > NodeStatus.FREE)
-        if len(act) == 0:
-            # start from the points closest to each pad
-            g = self.gaps(u, pad_offsets)
+        g = self.gaps(u, pad_offsets) if len(act) == 0 else None
+        if len(act) == 0 and (g <= self.tol_gap).any():
+            # start from the points closest to each pad (none while no point touches: mortar's first steps)
             for k in (0, 1):
                 sel = np.flatnonzero(self.pad_of == k)
-                self.status[sel[np.argmin(g[sel])]] = NodeStatus.STICK
+                if len(sel):
+                    self.status[sel[np.argmin(g[sel])]] = NodeStatus.STICK
             act = np.flatnonzero(self.status > NodeStatus.FREE)
         stick = act[self.status[act] == NodeStatus.STICK] if self.mu > 0 else act[:0]
         nrm = self.normals[self.pad_of[act]]
@@ -595,7 +598,7 @@ def squeeze(
 ) -> FEMSqueezeResult:
     """Quasi-static squeeze of ``mesh`` between two pads closing along ``closing`` by ``squeeze_m`` (m) in total.
 
-    The pads start touching the object (gap 0 at the outermost node within each pad's footprint) and each
+    The pads start touching the object (gap 0 at the outermost contact point of each pad) and each
     moves by ``squeeze_m / 2`` in ``n_steps`` equal load steps. ``friction`` is Coulomb's μ (0: frictionless,
     ``math.inf``: bonded). ``contact`` is how non-penetration is imposed (:data:`CONTACTS`, :func:`pad_contact_points`):
     "node" at the surface nodes inside the pad's footprint, "mortar" as the gap's weighted averages over the
@@ -618,20 +621,25 @@ def squeeze(
 
     points = pad_contact_points(mesh, center, frame, pads, contact)
     if not ((points.pad == 0).any() and (points.pad == 1).any()):
-        raise ValueError("the pads never touch the object: no surface node lies within a pad's footprint on both sides "
+        raise ValueError("the pads never touch the object: no contact point lies within a pad's footprint on both sides "
                          f"({int((points.pad == 0).sum())} and {int((points.pad == 1).sum())} contact points); the mesh is too coarse "
                          "there, or the grasp misses the object")
     h0, h1 = points.first_touch_m
+    heights = points.P @ mesh.nodes @ c
+    reach = float(heights[points.pad == 0].min() - h0 + h1 - heights[points.pad == 1].max())  # the pads' travel before both touch a point (m)
     width = h1 - h0
     if not (np.isfinite(squeeze_m) and 0 < squeeze_m < width):
         raise ValueError(f"squeeze must be in (0, {width:.4g}) m (the object's width between the pads), got {squeeze_m}")
+    if squeeze_m <= reach:
+        raise ValueError(f"the pads must close by more than {reach:.3g} m before both touch a {contact} contact point, got {squeeze_m}")
 
     problem = _SqueezeProblem(mesh, material, frame, friction, points, h0, h1, float(squeeze_m), int(n_steps), newton_tol)
     steps = problem.run_linear() if material.model == "linear" else problem.run_neohookean()
     f_ref = material.E_pa * squeeze_m * min(pads.length_m, pads.width_m)
-    # mortar points are averages over the pad, so the first load step may end before any of them touches
     held = [s.normal_force_n.min() > 1e-6 * f_ref for s in steps]
-    if not all(held[held.index(True):] if contact == "mortar" and any(held) else held):
+    if contact == "mortar" and any(held):  # its first steps may end with no point touching, or the body turning onto two
+        held = held[held.index(True):]
+    if not all(held):
         raise ValueError(
             "the grasp cannot hold the object: it turns or slides out of the pads with (almost) no force "
             f"(friction {friction}); use an antipodal grasp or more friction"
@@ -670,7 +678,7 @@ CONTACTS = ("node", "mortar")
 @dataclass
 class ContactPoints:
     """The points of a surface that may touch each pad: u_p = Σ_j P[p, j] u_j over the mesh's nodes (rows of P
-    sum to 1). ``first_touch_m``: where each pad first touches along c (pad 0's lowest, pad 1's highest c · x, m);
+    sum to 1). ``first_touch_m``: where each pad first touches a point along c (pad 0's lowest, pad 1's highest c · x, m);
     ``area_m2``: mortar points' ∫ N_i dA over the pad (m², on the pad's plane; None for node contact)."""
 
     P: sp.csr_matrix  # (points, N)
@@ -697,20 +705,28 @@ def pad_contact_points(mesh: TetMesh, center_m, frame: np.ndarray, pads: PadGeom
     "mortar": one point per surface node i whose shape function N_i overlaps a pad, the weighted average
     P[i, j] = M_ij / Σ_j M_ij with M_ij = ∫ N_i N_j dA over the surface facing the pad, clipped to the pad's exact
     rectangle (projected on the pad's plane). Its gap is the average gap weighted by N_i over the pad, so the
-    footprint is the pad's rectangle, cut through the elements (the mortar method's weak non-penetration).
+    footprint is the pad's rectangle, cut through the elements (the mortar method's weak non-penetration). The
+    pads start where they touch the (piecewise flat) surface within the rectangle, as with node contact; the
+    points' averages lie behind that by O(h²/R) for elements of size h on a radius R (about 0.1 mm on the
+    dataset's 5 mm meshes), so the first load steps may end before any point touches. Where the outline grazes an
+    element, its node keeps a row however small the overlap (down to 1e-9 of the largest), so the force can still
+    step, by far less than node contact's (0.4 % against 20 % on 5 mm elements of a cube).
     """
     if contact not in CONTACTS:
         raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
-    c = frame[0]
-    pad_of_node = pad_footprint_nodes(mesh, center_m, frame, pads)
-    X = mesh.nodes
     if contact == "node":
+        c, X = frame[0], mesh.nodes
+        pad_of_node = pad_footprint_nodes(mesh, center_m, frame, pads)
         nodes = np.flatnonzero(pad_of_node >= 0)
         P = sp.csr_matrix((np.ones(len(nodes)), (np.arange(len(nodes)), nodes)), shape=(len(nodes), mesh.n_nodes))
-        first = tuple(float((X[pad_of_node == k] @ c).min(initial=np.inf) if k == 0 else (X[pad_of_node == k] @ c).max(initial=-np.inf))
-                      for k in (0, 1))
-        return ContactPoints(P, pad_of_node[nodes], first)
+        return ContactPoints(P, pad_of_node[nodes], _first_touch(P @ X @ c, pad_of_node[nodes]))
     return _mortar_points(mesh, center_m, frame, pads)
+
+
+def _first_touch(height_m: np.ndarray, pad: np.ndarray) -> tuple:
+    """Where each pad first touches the surface at heights ``height_m`` = c · x (m) of points on it: pad 0's lowest,
+    pad 1's highest (±inf: none)."""
+    return (float(height_m[pad == 0].min(initial=np.inf)), float(height_m[pad == 1].max(initial=-np.inf)))
 
 
 def _clip_rectangle(poly: np.ndarray, bary: np.ndarray, half: tuple) -> tuple[np.ndarray, np.ndarray]:
@@ -751,7 +767,7 @@ def _mortar_points(mesh: TetMesh, center_m, frame: np.ndarray, pads: PadGeometry
     x = mesh.nodes[faces]
     normal = np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0])
     side = rel[faces].mean(axis=1) @ c
-    rows, pad_rows, first, areas = [], [], [], []
+    rows, pad_rows, areas, heights, height_pad = [], [], [], [], []
     for k, outward in ((0, -c), (1, c)):
         sel = np.flatnonzero((normal @ outward > 0) & ((side < 0) if k == 0 else (side > 0)))
         f = faces[sel]
@@ -760,7 +776,7 @@ def _mortar_points(mesh: TetMesh, center_m, frame: np.ndarray, pads: PadGeometry
         touching = np.all(hi >= -np.array(half), axis=1) & np.all(lo <= np.array(half), axis=1)
         inside = np.all(np.abs(q) <= np.array(half), axis=(1, 2))
         M = {}
-        top = []
+        top = []  # c · x of the clipped surface's vertices: where the pad first touches it
         area = 0.5 * np.abs(_cross2(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]))
         whole = np.array([[2.0, 1, 1], [1, 2, 1], [1, 1, 2]]) / 12
         for t in np.flatnonzero(inside):
@@ -780,7 +796,6 @@ def _mortar_points(mesh: TetMesh, center_m, frame: np.ndarray, pads: PadGeometry
                 M[t] = Mt
                 top.append(bary @ (rel[f[t]] @ c))
         if not M:
-            first.append(np.inf if k == 0 else -np.inf)
             continue
         ts = np.array(list(M))
         blocks = np.array([M[t] for t in ts])  # (m, 3, 3)
@@ -793,11 +808,13 @@ def _mortar_points(mesh: TetMesh, center_m, frame: np.ndarray, pads: PadGeometry
         rows.append(Pk.tocsr())
         pad_rows.append(np.full(len(keep), k))
         areas.append(total[keep])
-        t_all = np.concatenate(top) + float(np.asarray(center_m, float) @ c)
-        first.append(float(t_all.min() if k == 0 else t_all.max()))
+        heights.append(np.concatenate(top))
+        height_pad.append(np.full(len(heights[-1]), k))
     P = sp.vstack(rows).tocsr() if rows else sp.csr_matrix((0, mesh.n_nodes))
+    P.sort_indices()
     cat = lambda parts, dtype: np.concatenate(parts) if parts else np.zeros(0, dtype)  # noqa: E731
-    return ContactPoints(P, cat(pad_rows, int), tuple(first), cat(areas, float))
+    first = _first_touch(cat(heights, float) + float(np.asarray(center_m, float) @ c), cat(height_pad, int))
+    return ContactPoints(P, cat(pad_rows, int), first, cat(areas, float))
 
 
 def _support_dofs(X: np.ndarray) -> np.ndarray:

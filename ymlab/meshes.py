@@ -508,13 +508,21 @@ def cut_surface(surface: trimesh.Trimesh, planes) -> tuple[trimesh.Trimesh, np.n
     mesh = trimesh.Trimesh(surface.vertices, surface.faces, process=False)
     planes = [(np.asarray(n, float) / np.linalg.norm(n), np.asarray(o, float)) for n, o in planes]
     for n, o in planes:
+        # trimesh counts a vertex within tol.merge of the plane as on it: put it there, or the two halves' cuts
+        # would miss each other by that much
+        v = np.array(mesh.vertices)
+        d = (v - o) @ n
+        near = np.abs(d) < 10 * trimesh.tol.merge
+        v[near] -= d[near, None] * n
+        mesh = trimesh.Trimesh(v, mesh.faces, process=False)
         parts = [trimesh.intersections.slice_faces_plane(mesh.vertices, mesh.faces, sign * n, o)[:2] for sign in (1.0, -1.0)]
         mesh = trimesh.Trimesh(np.vstack([parts[0][0], parts[1][0]]), np.vstack([parts[0][1], parts[1][1] + len(parts[0][0])]),
                                process=False)
         mesh.merge_vertices(digits_vertex=12)
         mesh.remove_unreferenced_vertices()
     if not mesh.is_watertight:
-        raise ValueError("cutting the surface along the planes left it open")
+        raise ValueError("cutting the surface along the planes left it open (mesh it without following the planes: "
+                         "graded_mesh(conform=False), squeeze --plain-mesh)")
     centroid = mesh.triangles_center
     side = np.zeros(len(mesh.faces), np.int64)
     for k, (n, o) in enumerate(planes):

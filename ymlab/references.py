@@ -179,14 +179,21 @@ def pad_outline_planes(grasp, pads=None) -> list:
     return [(n, centre + s * h * n) for n, h in ((a, pads.length_m / 2), (b, pads.width_m / 2)) for s in (1.0, -1.0)]
 
 
+def pad_patches(surface, grasp, pads=None):
+    """``surface`` cut along :func:`pad_outline_planes` and its patches (:func:`ymlab.meshes.cut_surface`): what a
+    mesh that follows the grasp's pads' outline is made from."""
+    from .meshes import cut_surface
+
+    return cut_surface(surface, pad_outline_planes(grasp, pads))
+
+
 def pad_conforming_mesh(surface, grasp, size, pads=None):
     """A gmsh mesh of ``surface`` at ``size`` (m or :class:`ymlab.meshes.SizeField`) whose surface nodes follow the
-    outline of the grasp's pads: the surface is cut along :func:`pad_outline_planes` and meshed in patches
-    (:func:`ymlab.meshes.cut_surface`), so the nodes inside a pad's footprint cover it to its edges and node
-    contact resolves the footprint exactly, not to within an element."""
-    from .meshes import cut_surface, gmsh_without_slivers
+    outline of the grasp's pads: meshed in the patches of :func:`pad_patches`, so the nodes inside a pad's
+    footprint cover it to its edges and node contact resolves the footprint exactly, not to within an element."""
+    from .meshes import gmsh_without_slivers
 
-    cut, patches = cut_surface(surface, pad_outline_planes(grasp, pads))
+    cut, patches = pad_patches(surface, grasp, pads)
     return gmsh_without_slivers(cut, size, patches=patches)
 
 
@@ -227,12 +234,14 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
     from .gripper import PadGeometry
     from .meshes import gmsh_tetrahedralize
 
+    from .fem import CONTACTS
+
+    if contact not in CONTACTS:
+        raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
     mesher = mesher or gmsh_tetrahedralize
     pads = pads or PadGeometry()
     if conform:
-        from .meshes import cut_surface
-
-        cut, patches = cut_surface(surface, pad_outline_planes(grasp, pads))
+        cut, patches = pad_patches(surface, grasp, pads)
         plain = mesher
         mesher = lambda _, level: plain(cut, level, patches=patches)  # noqa: E731
     field = dataclasses.replace(base, points_m=tuple(map(tuple, grasp_contacts_m(surface, grasp))))
@@ -380,9 +389,13 @@ def mesh_bias_cases(cases, squeeze_m: float, base, levels: int = 4, friction: fl
     from .store import atomic_path
     from .threads import die_with_parent
 
+    from .fem import CONTACTS
+
     cases = list(cases)
     if not cases:
         raise ValueError("mesh_bias_cases needs at least one case")
+    if contact not in CONTACTS:
+        raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
     settings = dict(squeeze_m=squeeze_m, base=base, levels=levels, friction=friction, first_level=first_level)
     if contact != "node":  # node contact's rows on plain meshes keep the keys they were cached under
         settings["contact"] = contact
