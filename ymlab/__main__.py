@@ -282,8 +282,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--friction", default="0.7", help="Coulomb coefficient, or 'bonded'")
     p.add_argument("--steps", type=int, default=20, help="load steps")
     p.add_argument("--refine", type=float, default=None, metavar="SIZE_M",
-                   help="mesh with gmsh, SIZE_M (m) under the pads' footprint, graded to 3 x SIZE_M: e.g. 0.0014 gives forces a few "
-                        "per cent above the converged (README, 'Forces in absolute terms'), where the default fTetWild mesh gives 10-35 %%; "
+                   help="mesh with gmsh, SIZE_M (m) under the pads' footprint, graded to 3 x SIZE_M: e.g. 0.0014 gives forces about 8 "
+                        "per cent above the converged (notebook 20), where the default fTetWild mesh gives 10-35 %%; "
                         "the mesh follows the pads' outline (notebook 20) unless --plain-mesh")
     p.add_argument("--plain-mesh", action="store_true", help="with --refine: a graded mesh that ignores where the pads end")
     p.add_argument("--contact", default="node", choices=list(CONTACTS),
