@@ -89,6 +89,18 @@ def test_squeeze_refined_around_the_grasp_gives_a_lower_force_than_the_dataset_m
     assert mortar["force_n"] == pytest.approx(refined["force_n"], rel=0.01)  # measured: 0.1 % apart
     alone = cli(*args, "--plain-mesh")
     assert alone.returncode == 2 and "--plain-mesh goes with --refine" in alone.stderr
+    # two outline-following meshes, 3 and 2.12 mm, and the force extrapolated from them with the package's order
+    from ymlab.references import EXTRAPOLATION_ORDER, fixed_order_extrapolation
+
+    ext = json.loads(cli(*args, "--refine", "0.003", "--extrapolate").stdout)
+    coarse, fine = ext["levels"]["force_n"]
+    assert ext["levels"]["size_near_m"] == pytest.approx([0.003, 0.003 / 2 ** 0.5]) and ext["order"] == EXTRAPOLATION_ORDER
+    assert ext["force_n"] == pytest.approx(fixed_order_extrapolation(coarse, fine, 2 ** 0.5), rel=1e-12)
+    assert ext["force_n"] < fine < coarse  # converging from above, extrapolated below the finer mesh
+    assert ext["force_n"] < refined["force_n"]  # and below the 1.5 mm mesh's force
+    for extra in ((), ("--refine", "0.003", "--plain-mesh"), ("--refine", "0.003", "--contact", "mortar")):
+        bad = cli(*args, *extra, "--extrapolate")
+        assert bad.returncode == 2 and "--extrapolate goes with --refine" in bad.stderr
     bad = cli(*args, "--refine", "0.2")
     assert bad.returncode == 2 and "--refine must be an element size" in bad.stderr
     both = cli(*args, "--refine", "0.0015", "--edge-length-r", "0.1")

@@ -3,6 +3,7 @@ import math
 import statistics
 
 import nbformat
+import numpy as np
 import pytest
 
 from ymlab.runner import QUICK_PARAMETERS, notebook_paths, run_notebooks
@@ -564,3 +565,20 @@ def test_20_four_levels(quick_run):
     assert all(row[f"within {r['tolerance']:.0%}"].endswith(f"of {n_ref}") for name, row in scored.items()
                if "dataset" not in name and "Richardson" not in name)
     assert sum("mortar" in name for name in scored) == r["mortar_levels"] + 2  # its levels and the dataset's two groups
+    # section 5: every level alone (the coarser ones added), then each consecutive pair with a fixed order
+    from ymlab.references import EXTRAPOLATION_ORDER, EXTRAPOLATION_ORDERS
+
+    two = r["two_levels"]
+    assert two["grasps"] == conf["reliable"] and two["package_order"] == EXTRAPOLATION_ORDER
+    ks = list(range(-p["COARSE_LEVELS"], p["LEVELS"]))
+    singles = [row for row in two["rows"] if row["order"] is None]
+    pairs = [row for row in two["rows"] if row["order"] is not None]
+    assert [row["levels"] for row in singles] == [[k] for k in ks]
+    assert [row["levels"] for row in pairs] == ([[k, k + 1] for k in ks[:-1]] if two["grasps"] >= 2 else [])
+    ok = [row for row in conf["rows"] if row["reliable"]]
+    for row in two["rows"]:
+        assert row["seconds median"] > 0 and 0 <= row["held-out within 2%"] <= two["grasps"]
+        assert row["order"] is None or row["order"] in EXTRAPOLATION_ORDERS
+        if row["order"] is None and ok and row["levels"][0] >= 0:
+            k = row["levels"][0]
+            assert row["held-out median abs"] == pytest.approx(np.median([abs(c[f"g_level{k}"] / c["g_extrapolated"] - 1) for c in ok]))

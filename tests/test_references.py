@@ -36,6 +36,49 @@ def test_richardson_recovers_a_known_limit_and_order():
         richardson(h[:2], f[:2])
 
 
+def test_a_fixed_order_extrapolates_two_levels_and_held_out_orders_are_chosen_without_the_grasp():
+    from ymlab.references import best_extrapolation_order, fixed_order_extrapolation, held_out_extrapolation_errors
+
+    r = math.sqrt(2)
+    h = 2e-3
+    assert fixed_order_extrapolation(2 + 3e2 * h ** 1.3, 2 + 3e2 * (h / r) ** 1.3, r, 1.3) == pytest.approx(2.0, rel=1e-12)
+    # twelve grasps converging with order 1.3, different limits and constants: the order is recovered, in and out of sample
+    rng = np.random.default_rng(0)
+    limit, C = rng.uniform(1, 3, 12), rng.uniform(50, 500, 12)
+    coarse, fine = limit + C * h ** 1.3, limit + C * (h / r) ** 1.3
+    assert best_extrapolation_order(coarse, fine, limit, r) == pytest.approx(1.3)
+    assert np.abs(held_out_extrapolation_errors(coarse, fine, limit, r)).max() < 1e-12
+    # one grasp of another order: left out, its order is the others' (1.3), so its error is what 1.3 gives it
+    C2 = 0.1 * limit[0] / h ** 2  # 10 % above its limit on the coarse level
+    coarse[0], fine[0] = limit[0] + C2 * h ** 2, limit[0] + C2 * (h / r) ** 2
+    err = held_out_extrapolation_errors(coarse, fine, limit, r)
+    assert err[0] == pytest.approx(fixed_order_extrapolation(coarse[0], fine[0], r, 1.3) / limit[0] - 1, rel=1e-9) and err[0] < -0.01
+    groups = ["a"] * 6 + ["b"] * 6
+    assert np.abs(held_out_extrapolation_errors(coarse, fine, limit, r, groups)[6:]).max() < 1e-12  # group b is all order 1.3
+    with pytest.raises(ValueError, match="ratio"):
+        fixed_order_extrapolation(1.0, 0.9, 1.0)
+    with pytest.raises(ValueError, match="order"):
+        fixed_order_extrapolation(1.0, 0.9, r, 0.0)
+    with pytest.raises(ValueError, match="two groups"):
+        held_out_extrapolation_errors(coarse, fine, limit, r, ["a"] * 12)
+
+
+def test_two_level_extrapolations_of_a_ball_agree_from_one_pair_of_meshes_to_the_next():
+    """A shape notebook 20 did not calibrate the order on: a ball of radius 25 mm squeezed 3 mm by the standard
+    pads, whose 10 mm width cuts the contact patch, on outline-following meshes at 2, 1.41 and 1 mm. The force
+    falls by 3 % and 2 % per level, but the fixed-order extrapolations from the first and the last pair agree within
+    1 % (measured 0.6 %; the 0.71 mm level, not run here, extrapolates with the 1 mm one to within 0.9 % of both)."""
+    from ymlab.references import fixed_order_extrapolation, refinement_study
+
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=R)
+    grasp = Grasp(np.array([0.0013, -0.0007, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    base = SizeField(6e-3, (), 2e-3, 0.5 * math.hypot(0.020, 0.010), 0.4)  # what graded_mesh(ball, grasp, 2e-3) grades with
+    _, g = refinement_study(ball, grasp, 3e-3, base, levels=3, conform=True).sizes_and_values()
+    assert g[0] > g[1] > g[2] and g[0] / g[2] - 1 > 0.04
+    first, last = (fixed_order_extrapolation(g[k], g[k + 1], math.sqrt(2)) for k in range(2))
+    assert abs(first / last - 1) < 0.01 and last < g[2] * 0.97
+
+
 def test_size_field_grades_from_its_points_and_scales_everywhere():
     field = SizeField(6e-3, [(0, 0, 0)], 1e-3, 2e-3, 0.5)
     assert field((0, 0, 1e-3)) == 1e-3 and field((0, 0, 4e-3)) == pytest.approx(2e-3) and field((0, 0, 1.0)) == 6e-3

@@ -41,6 +41,8 @@ def _cmd_squeeze(args):
 
     if args.plain_mesh and args.refine is None:
         raise ValueError("--plain-mesh goes with --refine (the default fTetWild mesh never follows the pads' outline)")
+    if args.extrapolate and (args.refine is None or args.plain_mesh or args.contact != "node"):
+        raise ValueError("--extrapolate goes with --refine, on meshes that follow the pads' outline (no --plain-mesh), with node contact")
     if args.refine is None:
         mesh = _mesh(args)
     else:
@@ -55,8 +57,21 @@ def _cmd_squeeze(args):
         if args.edge_length_r_given:
             raise ValueError("--refine meshes with gmsh around the grasp; --edge-length-r sets fTetWild's mesh: give one of them")
         grasp = Grasp(np.asarray(args.center, float), np.asarray(args.closing, float), np.asarray(args.approach, float))
-        mesh = graded_mesh(load_surface(args.object, args.scale), grasp, args.refine, conform=not args.plain_mesh)
+        surface = load_surface(args.object, args.scale)
     friction = math.inf if args.friction == "bonded" else float(args.friction)
+    if args.extrapolate:
+        from .references import extrapolated_squeeze
+
+        e = extrapolated_squeeze(surface, grasp, args.squeeze, Material(args.E, args.nu, args.model), size_near_m=args.refine,
+                                 friction=friction, n_steps=args.steps)
+        r = e.finer
+        print(json.dumps({"force_n": e.force_n, "levels": {"size_near_m": e.sizes_m, "force_n": e.forces_n, "n_tets": e.n_tets,
+                                                            "seconds": [round(t, 4) for t in e.seconds]},
+                          "order": e.order, "initial_gap_m": r.initial_gap_m, "final_gap_m": r.steps[-1].gap_m,
+                          "seconds": round(sum(e.seconds), 4)}))
+        return
+    if args.refine is not None:
+        mesh = graded_mesh(surface, grasp, args.refine, conform=not args.plain_mesh)
     r = squeeze(
         mesh, args.center, args.closing, args.approach, args.squeeze, Material(args.E, args.nu, args.model), friction=friction, n_steps=args.steps,
         contact=args.contact,
@@ -286,6 +301,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "per cent above the converged (notebook 20), where the default fTetWild mesh gives 10-35 %%; "
                         "the mesh follows the pads' outline (notebook 20) unless --plain-mesh")
     p.add_argument("--plain-mesh", action="store_true", help="with --refine: a graded mesh that ignores where the pads end")
+    p.add_argument("--extrapolate", action="store_true",
+                   help="with --refine: squeeze on two outline-following meshes, SIZE_M and SIZE_M/sqrt(2), and extrapolate the force "
+                        "with the order notebook 20 measured (2 per cent of the converged for 12 of 18 grasps at 0.002, held out); "
+                        "force_n is the extrapolated force, levels the two meshes'")
     p.add_argument("--contact", default="node", choices=list(CONTACTS),
                    help="node: the surface nodes inside the pads' rectangle; mortar: weighted gaps over the exact rectangle")
     p.set_defaults(func=_cmd_squeeze)

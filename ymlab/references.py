@@ -13,7 +13,9 @@ F(1+ν)(3−2ν)/(2πER), subtracted from the approach; :func:`finite_ball_force
 and 6 % at δ/R = 0.003 for ν = 0.3. That is why the FEM is checked on a(F), and F(δ) is read against both.
 
 Richardson: forces f₁, f₂, f₃ on meshes of sizes h, h/r, h/r² converging as f = f∞ + C hᵖ give the observed
-order p = ln((f₁ − f₂)/(f₂ − f₃)) / ln r and f∞ = f₃ + (f₃ − f₂)/(rᵖ − 1).
+order p = ln((f₁ − f₂)/(f₂ − f₃)) / ln r and f∞ = f₃ + (f₃ − f₂)/(rᵖ − 1). With the order known beforehand,
+two levels suffice: f∞ ≈ f₂ + (f₂ − f₁)/(rᵖ − 1) (:func:`fixed_order_extrapolation`; notebook 20 measures the order
+that outline-following meshes of the pads' grasps follow, :data:`EXTRAPOLATION_ORDER`).
 """
 from __future__ import annotations
 
@@ -129,6 +131,56 @@ def monotone_sequence(values) -> bool:
     return bool(len(d) >= 1 and (np.all(d > 0) or np.all(d < 0)) and np.all(np.abs(d[1:]) < np.abs(d[:-1])))
 
 
+#: The order p with which :func:`extrapolated_squeeze` extrapolates a squeeze from two outline-following meshes √2
+#: apart (2 and 1.41 mm near the contacts by default): the p in 0.5–2.5 whose extrapolations lie closest (median
+#: |g/g∞ − 1|) to the converged g∞ of notebook 20's 18 reliable four-level sequences (thesis objects and family
+#: members, 3 mm squeeze, node contact, linear material). An empirical order, between the first order of the pads'
+#: edges and the second of smooth linear-tetrahedron fields; chosen on the grasps it is scored on, so notebook 20
+#: also scores it with p chosen on the other grasps only (leave one grasp out, and one group for the other).
+EXTRAPOLATION_ORDER = 1.15
+
+#: Orders searched by :func:`best_extrapolation_order`.
+EXTRAPOLATION_ORDERS = tuple(np.round(np.arange(0.5, 2.5001, 0.05), 2))
+
+
+def fixed_order_extrapolation(coarse, fine, ratio: float, order: float = EXTRAPOLATION_ORDER):
+    """f∞ ≈ f_fine + (f_fine − f_coarse)/(rᵖ − 1): Richardson's extrapolation with the order p given, from values on
+    two meshes whose sizes differ by ``ratio`` r = h_coarse / h_fine > 1 (arrays work element-wise)."""
+    if not (np.isfinite(ratio) and ratio > 1):
+        raise ValueError(f"ratio must be h_coarse / h_fine > 1, got {ratio}")
+    if not (np.isfinite(order) and order > 0):
+        raise ValueError(f"the order must be positive, got {order}")
+    fine = np.asarray(fine, float)
+    out = fine + (fine - np.asarray(coarse, float)) / (ratio ** order - 1.0)
+    return float(out) if out.ndim == 0 else out
+
+
+def best_extrapolation_order(coarse, fine, reference, ratio: float, orders=EXTRAPOLATION_ORDERS) -> float:
+    """The order in ``orders`` whose :func:`fixed_order_extrapolation` of each grasp's (coarse, fine) values lies
+    closest to its ``reference`` (e.g. a converged g∞): the smallest median |relative error|, the lowest such order on a tie."""
+    coarse, fine, reference = (np.asarray(v, float) for v in (coarse, fine, reference))
+    if not (coarse.shape == fine.shape == reference.shape and coarse.size):
+        raise ValueError("best_extrapolation_order needs one coarse, fine and reference value per grasp, at least one grasp")
+    scores = [np.median(np.abs(fixed_order_extrapolation(coarse, fine, ratio, p) / reference - 1)) for p in orders]
+    return float(orders[int(np.argmin(scores))])
+
+
+def held_out_extrapolation_errors(coarse, fine, reference, ratio: float, groups=None, orders=EXTRAPOLATION_ORDERS) -> np.ndarray:
+    """Each grasp's relative error (g_extrapolated / reference − 1) when the order is chosen
+    (:func:`best_extrapolation_order`) on the other grasps only: leave one grasp out, or with ``groups`` (a label
+    per grasp), leave its whole group out, so no grasp's order was fitted to that grasp (or to its kind)."""
+    coarse, fine, reference = (np.asarray(v, float) for v in (coarse, fine, reference))
+    labels = np.arange(len(coarse)) if groups is None else np.asarray(groups)
+    if len(labels) != len(coarse) or len(np.unique(labels)) < 2:
+        raise ValueError("held-out errors need a label per grasp and at least two groups")
+    out = np.empty(len(coarse))
+    for label in np.unique(labels):
+        test = labels == label
+        p = best_extrapolation_order(coarse[~test], fine[~test], reference[~test], ratio, orders)
+        out[test] = fixed_order_extrapolation(coarse[test], fine[test], ratio, p) / reference[test] - 1
+    return out
+
+
 def grasp_contacts_m(surface, grasp) -> np.ndarray:
     """(2, 3) the points where the grasp's closing axis leaves the surface on pad 0's side (−c) and pad 1's (+c)."""
     c = np.asarray(grasp.closing, float) / np.linalg.norm(grasp.closing)
@@ -195,6 +247,45 @@ def pad_conforming_mesh(surface, grasp, size, pads=None):
 
     cut, patches = pad_patches(surface, grasp, pads)
     return gmsh_without_slivers(cut, size, patches=patches)
+
+
+@dataclass
+class ExtrapolatedSqueeze:
+    """A squeeze on two outline-following meshes √2 apart and the force extrapolated from them
+    (:func:`extrapolated_squeeze`): ``force_n`` (N), each level's ``sizes_m`` near the contacts, ``forces_n``,
+    ``n_tets`` and ``seconds``, the ``order`` used, and the finer level's :class:`ymlab.fem.FEMSqueezeResult`."""
+
+    force_n: float
+    sizes_m: list
+    forces_n: list
+    n_tets: list
+    seconds: list
+    order: float
+    finer: object
+
+
+def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m: float = 2e-3, order: float = EXTRAPOLATION_ORDER,
+                         ratio: float = math.sqrt(2.0), pads=None, **squeeze_kwargs) -> ExtrapolatedSqueeze:
+    """Squeeze ``grasp`` by ``squeeze_m`` (m) on two meshes that follow the pads' outline (:func:`graded_mesh`,
+    ``conform=True``), ``size_near_m`` and ``size_near_m / ratio`` (m) near the contacts, and extrapolate the force
+    with the fixed ``order`` (:func:`fixed_order_extrapolation`). The default order was measured for node contact
+    at 2 and 1.41 mm (notebook 20, section 5); ``squeeze_kwargs`` go to :func:`ymlab.fem.squeeze` (friction, n_steps, …).
+    What ``python -m ymlab squeeze --refine SIZE --extrapolate`` runs."""
+    import time
+
+    from .fem import squeeze
+    from .gripper import PadGeometry
+
+    pads = pads or PadGeometry()
+    if squeeze_kwargs.get("contact", "node") != "node":
+        raise ValueError("the extrapolation's order was measured with node contact; squeeze with contact='node'")
+    sizes, forces, tets, seconds, result = [], [], [], [], None
+    for size in (size_near_m, size_near_m / ratio):
+        t = time.perf_counter()
+        mesh = graded_mesh(surface, grasp, size, pads=pads, conform=True)
+        result = squeeze(mesh, squeeze_m=squeeze_m, material=material, pads=pads, **squeeze_kwargs, **grasp.squeeze_args())
+        sizes.append(size), forces.append(result.force_n), tets.append(mesh.n_tets), seconds.append(time.perf_counter() - t)
+    return ExtrapolatedSqueeze(fixed_order_extrapolation(forces[0], forces[1], ratio, order), sizes, forces, tets, seconds, order, result)
 
 
 @dataclass

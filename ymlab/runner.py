@@ -57,7 +57,7 @@ QUICK_PARAMETERS: dict[str, dict] = {
     "17_family_meshes": {"CAMERA_PX": 96, "FAMILY_SHAPES": 14, "FAMILY_GRASPS": 2, "FAMILY_SAMPLES": 4, "MEMBERS_PER_KIND": 1, "LEVELS": 3,
                          "SIZE_NEAR_M": 4e-3, "SIZE_FAR_M": 8e-3, "WORKERS": 1},  # 11's family dataset
     "20_four_levels": {"THESIS_OBJECTS": ["lemon"], "THESIS_GRASPS": 1, "FAMILY_MEMBERS": 1, "LEVELS": 4, "SIZE_NEAR_M": 5e-3,
-                       "SIZE_FAR_M": 10e-3, "WORKERS": 1},
+                       "SIZE_FAR_M": 10e-3, "WORKERS": 1, "COARSE_LEVELS": 1},
 }
 
 
