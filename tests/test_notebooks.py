@@ -576,9 +576,10 @@ def test_20_four_levels(quick_run):
     assert [row["levels"] for row in singles] == [[k] for k in ks]
     assert [row["levels"] for row in pairs] == ([[k, k + 1] for k in ks[:-1]] if two["grasps"] >= 2 else [])
     ok = [row for row in conf["rows"] if row["reliable"]]
+    assert len(two["moved_between_meshes"]) == 2 and all(0 <= m["median"] < 0.05 for m in two["moved_between_meshes"].values())
     for row in two["rows"]:
         assert row["seconds median"] > 0 and 0 <= row["held-out within 2%"] <= two["grasps"]
         assert row["order"] is None or row["order"] in EXTRAPOLATION_ORDERS
-        if row["order"] is None and ok and row["levels"][0] >= 0:
+        if row["order"] is None and ok and row["levels"][0] >= 2:  # section 3's levels (its 2 and 1.41 mm are meshed again)
             k = row["levels"][0]
             assert row["held-out median abs"] == pytest.approx(np.median([abs(c[f"g_level{k}"] / c["g_extrapolated"] - 1) for c in ok]))

@@ -66,8 +66,9 @@ def test_a_fixed_order_extrapolates_two_levels_and_held_out_orders_are_chosen_wi
 def test_two_level_extrapolations_of_a_ball_agree_from_one_pair_of_meshes_to_the_next():
     """A shape notebook 20 did not calibrate the order on: a ball of radius 25 mm squeezed 3 mm by the standard
     pads, whose 10 mm width cuts the contact patch, on outline-following meshes at 2, 1.41 and 1 mm. The force
-    falls by 3 % and 2 % per level, but the fixed-order extrapolations from the first and the last pair agree within
-    1 % (measured 0.6 %; the 0.71 mm level, not run here, extrapolates with the 1 mm one to within 0.9 % of both)."""
+    falls by 3.6 % and 1.6 % per level; the fixed-order extrapolations from the first and the last pair lie below
+    the 1 mm level by 6 % and 3 % and agree within 5 % (measured 3.0 %; 0.6 % on the meshes gmsh made before
+    their curves were fixed by `patch_curves`: how much one mesh realisation moves a two-level extrapolation)."""
     from ymlab.references import fixed_order_extrapolation, refinement_study
 
     ball = trimesh.creation.icosphere(subdivisions=4, radius=R)
@@ -76,7 +77,7 @@ def test_two_level_extrapolations_of_a_ball_agree_from_one_pair_of_meshes_to_the
     _, g = refinement_study(ball, grasp, 3e-3, base, levels=3, conform=True).sizes_and_values()
     assert g[0] > g[1] > g[2] and g[0] / g[2] - 1 > 0.04
     first, last = (fixed_order_extrapolation(g[k], g[k + 1], math.sqrt(2)) for k in range(2))
-    assert abs(first / last - 1) < 0.01 and last < g[2] * 0.97
+    assert abs(first / last - 1) < 0.05 and max(first, last) < g[2] * 0.985
 
 
 def test_size_field_grades_from_its_points_and_scales_everywhere():
@@ -209,13 +210,14 @@ def test_mesh_bias_cases_measure_each_grasp_once_and_resume_from_the_cache(tmp_p
 
 def test_a_mesh_that_follows_the_pads_outline_covers_the_footprint_to_its_edges():
     """A ball of radius 25 mm cut along the four planes through a grasp's pad edges: still closed, with the same
-    area and volume and no face across a plane. gmsh's mesh in those patches has footprint nodes reaching the pad's
+    area and volume and no face across a plane; the curves between its patches (`patch_curves`) run along edges
+    between their two patches, from corner to corner, and gmsh meshes them the same way twice. gmsh's mesh in those patches has footprint nodes reaching the pad's
     edges (10 and 5 mm from the centre, to 1 nm); a plain graded mesh's stop short. On the outline-following mesh,
     node contact and mortar contact (which integrates over the exact rectangle) agree within 1 % (measured 0.6 %);
     on the plain mesh, node contact's shrunk footprint sets them 3 % apart."""
     from ymlab.fem import pad_footprint_nodes
     from ymlab.gripper import grasp_frame
-    from ymlab.meshes import cut_surface
+    from ymlab.meshes import cut_surface, patch_curves
     from ymlab.references import graded_mesh, pad_outline_planes
 
     ball = trimesh.creation.icosphere(subdivisions=4, radius=R)
@@ -227,10 +229,24 @@ def test_a_mesh_that_follows_the_pads_outline_covers_the_footprint_to_its_edges(
     for n, o in planes:
         d = (cut.vertices[cut.faces] - o) @ n
         assert not ((d.max(axis=1) > 1e-12) & (d.min(axis=1) < -1e-12)).any()  # no face crosses the plane
+    # the curves between the patches: chains of edges between their two patches, ending at corners
+    corners, curves = patch_curves(cut.faces, patches)
+    edge_faces = {}
+    for f, face in enumerate(cut.faces):
+        for u, v in ((face[0], face[1]), (face[1], face[2]), (face[2], face[0])):
+            edge_faces.setdefault((min(u, v), max(u, v)), []).append(patches[f])
+    between = {e for e, p in edge_faces.items() if p[0] != p[1]}
+    assert sum(len(c) - 1 for _, c in curves) == len(between)  # every edge between patches on exactly one curve
+    for pair, chain in curves:
+        assert chain[0] < chain[-1] and chain[0] in corners and chain[-1] in corners
+        assert all(tuple(sorted(edge_faces[(min(u, v), max(u, v))])) == pair for u, v in zip(chain[:-1], chain[1:]))
     frame = grasp_frame(grasp.closing, grasp.approach)
     g, reach = {}, {}
     for conform in (False, True):
         mesh = graded_mesh(ball, grasp, 3e-3, conform=conform)
+        if conform:  # gmsh meshes the curves as given: the same mesh on every run
+            again = graded_mesh(ball, grasp, 3e-3, conform=True)
+            assert np.array_equal(mesh.nodes, again.nodes) and np.array_equal(mesh.tets, again.tets)
         rel = mesh.nodes[pad_footprint_nodes(mesh, grasp.center_m, frame) == 0] - grasp.center_m
         reach[conform] = np.abs(rel @ frame[1:].T).max(axis=0)
         for contact in ("node", "mortar"):

@@ -303,7 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plain-mesh", action="store_true", help="with --refine: a graded mesh that ignores where the pads end")
     p.add_argument("--extrapolate", action="store_true",
                    help="with --refine: squeeze on two outline-following meshes, SIZE_M and SIZE_M/sqrt(2), and extrapolate the force "
-                        "with the order notebook 20 measured (2 per cent of the converged for 12 of 18 grasps at 0.002, held out); "
+                        "with the order notebook 20 measured (within 2 per cent of the converged for 13 of 18 grasps at 0.002, the order held out; about 13 s); "
                         "force_n is the extrapolated force, levels the two meshes'")
     p.add_argument("--contact", default="node", choices=list(CONTACTS),
                    help="node: the surface nodes inside the pads' rectangle; mortar: weighted gaps over the exact rectangle")

@@ -469,7 +469,8 @@ def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float | SizeField, thr
     independent mesher from fTetWild, and deterministic for a fixed thread count: used where a mesh must not be
     fTetWild's (stress and convergence studies, references). ``netgen`` adds Netgen's optimiser (about 3 × the
     time), which removes the slivers gmsh's own optimiser leaves on some surfaces. ``patches`` (one label per
-    face, e.g. from :func:`cut_surface`) fixes the patches instead: their boundaries become lines of mesh edges.
+    face, e.g. from :func:`cut_surface`) fixes the patches instead: their boundaries become lines of mesh edges
+    (the curves between them built by :func:`patch_curves`, so that mesh is deterministic too).
     """
     if not surface.is_watertight:
         raise ValueError("gmsh_tetrahedralize needs a closed (watertight) surface")
@@ -479,6 +480,9 @@ def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float | SizeField, thr
     if patches is not None and np.shape(patches) != (len(F),):
         raise ValueError(f"patches needs one label per face ({len(F)}), got shape {np.shape(patches)}")
 
+    if patches is not None and len(np.unique(patches)) == 1:
+        patches = None  # one patch: no curves to keep
+
     def build(gmsh):
         if patches is None:
             s = gmsh.model.addDiscreteEntity(2)
@@ -486,18 +490,113 @@ def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float | SizeField, thr
             gmsh.model.mesh.addElementsByType(s, 2, [], (F + 1).ravel())
             gmsh.model.mesh.classifySurfaces(np.pi, True, True, np.pi)
         else:
-            for k, label in enumerate(np.unique(patches)):
-                s = gmsh.model.addDiscreteEntity(2)
-                if k == 0:
-                    gmsh.model.mesh.addNodes(2, s, np.arange(1, len(V) + 1), V.ravel())
-                gmsh.model.mesh.addElementsByType(s, 2, [], (F[patches == label] + 1).ravel())
-            gmsh.model.mesh.createTopology()
+            _add_patch_entities(gmsh, V, F, np.asarray(patches))
         gmsh.model.mesh.createGeometry()
         loop = gmsh.model.geo.addSurfaceLoop([t for _, t in gmsh.model.getEntities(2)])
         gmsh.model.geo.addVolume([loop])
         gmsh.model.geo.synchronize()
 
     return _gmsh_volume_mesh(build, size, threads, netgen)
+
+
+def patch_curves(faces, patches) -> tuple[list, list]:
+    """The curves where a closed surface's patches meet (``patches``: one label per face): each an ordered chain of
+    vertex indices along edges between the same two patches, running from its smaller end vertex and ending where
+    three or more patches meet or another pair's boundary starts; a closed loop is split at its smallest vertex and
+    halfway round. Returns (corner vertices, sorted; curves as (label pair, chain), in a fixed order). The order
+    depends only on the faces and labels, so gmsh meshes built on it are the same on every run."""
+    from collections import defaultdict
+
+    F = np.asarray(faces, np.int64)
+    labels = np.asarray(patches)
+    e = np.sort(np.stack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1).reshape(-1, 2), axis=1)
+    face = np.repeat(np.arange(len(F)), 3)
+    order = np.lexsort((e[:, 1], e[:, 0]))
+    e, face = e[order], face[order]
+    if len(e) % 2 or not (e[0::2] == e[1::2]).all() or (len(e) > 2 and (e[2::2] == e[:-2:2]).all(axis=1).any()):
+        raise ValueError("patch_curves needs a closed surface whose every edge joins exactly two faces")
+    a, b = labels[face[0::2]], labels[face[1::2]]
+    between = a != b
+    edges = e[0::2][between]
+    pairs = [(int(min(x, y)), int(max(x, y))) for x, y in zip(a[between], b[between])]
+    incident = defaultdict(list)
+    for k, (u, v) in enumerate(edges):
+        incident[int(u)].append(k)
+        incident[int(v)].append(k)
+
+    def corner(v):
+        ks = incident[v]
+        return len(ks) != 2 or pairs[ks[0]] != pairs[ks[1]]
+
+    def other(v, k):
+        u, w = (int(x) for x in edges[k])
+        return w if u == v else u
+
+    used = np.zeros(len(edges), bool)
+
+    def walk(start, k):
+        chain, v = [start], start
+        while True:
+            used[k] = True
+            v = other(v, k)
+            chain.append(v)
+            if v == start or corner(v):
+                return chain
+            k = next(j for j in incident[v] if not used[j])
+
+    corners = {v for v in incident if corner(v)}
+    chains = []
+    for v in sorted(corners):
+        for k in sorted(incident[v], key=lambda j: other(v, j)):
+            if not used[k]:
+                chains.append((pairs[k], walk(v, k)))
+    for k in np.argsort(edges.min(axis=1), kind="stable"):  # loops that meet no corner
+        if not used[k]:
+            v = int(edges[k].min())
+            j = min((i for i in incident[v] if not used[i]), key=lambda i: other(v, i))
+            chains.append((pairs[j], walk(v, j)))
+    curves = []
+    for pair, chain in chains:
+        if chain[0] == chain[-1]:  # closed: two curves between its first vertex and the one halfway round
+            half = len(chain) // 2
+            corners.update((chain[0], chain[half]))
+            curves += [(pair, chain[:half + 1]), (pair, chain[half:])]
+        else:
+            curves.append((pair, chain))
+    curves = [(pair, c if c[0] < c[-1] else c[::-1]) for pair, c in curves]
+    curves.sort(key=lambda pc: (pc[1][0], pc[1][-1], pc[1][1]))
+    return sorted(corners), curves
+
+
+def _add_patch_entities(gmsh, V, F, patches):
+    """Discrete gmsh points, curves and surfaces for a surface's patches (:func:`patch_curves`), each node on the
+    lowest-dimensional entity it lies on: what gmsh's createTopology does, in an order fixed by the input."""
+    corners, curves = patch_curves(F, patches)
+    entity = np.full(len(V), -1)
+    point_tag = {v: i + 1 for i, v in enumerate(corners)}
+    for v, tag in point_tag.items():
+        gmsh.model.addDiscreteEntity(0, tag)
+        gmsh.model.mesh.addNodes(0, tag, [v + 1], V[v])
+        gmsh.model.mesh.addElementsByType(tag, 15, [], [v + 1])
+        entity[v] = 0
+    bounding = {label: [] for label in np.unique(patches)}
+    for tag, (pair, chain) in enumerate(curves, start=1):
+        gmsh.model.addDiscreteEntity(1, tag, [point_tag[chain[0]], point_tag[chain[-1]]])
+        inner = np.array(chain[1:-1], np.int64)
+        if len(inner):
+            gmsh.model.mesh.addNodes(1, tag, inner + 1, V[inner].ravel())
+            entity[inner] = 1
+        gmsh.model.mesh.addElementsByType(tag, 1, [], (np.array([chain[:-1], chain[1:]]).T + 1).ravel())
+        for label in pair:
+            bounding[label].append(tag)
+    for tag, label in enumerate(bounding, start=1):
+        gmsh.model.addDiscreteEntity(2, tag, bounding[label])
+        mine = F[patches == label]
+        inner = np.unique(mine)
+        inner = inner[entity[inner] < 0]
+        gmsh.model.mesh.addNodes(2, tag, inner + 1, V[inner].ravel())
+        entity[inner] = 2
+        gmsh.model.mesh.addElementsByType(tag, 2, [], (mine + 1).ravel())
 
 
 def cut_surface(surface: trimesh.Trimesh, planes) -> tuple[trimesh.Trimesh, np.ndarray]:

@@ -132,12 +132,13 @@ def monotone_sequence(values) -> bool:
 
 
 #: The order p with which :func:`extrapolated_squeeze` extrapolates a squeeze from two outline-following meshes √2
-#: apart (2 and 1.41 mm near the contacts by default): the p in 0.5–2.5 whose extrapolations lie closest (median
-#: |g/g∞ − 1|) to the converged g∞ of notebook 20's 18 reliable four-level sequences (thesis objects and family
-#: members, 3 mm squeeze, node contact, linear material). An empirical order, between the first order of the pads'
-#: edges and the second of smooth linear-tetrahedron fields; chosen on the grasps it is scored on, so notebook 20
-#: also scores it with p chosen on the other grasps only (leave one grasp out, and one group for the other).
-EXTRAPOLATION_ORDER = 1.15
+#: apart (2 and 1.41 mm near the contacts by default): the p in 0.5–2.5 whose extrapolations, on the meshes
+#: :func:`graded_mesh` makes, lie closest (median |g/g∞ − 1|) to the converged g∞ of notebook 20's 18 reliable
+#: four-level sequences (thesis objects and family members, 3 mm squeeze, node contact, linear material; section 5).
+#: An empirical order, between the first order of the pads' edges and the second of smooth linear-tetrahedron
+#: fields; chosen on the grasps it is scored on, so notebook 20 also scores it with p chosen on the other grasps
+#: only (leave one grasp out, and one group of objects for the other).
+EXTRAPOLATION_ORDER = 1.2
 
 #: Orders searched by :func:`best_extrapolation_order`.
 EXTRAPOLATION_ORDERS = tuple(np.round(np.arange(0.5, 2.5001, 0.05), 2))
@@ -202,22 +203,32 @@ def graded_mesh(surface, grasp, size_near_m: float, near_m: float | None = None,
     ``size_far_m`` (default 3 × ``size_near_m``), without slivers (:func:`ymlab.meshes.gmsh_without_slivers`). What
     ``python -m ymlab squeeze --refine`` meshes with, and a dataset with ``contact_size_m`` (:class:`ymlab.dataset.DatasetConfig`).
     With ``conform`` (one grasp), the mesh follows the pads' outline (:func:`pad_conforming_mesh`)."""
-    from .gripper import PadGeometry
-    from .meshes import SizeField, gmsh_without_slivers
+    from .meshes import gmsh_without_slivers
 
-    pads = pads or PadGeometry()
     grasps = [grasp] if hasattr(grasp, "closing") else [grasp[i] for i in range(len(grasp))]
-    if not grasps:
-        raise ValueError("graded_mesh needs at least one grasp")
-    near = 0.5 * math.hypot(pads.length_m, pads.width_m) if near_m is None else near_m
-    far = 3.0 * size_near_m if size_far_m is None else size_far_m
-    points = np.vstack([grasp_contacts_m(surface, g) for g in grasps])
-    field = SizeField(far, tuple(map(tuple, points)), size_near_m, near, grade)
+    field = grasp_size_field(surface, grasps, size_near_m, near_m, size_far_m, grade, pads)
     if conform:
         if len(grasps) != 1:
             raise ValueError("a mesh can follow the pads' outline of one grasp only")
         return pad_conforming_mesh(surface, grasps[0], field, pads)
     return gmsh_without_slivers(surface, field)
+
+
+def grasp_size_field(surface, grasps, size_near_m: float, near_m: float | None = None, size_far_m: float | None = None,
+                     grade: float = 0.4, pads=None):
+    """The :class:`ymlab.meshes.SizeField` that :func:`graded_mesh` meshes with: ``size_near_m`` within ``near_m``
+    (default: the pads' half-diagonal) of the contacts of each of ``grasps`` (a list), growing by ``grade`` to
+    ``size_far_m`` (default 3 × ``size_near_m``)."""
+    from .gripper import PadGeometry
+    from .meshes import SizeField
+
+    pads = pads or PadGeometry()
+    if not len(grasps):
+        raise ValueError("graded_mesh needs at least one grasp")
+    near = 0.5 * math.hypot(pads.length_m, pads.width_m) if near_m is None else near_m
+    far = 3.0 * size_near_m if size_far_m is None else size_far_m
+    points = np.vstack([grasp_contacts_m(surface, g) for g in grasps])
+    return SizeField(far, tuple(map(tuple, points)), size_near_m, near, grade)
 
 
 def pad_outline_planes(grasp, pads=None) -> list:
@@ -266,23 +277,29 @@ class ExtrapolatedSqueeze:
 
 def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m: float = 2e-3, order: float = EXTRAPOLATION_ORDER,
                          ratio: float = math.sqrt(2.0), pads=None, **squeeze_kwargs) -> ExtrapolatedSqueeze:
-    """Squeeze ``grasp`` by ``squeeze_m`` (m) on two meshes that follow the pads' outline (:func:`graded_mesh`,
-    ``conform=True``), ``size_near_m`` and ``size_near_m / ratio`` (m) near the contacts, and extrapolate the force
-    with the fixed ``order`` (:func:`fixed_order_extrapolation`). The default order was measured for node contact
+    """Squeeze ``grasp`` by ``squeeze_m`` (m) on two meshes that follow the pads' outline (:func:`pad_patches`):
+    :func:`graded_mesh`'s size field at ``size_near_m`` (m) near the contacts, and the same field scaled by 1 / ``ratio``
+    everywhere (the grade too), meshed as :func:`refinement_study` meshes them (gmsh without the Netgen retry of
+    :func:`ymlab.meshes.gmsh_without_slivers`, which moves g by about 2 % on some 2 mm meshes), and extrapolate the
+    force with the fixed ``order`` (:func:`fixed_order_extrapolation`). The default order was measured for node contact
     at 2 and 1.41 mm (notebook 20, section 5); ``squeeze_kwargs`` go to :func:`ymlab.fem.squeeze` (friction, n_steps, …).
     What ``python -m ymlab squeeze --refine SIZE --extrapolate`` runs."""
     import time
 
     from .fem import squeeze
     from .gripper import PadGeometry
+    from .meshes import gmsh_tetrahedralize
 
     pads = pads or PadGeometry()
     if squeeze_kwargs.get("contact", "node") != "node":
         raise ValueError("the extrapolation's order was measured with node contact; squeeze with contact='node'")
+    field = grasp_size_field(surface, [grasp], size_near_m, pads=pads)
+    cut, patches = pad_patches(surface, grasp, pads)
     sizes, forces, tets, seconds, result = [], [], [], [], None
-    for size in (size_near_m, size_near_m / ratio):
+    for level in (field, field.scaled(ratio ** -1)):
         t = time.perf_counter()
-        mesh = graded_mesh(surface, grasp, size, pads=pads, conform=True)
+        mesh = gmsh_tetrahedralize(cut, level, patches=patches)  # as refinement_study meshes: what the order was measured on
+        size = level.size_near_m
         result = squeeze(mesh, squeeze_m=squeeze_m, material=material, pads=pads, **squeeze_kwargs, **grasp.squeeze_args())
         sizes.append(size), forces.append(result.force_n), tets.append(mesh.n_tets), seconds.append(time.perf_counter() - t)
     return ExtrapolatedSqueeze(fixed_order_extrapolation(forces[0], forces[1], ratio, order), sizes, forces, tets, seconds, order, result)
