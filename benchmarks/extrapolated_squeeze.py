@@ -9,6 +9,7 @@ import argparse
 import json
 import multiprocessing as mp
 import platform
+import statistics
 import time
 from pathlib import Path
 
@@ -36,20 +37,19 @@ def main():
             surface = make_object(name)
             grasp = sample_grasps(surface, name, GraspSamplerConfig(n_grasps=3, seed=1))[0]
             t = time.perf_counter()
-            r = extrapolated_squeeze(surface, grasp, 0.003, Material(1e5, 0.3), size_near_m=args.size_near, friction=0.7)
-            seconds = time.perf_counter() - t
+            e = extrapolated_squeeze(surface, grasp, 0.003, Material(1e5, 0.3), size_near_m=args.size_near, friction=0.7)
+            seconds = time.perf_counter() - t  # cutting the surface included
             g_inf = None
             if ref is not None:
                 hit = ref[(ref.object == name) & (ref.grasp == 0) & ref.reliable.fillna(False).astype(bool)]
                 g_inf = float(hit.g_extrapolated.iloc[0]) if len(hit) else None
-            rows.append(dict(object=name, tets=r.n_tets, level_seconds=[round(s, 2) for s in r.seconds], seconds=round(seconds, 2),
-                             g_n_per_pa=r.force_n / 1e5, finer_over_g_inf=r.forces_n[1] / 1e5 / g_inf if g_inf else None,
-                             over_g_inf=r.force_n / 1e5 / g_inf if g_inf else None))
-    seconds = sorted(r["seconds"] for r in rows)
-    errors = [abs(r["over_g_inf"] - 1) for r in rows if r["over_g_inf"] is not None]
-    print(json.dumps(dict(benchmark="extrapolated_squeeze", size_near_m=args.size_near, order=r.order,
-                          machine=f"{platform.machine()}, {mp.cpu_count()} cores", cases=rows, seconds_median=seconds[len(seconds) // 2],
-                          max_abs_error=max(errors) if errors else None)))
+            rows.append(dict(object=name, tets=e.n_tets, level_seconds=[round(s, 2) for s in e.seconds], seconds=round(seconds, 2),
+                             g_n_per_pa=e.force_n / 1e5, finer_over_g_inf=e.forces_n[1] / 1e5 / g_inf if g_inf else None,
+                             over_g_inf=e.force_n / 1e5 / g_inf if g_inf else None))
+    errors = [abs(row["over_g_inf"] - 1) for row in rows if row["over_g_inf"] is not None]
+    print(json.dumps(dict(benchmark="extrapolated_squeeze", size_near_m=args.size_near, order=e.order,
+                          machine=f"{platform.machine()}, {mp.cpu_count()} cores", cases=rows,
+                          seconds_median=statistics.median(row["seconds"] for row in rows), max_abs_error=max(errors) if errors else None)))
 
 
 if __name__ == "__main__":

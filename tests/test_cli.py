@@ -92,12 +92,14 @@ def test_squeeze_refined_around_the_grasp_gives_a_lower_force_than_the_dataset_m
     # two outline-following meshes, 3 and 2.12 mm, and the force extrapolated from them with the package's order
     from ymlab.references import EXTRAPOLATION_ORDER, fixed_order_extrapolation
 
-    ext = json.loads(cli(*args, "--refine", "0.003", "--extrapolate").stdout)
+    run = cli(*args, "--refine", "0.003", "--extrapolate")
+    ext = json.loads(run.stdout)
+    assert not ext["calibrated"] and "here --refine differ" in run.stderr and "an assumption" in run.stderr  # measured at 0.002
     coarse, fine = ext["levels"]["force_n"]
     assert ext["levels"]["size_near_m"] == pytest.approx([0.003, 0.003 / 2 ** 0.5]) and ext["order"] == EXTRAPOLATION_ORDER
     assert ext["force_n"] == pytest.approx(fixed_order_extrapolation(coarse, fine, 2 ** 0.5), rel=1e-12)
     assert ext["force_n"] < fine < coarse  # converging from above, extrapolated below the finer mesh
-    assert ext["force_n"] < refined["force_n"]  # and below the 1.5 mm mesh's force
+    assert 0.85 < ext["force_n"] / refined["force_n"] < 0.99  # below the 1.5 mm mesh's force (measured: 0.913)
     for extra in ((), ("--refine", "0.003", "--plain-mesh"), ("--refine", "0.003", "--contact", "mortar")):
         bad = cli(*args, *extra, "--extrapolate")
         assert bad.returncode == 2 and "--extrapolate goes with --refine" in bad.stderr

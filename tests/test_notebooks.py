@@ -571,15 +571,31 @@ def test_20_four_levels(quick_run):
     two = r["two_levels"]
     assert two["grasps"] == conf["reliable"] and two["package_order"] == EXTRAPOLATION_ORDER
     ks = list(range(-p["COARSE_LEVELS"], p["LEVELS"]))
-    singles = [row for row in two["rows"] if row["order"] is None]
-    pairs = [row for row in two["rows"] if row["order"] is not None]
-    assert [row["levels"] for row in singles] == [[k] for k in ks]
-    assert [row["levels"] for row in pairs] == ([[k, k + 1] for k in ks[:-1]] if two["grasps"] >= 2 else [])
+    singles = [row for row in two["rows"] if len(row["levels"]) == 1]
+    pairs = [row for row in two["rows"] if len(row["levels"]) == 2]
     ok = [row for row in conf["rows"] if row["reliable"]]
+    assert [row["levels"] for row in singles] == [[k] for k in ks] and len(singles) + len(pairs) == len(two["rows"])
+    assert [row["levels"] for row in pairs] == ([[k, k + 1] for k in ks[:-1]] if len({c["object"] for c in ok}) >= 2 else [])
+    assert all(row["order"] is None or math.isnan(row["order"]) for row in singles)
+    assert all(row["order"] in EXTRAPOLATION_ORDERS for row in pairs)
+    assert two["order_2mm_pair"] == (pairs[2]["order"] if pairs else None)  # the 2 + 1.41 mm pair at full scale: levels 0 and 1
     assert len(two["moved_between_meshes"]) == 2 and all(0 <= m["median"] < 0.05 for m in two["moved_between_meshes"].values())
     for row in two["rows"]:
         assert row["seconds median"] > 0 and 0 <= row["held-out within 2%"] <= two["grasps"]
-        assert row["order"] is None or row["order"] in EXTRAPOLATION_ORDERS
-        if row["order"] is None and ok and row["levels"][0] >= 2:  # section 3's levels (its 2 and 1.41 mm are meshed again)
+        if len(row["levels"]) == 1 and ok and row["levels"][0] >= 2:  # section 3's levels (its 2 and 1.41 mm are meshed again)
             k = row["levels"][0]
             assert row["held-out median abs"] == pytest.approx(np.median([abs(c[f"g_level{k}"] / c["g_extrapolated"] - 1) for c in ok]))
+
+
+def test_20_package_order_is_the_one_the_committed_full_run_chose():
+    """`ymlab.references.EXTRAPOLATION_ORDER` is the order notebook 20's committed full run chose for the 2 + 1.41 mm
+    pair (figures/20_four_levels.json): changing one without the other fails here."""
+    import json
+    from pathlib import Path
+
+    from ymlab.references import EXTRAPOLATION_ORDER
+
+    full = json.loads((Path(__file__).parents[1] / "figures" / "20_four_levels.json").read_text())["two_levels"]
+    assert full["grasps"] >= 15 and full["order_2mm_pair"] == EXTRAPOLATION_ORDER
+    pair = next(row for row in full["rows"] if row["levels"] == [0, 1])
+    assert pair["order"] == EXTRAPOLATION_ORDER and pair["held-out within 2%"] <= full["grasps"]

@@ -55,6 +55,16 @@ def test_a_fixed_order_extrapolates_two_levels_and_held_out_orders_are_chosen_wi
     assert err[0] == pytest.approx(fixed_order_extrapolation(coarse[0], fine[0], r, 1.3) / limit[0] - 1, rel=1e-9) and err[0] < -0.01
     groups = ["a"] * 6 + ["b"] * 6
     assert np.abs(held_out_extrapolation_errors(coarse, fine, limit, r, groups)[6:]).max() < 1e-12  # group b is all order 1.3
+    # two grasps of order 1 (small constants) and two of order 2 (large): left out, an order-2 grasp gets the others'
+    # best order, 1 (two exact, one off: median 0); had it been in the fit, order 2 would have won (errors b/2 < a/2)
+    lim, h2 = np.ones(4), h / r
+    C4, p4 = np.array([0.5, 0.5, 3e4, 3e4]), np.array([1.0, 1.0, 2.0, 2.0])
+    c4, f4 = lim + C4 * h ** p4, lim + C4 * h2 ** p4
+    assert best_extrapolation_order(c4, f4, lim, r) == 2.0  # all four in the fit
+    err = held_out_extrapolation_errors(c4, f4, lim, r)
+    assert err[3] == pytest.approx(fixed_order_extrapolation(c4[3], f4[3], r, 1.0) - 1, rel=1e-12) and abs(err[3]) > 0.05
+    with pytest.raises(ValueError, match="finite"):
+        best_extrapolation_order(c4, f4, [1, 1, np.nan, 1], r)
     with pytest.raises(ValueError, match="ratio"):
         fixed_order_extrapolation(1.0, 0.9, 1.0)
     with pytest.raises(ValueError, match="order"):
@@ -68,7 +78,9 @@ def test_two_level_extrapolations_of_a_ball_agree_from_one_pair_of_meshes_to_the
     pads, whose 10 mm width cuts the contact patch, on outline-following meshes at 2, 1.41 and 1 mm. The force
     falls by 3.6 % and 1.6 % per level; the fixed-order extrapolations from the first and the last pair lie below
     the 1 mm level by 6 % and 3 % and agree within 5 % (measured 3.0 %; 0.6 % on the meshes gmsh made before
-    their curves were fixed by `patch_curves`: how much one mesh realisation moves a two-level extrapolation)."""
+    their curves were fixed by `patch_curves`: how much one mesh realisation moves a two-level extrapolation).
+    This checks consistency, not accuracy: refined to 0.5 mm (README, notebook 20's section), the ball's g∞ lies
+    3.3 % above the first pair's value, outside issue 12's 2 %."""
     from ymlab.references import fixed_order_extrapolation, refinement_study
 
     ball = trimesh.creation.icosphere(subdivisions=4, radius=R)
@@ -236,7 +248,8 @@ def test_a_mesh_that_follows_the_pads_outline_covers_the_footprint_to_its_edges(
         for u, v in ((face[0], face[1]), (face[1], face[2]), (face[2], face[0])):
             edge_faces.setdefault((min(u, v), max(u, v)), []).append(patches[f])
     between = {e for e, p in edge_faces.items() if p[0] != p[1]}
-    assert sum(len(c) - 1 for _, c in curves) == len(between)  # every edge between patches on exactly one curve
+    on_curves = [(min(u, v), max(u, v)) for _, c in curves for u, v in zip(c[:-1], c[1:])]
+    assert len(on_curves) == len(set(on_curves)) and set(on_curves) == between  # every edge between patches on exactly one curve
     for pair, chain in curves:
         assert chain[0] < chain[-1] and chain[0] in corners and chain[-1] in corners
         assert all(tuple(sorted(edge_faces[(min(u, v), max(u, v))])) == pair for u, v in zip(chain[:-1], chain[1:]))

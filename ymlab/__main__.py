@@ -60,14 +60,22 @@ def _cmd_squeeze(args):
         surface = load_surface(args.object, args.scale)
     friction = math.inf if args.friction == "bonded" else float(args.friction)
     if args.extrapolate:
-        from .references import extrapolated_squeeze
+        import sys
 
+        from .references import extrapolated_squeeze, extrapolation_calibrated
+
+        flags = dict(size_near_m="--refine", squeeze_m="--squeeze", nu="--nu", friction="--friction", model="--model")
+        off = extrapolation_calibrated(size_near_m=args.refine, squeeze_m=args.squeeze, nu=args.nu, friction=friction, model=args.model)
+        if off:
+            print(f"warning: the extrapolation's order was measured at --refine 0.002, --squeeze 0.003, --nu 0.3, --friction 0.7, "
+                  f"--model linear (notebook 20); here {', '.join(flags[name] for name in off)} differ, so the order is an assumption",
+                  file=sys.stderr)
         e = extrapolated_squeeze(surface, grasp, args.squeeze, Material(args.E, args.nu, args.model), size_near_m=args.refine,
                                  friction=friction, n_steps=args.steps)
         r = e.finer
         print(json.dumps({"force_n": e.force_n, "levels": {"size_near_m": e.sizes_m, "force_n": e.forces_n, "n_tets": e.n_tets,
                                                             "seconds": [round(t, 4) for t in e.seconds]},
-                          "order": e.order, "initial_gap_m": r.initial_gap_m, "final_gap_m": r.steps[-1].gap_m,
+                          "order": e.order, "calibrated": not off, "initial_gap_m": r.initial_gap_m, "final_gap_m": r.steps[-1].gap_m,
                           "seconds": round(sum(e.seconds), 4)}))
         return
     if args.refine is not None:
@@ -303,7 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plain-mesh", action="store_true", help="with --refine: a graded mesh that ignores where the pads end")
     p.add_argument("--extrapolate", action="store_true",
                    help="with --refine: squeeze on two outline-following meshes, SIZE_M and SIZE_M/sqrt(2), and extrapolate the force "
-                        "with the order notebook 20 measured (within 2 per cent of the converged for 13 of 18 grasps at 0.002, the order held out; about 13 s); "
+                        "with the order notebook 20 measured at 0.002, a 0.003 squeeze, nu 0.3, friction 0.7, linear (there within 2 per cent of "
+                        "the converged for 14 of 18 grasps, the order chosen on the other objects; about 13 s; elsewhere a warning and calibrated false); "
                         "force_n is the extrapolated force, levels the two meshes'")
     p.add_argument("--contact", default="node", choices=list(CONTACTS),
                    help="node: the surface nodes inside the pads' rectangle; mortar: weighted gaps over the exact rectangle")

@@ -501,10 +501,12 @@ def gmsh_tetrahedralize(surface: trimesh.Trimesh, size_m: float | SizeField, thr
 
 def patch_curves(faces, patches) -> tuple[list, list]:
     """The curves where a closed surface's patches meet (``patches``: one label per face): each an ordered chain of
-    vertex indices along edges between the same two patches, running from its smaller end vertex and ending where
-    three or more patches meet or another pair's boundary starts; a closed loop is split at its smallest vertex and
+    vertex indices along edges between the same two patches, running from its smaller end vertex, between corners
+    (vertices where three or more patches meet, or where the boundary between two patches touches itself). A
+    closed chain (a loop through no corner, started at its smallest vertex, or back at the corner it left) is split
     halfway round. Returns (corner vertices, sorted; curves as (label pair, chain), in a fixed order). The order
-    depends only on the faces and labels, so gmsh meshes built on it are the same on every run."""
+    depends only on the faces and labels, so gmsh meshes built on it are the same on every run. A patch that meets
+    no other (a separate closed component) is refused."""
     from collections import defaultdict
 
     F = np.asarray(faces, np.int64)
@@ -565,6 +567,9 @@ def patch_curves(faces, patches) -> tuple[list, list]:
             curves.append((pair, chain))
     curves = [(pair, c if c[0] < c[-1] else c[::-1]) for pair, c in curves]
     curves.sort(key=lambda pc: (pc[1][0], pc[1][-1], pc[1][1]))
+    alone = set(np.unique(labels).tolist()) - {label for pair, _ in curves for label in pair}
+    if alone and len(np.unique(labels)) > 1:
+        raise ValueError(f"patches {sorted(alone)} meet no other patch (a separate closed piece of the surface)")
     return sorted(corners), curves
 
 

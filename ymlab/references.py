@@ -140,6 +140,25 @@ def monotone_sequence(values) -> bool:
 #: only (leave one grasp out, and one group of objects for the other).
 EXTRAPOLATION_ORDER = 1.2
 
+#: Where :data:`EXTRAPOLATION_ORDER` was measured: the coarser level's size near the contacts (m), the squeeze (m),
+#: Poisson's ratio, the Coulomb friction, the material model and the contact.
+EXTRAPOLATION_CONDITIONS = dict(size_near_m=2e-3, squeeze_m=3e-3, nu=0.3, friction=0.7, model="linear", contact="node")
+
+
+def extrapolation_calibrated(**conditions) -> list:
+    """The names of ``conditions`` (keys of :data:`EXTRAPOLATION_CONDITIONS`) that differ from those the order was
+    measured at (numbers beyond 1e-9 relative): an empty list where :data:`EXTRAPOLATION_ORDER` applies as measured."""
+    off = []
+    for name, value in conditions.items():
+        if name not in EXTRAPOLATION_CONDITIONS:
+            raise ValueError(f"unknown condition {name!r}; known: {sorted(EXTRAPOLATION_CONDITIONS)}")
+        ref = EXTRAPOLATION_CONDITIONS[name]
+        same = value == ref if isinstance(ref, str) else math.isclose(float(value), ref, rel_tol=1e-9)
+        if not same:
+            off.append(name)
+    return off
+
+
 #: Orders searched by :func:`best_extrapolation_order`.
 EXTRAPOLATION_ORDERS = tuple(np.round(np.arange(0.5, 2.5001, 0.05), 2))
 
@@ -162,6 +181,8 @@ def best_extrapolation_order(coarse, fine, reference, ratio: float, orders=EXTRA
     coarse, fine, reference = (np.asarray(v, float) for v in (coarse, fine, reference))
     if not (coarse.shape == fine.shape == reference.shape and coarse.size):
         raise ValueError("best_extrapolation_order needs one coarse, fine and reference value per grasp, at least one grasp")
+    if not (np.isfinite(coarse).all() and np.isfinite(fine).all() and np.isfinite(reference).all()):
+        raise ValueError("best_extrapolation_order needs finite values (drop the grasps without a reference first)")
     scores = [np.median(np.abs(fixed_order_extrapolation(coarse, fine, ratio, p) / reference - 1)) for p in orders]
     return float(orders[int(np.argmin(scores))])
 
@@ -216,15 +237,16 @@ def graded_mesh(surface, grasp, size_near_m: float, near_m: float | None = None,
 
 def grasp_size_field(surface, grasps, size_near_m: float, near_m: float | None = None, size_far_m: float | None = None,
                      grade: float = 0.4, pads=None):
-    """The :class:`ymlab.meshes.SizeField` that :func:`graded_mesh` meshes with: ``size_near_m`` within ``near_m``
-    (default: the pads' half-diagonal) of the contacts of each of ``grasps`` (a list), growing by ``grade`` to
-    ``size_far_m`` (default 3 × ``size_near_m``)."""
+    """The :class:`ymlab.meshes.SizeField` that :func:`graded_mesh` meshes with: ``size_near_m`` (m) within ``near_m``
+    (m; default: the pads' half-diagonal) of the contacts of ``grasps`` (one grasp or a list), growing by ``grade``
+    (m of size per m) to ``size_far_m`` (m; default 3 × ``size_near_m``)."""
     from .gripper import PadGeometry
     from .meshes import SizeField
 
     pads = pads or PadGeometry()
-    if not len(grasps):
-        raise ValueError("graded_mesh needs at least one grasp")
+    grasps = [grasps] if hasattr(grasps, "closing") else list(grasps)
+    if not grasps:
+        raise ValueError("a size field around grasps needs at least one grasp")
     near = 0.5 * math.hypot(pads.length_m, pads.width_m) if near_m is None else near_m
     far = 3.0 * size_near_m if size_far_m is None else size_far_m
     points = np.vstack([grasp_contacts_m(surface, g) for g in grasps])
@@ -281,9 +303,11 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
     :func:`graded_mesh`'s size field at ``size_near_m`` (m) near the contacts, and the same field scaled by 1 / ``ratio``
     everywhere (the grade too), meshed as :func:`refinement_study` meshes them (gmsh without the Netgen retry of
     :func:`ymlab.meshes.gmsh_without_slivers`, which moves g by about 2 % on some 2 mm meshes), and extrapolate the
-    force with the fixed ``order`` (:func:`fixed_order_extrapolation`). The default order was measured for node contact
-    at 2 and 1.41 mm (notebook 20, section 5); ``squeeze_kwargs`` go to :func:`ymlab.fem.squeeze` (friction, n_steps, …).
-    What ``python -m ymlab squeeze --refine SIZE --extrapolate`` runs."""
+    force with the fixed ``order`` (:func:`fixed_order_extrapolation`). The default order was measured (notebook 20,
+    section 5) at :data:`EXTRAPOLATION_CONDITIONS`: 2 and 1.41 mm, a 3 mm squeeze, ν = 0.3, friction 0.7, the linear
+    material and node contact, on objects 40–100 mm across under the standard pads; elsewhere it is an assumption
+    (:func:`extrapolation_calibrated` says which). ``squeeze_kwargs`` go to :func:`ymlab.fem.squeeze` (friction,
+    n_steps, …). What ``python -m ymlab squeeze --refine SIZE --extrapolate`` runs."""
     import time
 
     from .fem import squeeze
