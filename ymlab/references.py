@@ -305,7 +305,7 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
     :func:`ymlab.meshes.gmsh_without_slivers`, which moves g by about 2 % on some 2 mm meshes), and extrapolate the
     force with the fixed ``order`` (:func:`fixed_order_extrapolation`). The default order was measured (notebook 20,
     section 5) at :data:`EXTRAPOLATION_CONDITIONS`: 2 and 1.41 mm, a 3 mm squeeze, ν = 0.3, friction 0.7, the linear
-    material and node contact, on objects 40–100 mm across under the standard pads; elsewhere it is an assumption
+    material and node contact, on the thesis's objects and family members under the standard pads; elsewhere it is an assumption
     (:func:`extrapolation_calibrated` says which). ``squeeze_kwargs`` go to :func:`ymlab.fem.squeeze` (friction,
     n_steps, …). What ``python -m ymlab squeeze --refine SIZE --extrapolate`` runs."""
     import time
