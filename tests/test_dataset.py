@@ -537,3 +537,49 @@ def test_configuration_hashes_of_the_full_runs_datasets_stay_the_same():
     assert config_hash(reference.replace(contact_size_m=0.002, nu_range=(0.25, 0.35), nu_grid_points=3)) == "0bd70c8750457d43"
     assert config_hash(DatasetConfig()) == "4c8b71d0f611eee3"
     assert config_hash(reference.replace(seed=1)) != config_hash(reference)  # the hash does see the configuration
+
+
+def test_extrapolated_labels_scale_each_grasps_forces_to_the_two_mesh_value(tmp_path):
+    """``force_labels="extrapolated"``: each grasp's force curve is scaled by g∞ / g_mesh, g∞ the fixed-order
+    extrapolation of two outline-following meshes; the samples, E and images are those of the mesh-labelled dataset.
+    The rectangle: its structured mesh is the same in both datasets, so the two can be compared sample by sample."""
+    from ymlab.__main__ import build_parser, generate_config
+    from ymlab.dataset import force_label_table
+    from ymlab.references import EXTRAPOLATION_ORDER, fixed_order_extrapolation
+    from ymlab.simulation import SimObject, grasp_response
+
+    one = DatasetConfig(objects=("rectangle",), samples_per_object=3, grasps_per_object=1,
+                        squeeze=SqueezeConfig(camera=CameraConfig(width_px=64, height_px=64)), seed=3)
+    labelled = one.replace(force_labels="extrapolated")
+    assert "force_labels" not in one.to_json() and DatasetConfig.from_json(labelled.to_json()) == labelled
+    assert generate_config(build_parser().parse_args(["generate", "out", "--force-labels", "extrapolated"])) == DatasetConfig(force_labels="extrapolated")
+    with pytest.raises(ValueError, match="force_labels must be one of"):
+        one.replace(force_labels="converged")
+    with pytest.raises(ValueError, match="fixed nu"):
+        labelled.replace(nu_range=(0.25, 0.35))
+    plain = generate(tmp_path / "mesh", one, workers=1, progress=False)
+    index = generate(tmp_path / "extrapolated", labelled, workers=1, progress=False)
+    with pytest.raises(ValueError, match="only extrapolated labels"):
+        force_label_table(tmp_path / "mesh")
+    assert "label_over_mesh" not in plain and (index[["sample", "E_pa"]].to_numpy() == plain[["sample", "E_pa"]].to_numpy()).all()
+    row = force_label_table(tmp_path / "extrapolated").iloc[0]
+    store = DatasetFolder(tmp_path / "extrapolated")
+    g_mesh = grasp_response(SimObject("rectangle", store.mesh("rectangle")), store.grasps("rectangle")[0], 0.3, one.squeeze, cache_dir=None)
+    assert row.g_mesh_n_per_pa == pytest.approx(g_mesh.force_n(1.0, one.squeeze.squeeze_m).mean(), rel=1e-9)
+    with store.open_shard(index.shard[0]) as f:
+        coarse, fine = f.attrs["label_forces_n_per_pa"]
+        assert list(f.attrs["label_sizes_m"]) == pytest.approx([2e-3, 2e-3 / np.sqrt(2)], rel=1e-9)
+    assert row.g_label_n_per_pa == pytest.approx(fixed_order_extrapolation(coarse, fine, np.sqrt(2), EXTRAPOLATION_ORDER), rel=1e-12)
+    assert row.label_over_mesh == pytest.approx(row.g_label_n_per_pa / row.g_mesh_n_per_pa, rel=1e-12)
+    assert 0.8 < row.label_over_mesh < 1.25 and row.label_uncalibrated == ""  # notebook 05's full run: 0.87-1.21 over 50 rectangle grasps
+    assert (index.label_over_mesh == row.label_over_mesh).all()
+    ratio = (index.static_force_n / plain.static_force_n).to_numpy()
+    # the whole curve is scaled; the squeeze reached moves a little with the force (the drives' compliance)
+    assert np.abs(ratio / row.label_over_mesh - 1).max() < 0.03
+    from ymlab.analysis import fem_force_per_pa
+
+    g_labels = fem_force_per_pa(tmp_path / "extrapolated", index, 0.3)  # a model-based estimator sees the labels' physics
+    assert g_labels == pytest.approx((index.static_force_n / index.E_pa).to_numpy(), rel=1e-9)
+    assert fem_force_per_pa(tmp_path / "extrapolated", index, 0.3, mesh_only=True) == pytest.approx(g_labels / row.label_over_mesh, rel=1e-12)
+    d_plain, d_label = DatasetFolder(tmp_path / "mesh").depth_pair_m(0, plain), store.depth_pair_m(0, index)
+    assert np.array_equal(d_plain[0], d_label[0])  # the initial image: the same mesh before any force

@@ -101,6 +101,9 @@ def test_04_squeeze_simulation(quick_run):
     assert 0.2 < r["depth_seen_fraction"] < 1.0
 
 
+RECTANGLE_G_MESH = [1.4783453752383229e-05, 2.2413125877696454e-05]  # N/Pa, the quick run's two rectangle grasps
+
+
 def test_05_dataset(quick_run):
     r = quick_run[0]["05_dataset"]["results"]
     p = QUICK_PARAMETERS["05_dataset"]
@@ -110,10 +113,21 @@ def test_05_dataset(quick_run):
     assert set(r["force_per_pa_by_object"]) == {"banana", "lemon", "orange", "rectangle"}
     assert 0 < r["kb_per_sample"] < 200
     assert r["within_grasp_rel_std"] < 0.05
-    # pinned: E is drawn from the seed alone; the rectangle's mesh is structured (fTetWild's meshes of the
-    # curved objects differ from run to run, so their forces are not pinned)
+    # pinned: E is drawn from the seed alone
     assert r["E_range_pa"] == pytest.approx([38653.30980680771, 449586.91557912255], rel=1e-12)
-    assert r["force_per_pa_by_object"]["rectangle"] == pytest.approx({"min": 1.4111570294673227e-05, "max": 2.0606788564791375e-05}, rel=1e-6)
+    # the forces labelled towards the converged mesh: every grasp moved, by what notebook 20 measured on its grasps
+    assert r["force_labels"] == "extrapolated" and r["label_uncalibrated_grasps"] == 0
+    moved = r["label_over_mesh"]
+    assert moved["all"]["grasps"] == len(r["label_grasps"]) == 4 * p["GRASPS_PER_OBJECT"]
+    assert 0.6 < moved["all"]["min"] <= moved["all"]["max"] < 1.2
+    assert 0.8 < moved["rectangle"]["min"] <= moved["rectangle"]["max"] < 1.25  # flat faces: the full run's 50 grasps 0.87-1.21
+    assert max(moved[o]["median"] for o in ("banana", "lemon", "orange")) < 0.97  # the curved objects' meshes overstate g
+    for name, span in r["force_per_pa_by_object"].items():  # F/E of the samples: the label's g, give or take the drives
+        labels = [row["g_label_n_per_pa"] for row in r["label_grasps"] if row["object"] == name]
+        assert 0.9 * min(labels) < span["min"] <= span["max"] < 1.05 * max(labels)  # a stiff object closes the drives less
+    # the rectangle's mesh is structured, so its g is pinned (fTetWild's meshes of the curved objects differ from run
+    # to run, so theirs are not)
+    assert [row["g_mesh_n_per_pa"] for row in r["label_grasps"] if row["object"] == "rectangle"] == pytest.approx(RECTANGLE_G_MESH, rel=1e-6)
 
 
 def test_06_training(quick_run):

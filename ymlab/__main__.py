@@ -163,7 +163,7 @@ def generate_config(args):
         objects=tuple(_object_spec(o) for o in args.objects) if args.objects else None, samples_per_object=args.samples_per_object,
         grasps_per_object=args.grasps_per_object, E_distribution=args.E_distribution, nu=args.nu,
         nu_range=tuple(args.nu_range) if args.nu_range else None, grasp_mu=args.grasp_mu, seed=args.seed, mesher=args.mesher,
-        contact_size_m=args.contact_size,
+        contact_size_m=args.contact_size, force_labels=args.force_labels,
     )
     if args.E_min is not None or args.E_max is not None:
         changes["E_range_pa"] = (lo if args.E_min is None else args.E_min, hi if args.E_max is None else args.E_max)
@@ -340,7 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="save images and traces (.npz)")
     p.set_defaults(func=_cmd_simulate)
 
-    from .dataset import DatasetConfig
+    from .dataset import FORCE_LABELS, DatasetConfig
     from .configs import MESHERS
     from .objects import FAMILY_KINDS
 
@@ -362,6 +362,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--contact-size", type=float, metavar="SIZE_M",
                    help="remesh each object with gmsh at this element size (m) around every grasp's contacts, after sampling the "
                         "grasps on the mesher's mesh: an independent, finer reference of the same grasps; default none")
+    p.add_argument("--force-labels", choices=FORCE_LABELS,
+                   help="extrapolated: scale each grasp's forces to the two-mesh extrapolation towards the converged mesh "
+                        f"(squeeze --extrapolate; about 12 s per grasp, fixed --nu only); default {d.force_labels} (the dataset's mesh)")
     p.add_argument("--squeeze", type=float, help=f"m; default {d.squeeze.squeeze_m}")
     p.add_argument("--noise", type=float, help=f"force-sensor noise sigma (N); default {d.squeeze.force_noise_n}")
     p.add_argument("--drive-stiffness-sigma", type=float, metavar="REL_SIGMA",

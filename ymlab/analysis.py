@@ -434,10 +434,13 @@ def contact_share_predictions(index: pd.DataFrame, share, train_rows, rows, spli
     return _g_predictions(index, rows, g, log_g[rows], split_name)
 
 
-def fem_force_per_pa(folder: str | Path, index, nu: float, squeeze_m=None) -> np.ndarray:
+def fem_force_per_pa(folder: str | Path, index, nu: float, squeeze_m=None, mesh_only: bool = False) -> np.ndarray:
     """g: the FEM's mean pad force per pascal of E (N/Pa) at each row's final squeeze (or at ``squeeze_m``, one per
     row: e.g. the squeeze measured by an encoder), for Poisson's ratio ``nu``, from the dataset's own meshes and
-    grasps (one FEM solve per grasp, cached): what a model-based estimator that assumes ``nu`` divides the force by."""
+    grasps (one FEM solve per grasp, cached): what a model-based estimator that assumes ``nu`` divides the force by.
+    Where the dataset's forces carry extrapolated labels (``force_labels="extrapolated"``), each grasp's g is scaled
+    by its ``label_over_mesh`` as its forces were (measured at the dataset's ν; at another ``nu`` an approximation),
+    so that g is the labels' physics; ``mesh_only=True`` leaves it the mesh's."""
     from .simulation import SimObject, grasp_response
     from .store import DatasetFolder
 
@@ -455,6 +458,11 @@ def fem_force_per_pa(folder: str | Path, index, nu: float, squeeze_m=None) -> np
             resp = grasp_response(obj, grasps[int(gid)], nu, config.squeeze)
             pos = index.index.get_indexer(r)
             g[pos] = resp.force_n(1.0, squeeze[pos]).mean(axis=1)
+    if config.force_labels == "extrapolated" and not mesh_only:
+        from .dataset import force_label_table
+
+        factor = force_label_table(folder).set_index(["object", "grasp_id"]).label_over_mesh
+        g *= factor.reindex(pd.MultiIndex.from_arrays([index.object, index.grasp_id])).to_numpy()
     return g
 
 

@@ -30,6 +30,10 @@ from .store import FORMAT, LOCK, SCALARS, SHARD_FORMAT, DatasetFolder, atomic_pa
 from .threads import die_with_parent
 
 
+#: What a dataset's forces can be labelled with (:attr:`DatasetConfig.force_labels`).
+FORCE_LABELS = ("mesh", "extrapolated")
+
+
 @dataclass(frozen=True)
 class DatasetConfig:
     """What to generate. Defaults: the thesis's Table 4.1 (2,500 samples per object over 50 grasps each)."""
@@ -55,6 +59,11 @@ class DatasetConfig:
     # same dataset's grasps), then each object is remeshed by gmsh with this element size within the pads'
     # half-diagonal of every grasp's contacts, growing to 3 x (references.graded_mesh). None: the mesher's mesh.
     contact_size_m: float | None = None
+    # The forces' labels: "mesh", the FEM on the dataset's mesh (the thesis's); "extrapolated", each grasp's force
+    # curve scaled so that g = F/E at the squeeze is the two-mesh extrapolation towards the converged mesh
+    # (references.extrapolated_squeeze: outline-following gmsh meshes at 2 and 1.41 mm, order 1.2; about 12 s per
+    # grasp on one core). The depth images stay the dataset mesh's. Fixed ν only.
+    force_labels: str = "mesh"
 
     def __post_init__(self):
         if not self.objects or any(not (is_object_name(o) or is_mesh_file(o)) for o in self.objects):
@@ -67,6 +76,11 @@ class DatasetConfig:
                                  "or holds characters other than letters, digits, '_' and '-' (after the first); rename the file")
         if len(set(self.object_names)) != len(self.objects):
             raise ValueError(f"objects must not repeat (mesh files go by their stem): {self.objects}")
+        if self.force_labels not in FORCE_LABELS:
+            raise ValueError(f"force_labels must be one of {FORCE_LABELS}, got {self.force_labels!r}")
+        if self.force_labels == "extrapolated" and self.nu_range is not None:
+            raise ValueError("force_labels='extrapolated' takes a fixed nu: the extrapolation is made at one Poisson's ratio, "
+                             "not on the nu grid of nu_range")
         if self.mesher not in MESHERS:
             raise ValueError(f"mesher must be one of {MESHERS}, got {self.mesher!r}")
         if self.contact_size_m is not None and not (np.isfinite(self.contact_size_m) and 0 < self.contact_size_m < 0.05):
@@ -127,7 +141,7 @@ class DatasetConfig:
 
 
 _LATER_OPTIONS = {"nu_range": None, "nu_grid_points": 8, "grasp_mu": 0.01, "object_scale": 1.0, "mesher": "ftetwild",
-                 "contact_size_m": None}
+                 "contact_size_m": None, "force_labels": "mesh"}
 _LATER_SQUEEZE_OPTIONS = {"drive_stiffness_rel_sigma": 0.0}  # the same for SqueezeConfig's fields
 
 
@@ -237,6 +251,7 @@ def _worker_state(folder: Path, config: DatasetConfig):
         _WORKER["objects"] = {n: SimObject(n, store.mesh(n)) for n in config.object_names}
         _WORKER["grasps"] = {n: store.grasps(n) for n in config.object_names}
         _WORKER["hashes"] = {n: content_hashes(store, n, _WORKER["objects"][n].mesh, _WORKER["grasps"][n]) for n in config.object_names}
+        _WORKER["specs"] = dict(zip(config.object_names, config.objects))
         _WORKER["key"] = key  # last: a state that failed to load is made again by the next shard
     return _WORKER
 
@@ -268,6 +283,13 @@ def _run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
     else:
         response = nu_response(obj, grasp, config.nu_range, config.nu_grid_points, config.squeeze, cache_dir=None)
         response_at = response.at
+    labels = {}
+    if config.force_labels == "extrapolated":
+        from .objects import load_surface
+
+        surface = load_surface(state["specs"][task.object_name], config.object_scale)
+        response, labels = extrapolated_labels(surface, grasp, response, config)
+        response_at = lambda nu: response  # noqa: E731
     rows = {k: [] for k in SCALARS}
     pads, depth0, depth1, traces = [], [], [], []
     res = config.depth_resolution_m
@@ -283,10 +305,35 @@ def _run_shard(folder: str, config_json: str, task: ShardTask) -> dict:
         if config.store_traces:
             traces.append(np.stack([r.force_raw_n[:, 0], r.force_raw_n[:, 1], r.distance_trace_m], axis=1))
     attrs = {"config_hash": config_hash(config), "object": task.object_name, "grasp_id": task.grasp_id, "depth_resolution_m": res,
-             **_shard_hashes(state["hashes"][task.object_name], task.grasp_id)}
+             **_shard_hashes(state["hashes"][task.object_name], task.grasp_id), **labels}
     path = DatasetFolder(folder).write_shard(task.name, attrs, rows, pads, np.stack(depth0), np.stack(depth1), traces or None)
     return {"shard": task.name, "samples": len(task.samples), "seconds": time.perf_counter() - t0, "precompute_s": response.seconds,
             "sha256": file_sha256(path)}
+
+
+def extrapolated_labels(surface, grasp, response, config: DatasetConfig):
+    """``response`` (the FEM's on the dataset's mesh at E = 1 Pa) with its force curve scaled by c = g∞ / g_mesh,
+    where g_mesh (N/Pa) is its mean pad force at the squeeze ``config.squeeze.squeeze_m`` and g∞ the two-mesh
+    extrapolation of :func:`ymlab.references.extrapolated_squeeze` on ``surface`` at the dataset's ν, friction and
+    pads; so that F = E·g∞ at the squeeze. The displacements (and so the depth images) stay the mesh's. Returns the
+    scaled response and the shard attributes that record it (g_mesh_n_per_pa, g_label_n_per_pa, label_over_mesh,
+    the two meshes' sizes, forces and tets, and the conditions outside the order's calibration)."""
+    from .fem import Material
+    from .references import extrapolated_squeeze, extrapolation_calibrated
+
+    sq = config.squeeze
+    ext = extrapolated_squeeze(surface, grasp, sq.squeeze_m, Material(1.0, config.nu), pads=sq.gripper.pad, friction=sq.friction)
+    g_mesh = float(response.force_n(1.0, sq.squeeze_m).mean())
+    if not (np.isfinite(ext.force_n) and ext.force_n > 0 and g_mesh > 0):
+        raise ValueError(f"{grasp.label}: no positive force to label with (mesh {g_mesh:.4g} N/Pa, extrapolated {ext.force_n:.4g} N/Pa)")
+    factor = ext.force_n / g_mesh
+    scaled = dataclasses.replace(response, force_per_pa=response.force_per_pa * factor, seconds=response.seconds + sum(ext.seconds))
+    off = extrapolation_calibrated(squeeze_m=sq.squeeze_m, nu=config.nu, friction=sq.friction)
+    attrs = {"force_labels": "extrapolated", "g_mesh_n_per_pa": g_mesh, "g_label_n_per_pa": float(ext.force_n), "label_over_mesh": factor,
+             "label_sizes_m": np.asarray(ext.sizes_m, float), "label_forces_n_per_pa": np.asarray(ext.forces_n, float),
+             "label_n_tets": np.asarray(ext.n_tets, np.int64), "label_order": float(ext.order),
+             "label_uncalibrated": ",".join(off)}
+    return scaled, attrs
 
 
 # --------------------------------------------------------------------------------------------- driver
@@ -532,12 +579,36 @@ def write_index(folder: Path, config: DatasetConfig):
     rows = []
     for t in plan(config):
         d = store.shard_scalars(t.name)
+        extra = {}
+        if config.force_labels == "extrapolated":  # the column only where labels were moved: older indexes keep their checksums
+            with store.open_shard(t.name) as f:
+                extra = {"label_over_mesh": float(f.attrs["label_over_mesh"])}
         for r in range(len(d["sample"])):
             rows.append({"sample": int(d["sample"][r]), "object": t.object_name, "grasp_id": t.grasp_id, **{k: float(d[k][r]) for k in SCALARS[1:]},
-                         "shard": f"{t.name}.h5", "row": r})
+                         **extra, "shard": f"{t.name}.h5", "row": r})
     index = pd.DataFrame(rows).sort_values("sample").reset_index(drop=True)
     store.write_index(index)
     return index
+
+
+def force_label_table(folder: str | Path):
+    """One row per grasp of a dataset made with ``force_labels="extrapolated"``: object, grasp_id, g on the dataset's
+    mesh and the label's g (N/Pa, at the configured squeeze), their ratio, the two label meshes' tets and the
+    conditions outside the extrapolation order's calibration (see :func:`extrapolated_labels`)."""
+    import pandas as pd
+
+    store = DatasetFolder(folder)
+    config = store.config()
+    if config.force_labels != "extrapolated":
+        raise ValueError(f"{folder}: labelled with force_labels={config.force_labels!r}; only extrapolated labels have a table")
+    rows = []
+    for t in plan(config):
+        with store.open_shard(t.name) as f:
+            a = f.attrs
+            rows.append({"object": t.object_name, "grasp_id": t.grasp_id, "g_mesh_n_per_pa": float(a["g_mesh_n_per_pa"]),
+                         "g_label_n_per_pa": float(a["g_label_n_per_pa"]), "label_over_mesh": float(a["label_over_mesh"]),
+                         "label_n_tets": [int(n) for n in a["label_n_tets"]], "label_uncalibrated": str(a["label_uncalibrated"])})
+    return pd.DataFrame(rows)
 
 
 def load_index(folder: str | Path):
