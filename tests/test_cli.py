@@ -107,3 +107,21 @@ def test_squeeze_refined_around_the_grasp_gives_a_lower_force_than_the_dataset_m
     assert bad.returncode == 2 and "--refine must be an element size" in bad.stderr
     both = cli(*args, "--refine", "0.0015", "--edge-length-r", "0.1")
     assert both.returncode == 2 and "give one of them" in both.stderr
+
+
+def test_squeeze_quadratic_lowers_the_force_on_the_same_mesh_towards_the_extrapolated():
+    """--quadratic: ten-node tetrahedra on the same outline-following mesh press less than linear ones (the
+    linear elements' excess stiffness), near the two-mesh extrapolation; other models and contacts are refused."""
+    import json
+
+    args = ("squeeze", "orange", "--closing", "0,0,1", "--approach", "1,0,0", "--squeeze", "0.003", "--refine", "0.003")
+    linear = json.loads(cli(*args).stdout)
+    quadratic = json.loads(cli(*args, "--quadratic").stdout)
+    extrapolated = json.loads(cli(*args, "--extrapolate").stdout)
+    assert (linear["order"], quadratic["order"]) == (1, 2) and quadratic["n_tets"] == linear["n_tets"]
+    assert min(quadratic["contact_nodes"]) > 3 * max(linear["contact_nodes"])  # the edge nodes touch too (measured: 101 against 27)
+    assert 0.8 < quadratic["force_n"] / linear["force_n"] < 0.95  # measured: 0.895
+    assert quadratic["force_n"] == pytest.approx(extrapolated["force_n"], rel=0.1)  # measured: 1.052 x the extrapolated
+    for extra in (("--model", "neohookean"), ("--contact", "mortar"), ("--extrapolate",)):
+        bad = cli(*args, "--quadratic", *extra)
+        assert bad.returncode == 2 and "--quadratic squeezes ten-node tetrahedra" in bad.stderr, bad.stderr

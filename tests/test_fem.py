@@ -524,3 +524,79 @@ def test_mortar_force_grows_smoothly_with_the_pad_where_node_contact_steps():
     mortar = np.array([force(w, "mortar") for w in widths])
     assert len(np.unique(np.round(node / node[0], 9))) == 2
     assert (np.diff(mortar) > 1e-3 * mortar[0]).all()
+
+
+def _pure_bending_m(x: np.ndarray, curvature_per_m: float, nu: float) -> np.ndarray:
+    """Pure bending about y (σ_xx = E κ z, every other stress 0): u = (κxz, −νκyz, −κ(x² + ν(z² − y²))/2), m.
+    Quadratic in x, and in equilibrium with no body force."""
+    k = curvature_per_m
+    return np.c_[k * x[:, 0] * x[:, 2], -nu * k * x[:, 1] * x[:, 2], -k / 2 * (x[:, 0] ** 2 + nu * (x[:, 2] ** 2 - x[:, 1] ** 2))]
+
+
+def test_quadratic_mesh_adds_one_node_per_edge_and_keeps_the_surface(lemon_mesh):
+    q = lemon_mesh.quadratic()
+    assert q.order == 2 and q.tets.shape == (lemon_mesh.n_tets, 10) and q.n_nodes == lemon_mesh.n_nodes + len(q.edges)
+    corners = lemon_mesh.nodes[q.tets[:, :4]]
+    from ymlab.meshes import TET10_EDGES
+
+    assert np.abs(q.nodes[q.tets[:, 4:]] - corners[:, TET10_EDGES].mean(axis=2)).max() < 1e-15  # edge nodes at the midpoints
+    s = q.surface()
+    assert s.is_watertight and s.volume == pytest.approx(lemon_mesh.surface().volume, rel=1e-12)
+    assert len(q.surface_faces) == 4 * len(lemon_mesh.surface_faces)
+
+
+def test_quadratic_stiffness_matches_scikit_fem(lemon_mesh):
+    """Ten-node tetrahedra against scikit-fem's ElementTetP2 on the same mesh, DOFs matched by edge."""
+    skfem = pytest.importorskip("skfem")
+    from skfem.models.elasticity import lame_parameters, linear_elasticity
+
+    mat = Material(2.5e5, 0.3)
+    q = lemon_mesh.quadratic()
+    K = linear_stiffness(q, mat)
+    m = skfem.MeshTet(lemon_mesh.nodes.T.copy(), lemon_mesh.tets.T.copy())
+    basis = skfem.Basis(m, skfem.ElementVector(skfem.ElementTetP2()))
+    K_ref = skfem.asm(linear_elasticity(*lame_parameters(mat.E_pa, mat.nu)), basis)
+    dofs = np.empty((q.n_nodes, 3), int)
+    dofs[: lemon_mesh.n_nodes] = basis.nodal_dofs.T
+    edges = np.sort(m.edges.T, axis=1)
+    dofs[q.edge_nodes(edges[:, 0], edges[:, 1])] = basis.edge_dofs.T
+    perm = dofs.ravel()
+    assert abs(K - K_ref[perm][:, perm]).max() <= 1e-12 * abs(K_ref).max()
+
+
+def test_quadratic_elements_are_exact_for_pure_bending_where_linear_ones_are_not(lemon_mesh):
+    """The quadratic patch test: with every node on the pure-bending field, the interior nodes are in equilibrium
+    (to rounding) on ten-node tetrahedra; linear ones on the same unstructured mesh leave a residual. Rigid
+    motions cost nothing on both."""
+    mat = Material(1e5, 0.3)
+    residual = {}
+    for mesh in (lemon_mesh, lemon_mesh.quadratic()):
+        K = linear_stiffness(mesh, mat)
+        x = mesh.nodes
+        for w in np.eye(3):
+            assert abs(K @ np.tile(w, len(x))).max() < 1e-12 * abs(K).max()
+            assert abs(K @ np.cross(w, x).ravel()).max() < 1e-12 * abs(K).max()
+        f = (K @ _pure_bending_m(x, 2.0, mat.nu).ravel()).reshape(-1, 3)
+        interior = np.setdiff1d(np.arange(mesh.n_nodes), mesh.surface_nodes)
+        residual[mesh.order] = np.abs(f[interior]).max() / np.abs(f).max()
+    assert residual[2] < 1e-12 < 1e-3 < residual[1]
+
+
+def test_quadratic_cube_matches_hooke(cube_mesh):
+    E, strain = 3.1e4, 0.01
+    q = cube_mesh.quadratic()
+    r = cube_squeeze(q, strain, Material(E, 0.3), n_steps=1)
+    assert r.force_n == pytest.approx(E * L * L * strain, rel=1e-9)
+    top = np.isclose(q.nodes[:, 1], L / 2)
+    assert top.sum() > (cube_mesh.nodes[:, 1] == L / 2).sum()  # edge nodes too
+    assert r.steps[-1].displacement_m[top, 1] == pytest.approx(0.3 * strain * L / 2, rel=1e-6)
+
+
+@pytest.mark.parametrize("model,contact", [("neohookean", "node"), ("linear", "mortar")])
+def test_quadratic_mesh_refuses_what_it_does_not_support(cube_mesh, model, contact):
+    with pytest.raises(ValueError, match="ten-node tetrahedra"):
+        cube_squeeze(cube_mesh.quadratic(), 0.01, Material(1e5, 0.3, model), n_steps=1, contact=contact)
+    from ymlab.meshes import QuadraticTetMesh
+
+    with pytest.raises(TypeError, match="linear tetrahedra"):
+        QuadraticTetMesh(cube_mesh.quadratic())

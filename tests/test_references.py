@@ -268,3 +268,18 @@ def test_a_mesh_that_follows_the_pads_outline_covers_the_footprint_to_its_edges(
     assert (reach[False] < np.array([0.010, 0.005]) - 1e-5).all()
     assert abs(g[True, "node"] / g[True, "mortar"] - 1) < 0.01
     assert abs(g[False, "node"] / g[False, "mortar"] - 1) > 2 * abs(g[True, "node"] / g[True, "mortar"] - 1)
+
+
+def test_ten_node_tetrahedra_approach_the_extrapolated_hertz_force_from_below(hertz_squeezes):
+    """An independent discretisation of the same ball: ten-node tetrahedra on the coarsest mesh lie below the
+    force that Richardson extrapolates from the linear levels, which lie above it, so the two bracket it; and the
+    quadratic coarse mesh is closer to it than the linear one (measured: 9 % against 18 % on 2 mm elements)."""
+    delta, runs = hertz_squeezes
+    hertz = hertz_force_n(E, NU, R, delta)
+    linear = [r.force_n / hertz for _, r in runs]
+    limit = richardson([2e-3 * 2 ** (-k / 2) for k in range(3)], linear).value
+    quadratic = squeeze(runs[0][0].quadratic(), [0, 0, 0], [0, 0, 1], [1, 0, 0], 2 * delta, Material(E, NU), PadGeometry(0.04, 0.04, 0.002),
+                        friction=0.0, n_steps=1).force_n / hertz
+    print(f"linear {linear}, extrapolated {limit}, quadratic on the coarsest {quadratic}")
+    assert quadratic < limit < linear[-1]
+    assert abs(quadratic / limit - 1) < 0.6 * abs(linear[0] / limit - 1)

@@ -43,6 +43,8 @@ def _cmd_squeeze(args):
         raise ValueError("--plain-mesh goes with --refine (the default fTetWild mesh never follows the pads' outline)")
     if args.extrapolate and (args.refine is None or args.plain_mesh or args.contact != "node"):
         raise ValueError("--extrapolate goes with --refine, on meshes that follow the pads' outline (no --plain-mesh), with node contact")
+    if args.quadratic and (args.extrapolate or args.model != "linear" or args.contact != "node"):
+        raise ValueError("--quadratic squeezes ten-node tetrahedra with --model linear and --contact node, without --extrapolate")
     if args.refine is None:
         mesh = _mesh(args)
     else:
@@ -80,6 +82,8 @@ def _cmd_squeeze(args):
         return
     if args.refine is not None:
         mesh = graded_mesh(surface, grasp, args.refine, conform=not args.plain_mesh)
+    if args.quadratic:
+        mesh = mesh.quadratic()
     r = squeeze(
         mesh, args.center, args.closing, args.approach, args.squeeze, Material(args.E, args.nu, args.model), friction=friction, n_steps=args.steps,
         contact=args.contact,
@@ -93,6 +97,7 @@ def _cmd_squeeze(args):
                 "final_gap_m": r.steps[-1].gap_m,
                 "contact_nodes": [len(n) for n in r.steps[-1].contact_nodes],
                 "n_tets": mesh.n_tets,
+                "order": mesh.order,
                 "seconds": round(r.seconds, 4),
             }
         )
@@ -316,6 +321,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "force_n is the extrapolated force, levels the two meshes'")
     p.add_argument("--contact", default="node", choices=list(CONTACTS),
                    help="node: the surface nodes inside the pads' rectangle; mortar: weighted gaps over the exact rectangle")
+    p.add_argument("--quadratic", action="store_true",
+                   help="ten-node tetrahedra on the same mesh (linear model, node contact): curved contacts' forces come out a few "
+                        "per cent below the converged where linear ones are 10-30 %% above, flat pads' up to 15 %% below; slower (README)")
     p.set_defaults(func=_cmd_squeeze)
 
     p = sub.add_parser("grasps", help="sample antipodal grasps on an object and write them to HDF5")

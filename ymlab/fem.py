@@ -97,23 +97,56 @@ def shape_gradients(mesh: TetMesh) -> np.ndarray:
     return np.concatenate([-inv.sum(axis=1, keepdims=True), inv], axis=1)
 
 
+#: The four-point rule on a tetrahedron, exact for polynomials of degree 2: barycentric coordinates (4, 4) of its
+#: points, weight 1/4 of the volume each.
+TET_GAUSS_4 = np.full((4, 4), 0.1381966011250105) + np.eye(4) * (0.5854101966249685 - 0.1381966011250105)
+
+
+def quadratic_shape_gradients(mesh, barycentric) -> np.ndarray:
+    """Gradients ∇N_a (M, 10, 3) of a ten-node tetrahedron's shape functions (1/m) at the point with barycentric
+    coordinates L (4,): ∇N_i = (4 L_i − 1) ∇L_i at a corner, ∇N_ij = 4 (L_i ∇L_j + L_j ∇L_i) at an edge
+    (:class:`ymlab.meshes.QuadraticTetMesh`; ∇L_i are the linear ones, constant on a tetrahedron)."""
+    from .meshes import TET10_EDGES
+
+    L = np.asarray(barycentric, float)
+    G = shape_gradients(mesh.linear)
+    i, j = TET10_EDGES[:, 0], TET10_EDGES[:, 1]
+    corner = (4 * L[None, :, None] - 1) * G
+    edge = 4 * (L[i][None, :, None] * G[:, j] + L[j][None, :, None] * G[:, i])
+    return np.concatenate([corner, edge], axis=1)
+
+
 def _scatter(mesh: TetMesh, Ke: np.ndarray) -> sp.csr_matrix:
-    """Assemble element matrices (M, 4, 3, 4, 3) into a sparse (3N, 3N) matrix."""
-    dofs = (3 * mesh.tets[:, :, None] + np.arange(3)).reshape(-1, 12)
-    rows = np.repeat(dofs, 12, axis=1).ravel()
-    cols = np.tile(dofs, (1, 12)).ravel()
+    """Assemble element matrices (M, k, 3, k, 3) of k-node elements into a sparse (3N, 3N) matrix."""
+    k = mesh.tets.shape[1]
+    dofs = (3 * mesh.tets[:, :, None] + np.arange(3)).reshape(-1, 3 * k)
+    rows = np.repeat(dofs, 3 * k, axis=1).ravel()
+    cols = np.tile(dofs, (1, 3 * k)).ravel()
     n = 3 * mesh.n_nodes
     return sp.csr_matrix((Ke.reshape(-1), (rows, cols)), shape=(n, n))
 
 
-def linear_stiffness(mesh: TetMesh, material: Material) -> sp.csr_matrix:
-    """Stiffness of linear elasticity: K_aibj = Σ_e V (λ ∂_i N_a ∂_j N_b + μ ∂_j N_a ∂_i N_b + μ δ_ij ∇N_a·∇N_b)."""
-    lam, mu = material.lame
-    G = shape_gradients(mesh)
-    V = mesh.volumes[:, None, None, None, None]
+def _elasticity_integrand(G: np.ndarray, lam: float, mu: float) -> np.ndarray:
+    """λ ∂_i N_a ∂_j N_b + μ ∂_j N_a ∂_i N_b + μ δ_ij ∇N_a·∇N_b (M, k, 3, k, 3) from gradients G (M, k, 3)."""
     Ke = lam * np.einsum("eai,ebj->eaibj", G, G) + mu * np.einsum("eaj,ebi->eaibj", G, G)
     Ke += mu * np.einsum("eak,ebk,ij->eaibj", G, G, np.eye(3))
-    return _scatter(mesh, V * Ke)
+    return Ke
+
+
+def linear_stiffness(mesh, material: Material) -> sp.csr_matrix:
+    """Stiffness of linear elasticity: K_aibj = Σ_e ∫ (λ ∂_i N_a ∂_j N_b + μ ∂_j N_a ∂_i N_b + μ δ_ij ∇N_a·∇N_b) dV.
+
+    Linear tetrahedra (a :class:`TetMesh`): the integrand is constant, times the volume V. Ten-node tetrahedra
+    (:class:`ymlab.meshes.QuadraticTetMesh`): it is quadratic, integrated exactly by :data:`TET_GAUSS_4`."""
+    lam, mu = material.lame
+    V = mesh.volumes[:, None, None, None, None]
+    if mesh.order == 1:
+        return _scatter(mesh, V * _elasticity_integrand(shape_gradients(mesh), lam, mu))
+    Ke = np.zeros((mesh.n_tets, 10, 3, 10, 3))
+    for L in TET_GAUSS_4:
+        Ke += _elasticity_integrand(quadratic_shape_gradients(mesh, L), lam, mu)
+    Ke *= V / 4
+    return _scatter(mesh, Ke)
 
 
 def neohookean_force_and_tangent(mesh: TetMesh, material: Material, u: np.ndarray, G=None):
@@ -609,6 +642,9 @@ def squeeze(
     t0 = time.perf_counter()
     if not isinstance(material, Material):
         raise TypeError("material must be a ymlab.fem.Material")
+    if getattr(mesh, "order", 1) == 2 and (material.model != "linear" or contact != "node"):
+        raise ValueError("ten-node tetrahedra (TetMesh.quadratic()) squeeze with the linear material and node contact only; "
+                         f"got model {material.model!r} and contact {contact!r}")
     if not (friction >= 0):
         raise ValueError(f"friction coefficient must be >= 0, got {friction}")
     if int(n_steps) < 1:

@@ -28,8 +28,30 @@ DEFAULT_EDGE_LENGTH_R = 0.1
 DEFAULT_CACHE = CACHE_ROOT / "tetmesh"
 
 
+class _NodalMesh:
+    """What linear and ten-node tetrahedral meshes share: counts, surface nodes and the surface as a trimesh."""
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.nodes)
+
+    @property
+    def n_tets(self) -> int:
+        return len(self.tets)
+
+    @cached_property
+    def surface_nodes(self) -> np.ndarray:
+        """Indices of the nodes on the boundary."""
+        return np.unique(self.surface_faces)
+
+    def surface(self, displacement: np.ndarray | None = None) -> trimesh.Trimesh:
+        """The boundary (:attr:`surface_faces`) as a trimesh, optionally displaced by a nodal field (N, 3) in m."""
+        x = self.nodes if displacement is None else self.nodes + displacement
+        return trimesh.Trimesh(x, self.surface_faces, process=False)
+
+
 @dataclass(frozen=True)
-class TetMesh:
+class TetMesh(_NodalMesh):
     """A tetrahedral mesh: ``nodes`` (N, 3) in m and ``tets`` (M, 4) node indices, positively oriented."""
 
     nodes: np.ndarray
@@ -47,14 +69,6 @@ class TetMesh:
         object.__setattr__(self, "nodes", nodes)
         object.__setattr__(self, "tets", tets)
 
-    @property
-    def n_nodes(self) -> int:
-        return len(self.nodes)
-
-    @property
-    def n_tets(self) -> int:
-        return len(self.tets)
-
     @cached_property
     def volumes(self) -> np.ndarray:
         """Volume of each tetrahedron (m³)."""
@@ -68,16 +82,6 @@ class TetMesh:
         key = np.sort(faces, axis=1)
         _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
         return faces[counts[inverse.ravel()] == 1]
-
-    @cached_property
-    def surface_nodes(self) -> np.ndarray:
-        """Indices of the nodes on the boundary."""
-        return np.unique(self.surface_faces)
-
-    def surface(self, displacement: np.ndarray | None = None) -> trimesh.Trimesh:
-        """The boundary as a trimesh, optionally displaced by a nodal field (N, 3) in m."""
-        x = self.nodes if displacement is None else self.nodes + displacement
-        return trimesh.Trimesh(x, self.surface_faces, process=False)
 
     def min_dihedral_deg(self) -> np.ndarray:
         """Smallest of the six dihedral angles of each tetrahedron (degrees)."""
@@ -97,6 +101,13 @@ class TetMesh:
             "mean_edge_m": float(edges.mean()),
         }
 
+    #: Polynomial degree of the displacement on each tetrahedron (linear; :class:`QuadraticTetMesh` has 2).
+    order = 1
+
+    def quadratic(self) -> "QuadraticTetMesh":
+        """The same tetrahedra with ten nodes each (:class:`QuadraticTetMesh`)."""
+        return QuadraticTetMesh(self)
+
     def save(self, path: str | Path) -> None:
         np.savez_compressed(path, nodes=self.nodes, tets=self.tets)
 
@@ -107,6 +118,57 @@ class TetMesh:
                 return cls(f["nodes"], f["tets"])
         except Exception as exc:
             raise ValueError(f"{path}: not a ymlab tetrahedral mesh ({exc})") from exc
+
+
+#: The corner pairs of a ten-node tetrahedron's edge nodes 4-9, in order.
+TET10_EDGES = np.array([(0, 1), (1, 2), (0, 2), (0, 3), (1, 3), (2, 3)])
+
+
+class QuadraticTetMesh(_NodalMesh):
+    """Ten-node (quadratic) tetrahedra on the straight-sided tetrahedra of ``linear`` (a :class:`TetMesh`).
+
+    ``nodes`` (N + E, 3) in m are the corner mesh's N nodes, then one at the midpoint of each of its E edges;
+    ``tets`` (M, 10) the four corners, then the edge nodes of :data:`TET10_EDGES`. The geometry is the corner
+    mesh's (flat faces): only the displacement is quadratic, u = Σ_a N_a u_a with N_i = L_i (2 L_i − 1) at a corner
+    and N_ij = 4 L_i L_j at an edge (L: barycentric coordinates). ``surface_faces`` splits every boundary triangle
+    into four flat ones through its edge nodes (for drawing and for finding surface nodes)."""
+
+    order = 2
+
+    def __init__(self, linear: TetMesh):
+        if not isinstance(linear, TetMesh):
+            raise TypeError("a QuadraticTetMesh is made from a ymlab TetMesh (linear tetrahedra)")
+        self.linear = linear
+        pairs = np.sort(linear.tets[:, TET10_EDGES].reshape(-1, 2), axis=1)
+        self.edges, inverse = np.unique(pairs, axis=0, return_inverse=True)
+        n = linear.n_nodes
+        self.nodes = np.vstack([linear.nodes, linear.nodes[self.edges].mean(axis=1)])
+        self.tets = np.hstack([linear.tets, n + inverse.reshape(-1, 6)])
+        for a in (self.nodes, self.tets, self.edges):
+            a.setflags(write=False)
+
+    @property
+    def volumes(self) -> np.ndarray:
+        """Volume of each tetrahedron (m³)."""
+        return self.linear.volumes
+
+    def edge_nodes(self, a, b) -> np.ndarray:
+        """The edge node between corner nodes ``a`` and ``b`` (arrays of the same shape)."""
+        key = np.sort(np.stack([np.asarray(a), np.asarray(b)], axis=-1), axis=-1)
+        flat = key.reshape(-1, 2)
+        at = np.searchsorted(self.edges[:, 0] * self.linear.n_nodes + self.edges[:, 1], flat[:, 0] * self.linear.n_nodes + flat[:, 1])
+        return (self.linear.n_nodes + at).reshape(key.shape[:-1])
+
+    @cached_property
+    def surface_faces(self) -> np.ndarray:
+        """Boundary triangles (4K, 3), outward: each of the corner mesh's K split in four at its edge nodes."""
+        f = self.linear.surface_faces
+        m01, m12, m20 = (self.edge_nodes(f[:, i], f[:, j]) for i, j in ((0, 1), (1, 2), (2, 0)))
+        return np.vstack([np.c_[f[:, 0], m01, m20], np.c_[m01, f[:, 1], m12], np.c_[m20, m12, f[:, 2]], np.c_[m01, m12, m20]])
+
+    def quality(self) -> dict:
+        """The corner mesh's :meth:`TetMesh.quality`, with the node count of the quadratic mesh and its order."""
+        return {**self.linear.quality(), "n_nodes": self.n_nodes, "order": 2}
 
 
 def _signed_volumes(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:

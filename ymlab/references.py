@@ -350,15 +350,27 @@ class RefinementStudy:
         return self.estimate.relative_error(g_n_per_pa)
 
 
+def _check_order(order) -> int:
+    if order not in (1, 2):
+        raise ValueError(f"element order must be 1 (linear tetrahedra) or 2 (ten-node), got {order!r}")
+    return order
+
+
+def with_order(mesh, order: int):
+    """``mesh`` (a :class:`ymlab.meshes.TetMesh`) with linear (``order`` 1) or ten-node (2) tetrahedra."""
+    return mesh if _check_order(order) == 1 else mesh.quadratic()
+
+
 def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ratio: float = math.sqrt(2.0), nu: float = 0.3,
                      friction: float = 0.7, pads=None, mesher=None, progress=None, first_level: int = 0, contact: str = "node",
-                     conform: bool = False) -> RefinementStudy:
+                     conform: bool = False, order: int = 1) -> RefinementStudy:
     """Squeeze ``grasp`` by ``squeeze_m`` (m) on ``levels`` gmsh meshes of ``surface`` whose size field is ``base``
     (a :class:`ymlab.meshes.SizeField`, re-centred on the grasp's contacts) scaled by 1, 1/ratio, 1/ratio², …,
     and extrapolate g = F/E (N/Pa) from three levels or more; ``first_level`` skips the coarsest. ``mesher(surface, size_field)`` defaults to gmsh
     (:func:`ymlab.meshes.gmsh_tetrahedralize`); ``progress(row)`` is called after each level; ``contact``: "node" or
     "mortar" (:func:`ymlab.fem.pad_contact_points`); with ``conform`` every level follows the pads' outline (the surface
-    cut along :func:`pad_outline_planes`, meshed in patches by ``mesher(surface, size_field, patches=…)``)."""
+    cut along :func:`pad_outline_planes`, meshed in patches by ``mesher(surface, size_field, patches=…)``); ``order`` 2
+    squeezes each level's ten-node tetrahedra (:meth:`ymlab.meshes.TetMesh.quadratic`, node contact only)."""
     import dataclasses
     import time
 
@@ -385,7 +397,7 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
         scale = ratio ** -k
         level = field.scaled(scale)
         t = time.perf_counter()
-        mesh = mesher(surface, level)
+        mesh = with_order(mesher(surface, level), order)
         r = squeeze(mesh, squeeze_m=squeeze_m, material=Material(E, nu), pads=pads, friction=friction, contact=contact, **grasp.squeeze_args())
         rows.append(dict(scale=scale, size_near_m=level.size_near_m, n_tets=mesh.n_tets, g_n_per_pa=r.force_n / E,
                          seconds=time.perf_counter() - t))
@@ -397,24 +409,26 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
 
 
 def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, levels: int = 4, friction: float = 0.7,
-                    neohookean: bool = False, progress=None, first_level: int = 0, contact: str = "node", conform: bool = False):
+                    neohookean: bool = False, progress=None, first_level: int = 0, contact: str = "node", conform: bool = False,
+                    order: int = 1):
     """One row per grasp: g = F/E (N/Pa) on ``mesh`` (the dataset's, say) and on each level of
     :func:`refinement_study`, the extrapolation, and ``mesh / finest`` and ``mesh / extrapolated``: the factor by
     which ``mesh`` overstates the force (and a model-based estimate inverting with it understates E). With
     ``neohookean``, also g of the Neo-Hookean solid on ``mesh`` and ``neohookean_over_linear``: the linear model's
     own error at this squeeze (finite strain and rotation), on the same mesh. ``contact`` is the FEM's contact on
     every mesh ("node" or "mortar", :func:`ymlab.fem.pad_contact_points`); ``conform``: the levels follow the pads'
-    outline (:func:`refinement_study`)."""
+    outline (:func:`refinement_study`); ``order`` 2: ten-node tetrahedra on ``mesh`` and on every level (:func:`with_order`)."""
     import pandas as pd
 
     from .fem import Material, squeeze
 
     rows = []
+    mesh = with_order(mesh, order)
     for grasp in grasps:
         on_mesh = squeeze(mesh, squeeze_m=squeeze_m, material=Material(1e5, 0.3), friction=friction, contact=contact,
                           **grasp.squeeze_args()).force_n / 1e5
         study = refinement_study(surface, grasp, squeeze_m, base, levels=levels, friction=friction, first_level=first_level, contact=contact,
-                                 conform=conform)
+                                 conform=conform, order=order)
         row = dict(object=name, grasp=grasp.index, g_mesh=on_mesh, n_tets_mesh=mesh.n_tets)
         for k, level in enumerate(study.rows, start=first_level):
             row[f"g_level{k}"] = level["g_n_per_pa"]
@@ -482,7 +496,7 @@ class BiasCase:
 
 
 def _bias_case_row(case: BiasCase, squeeze_m: float, base, levels: int, friction: float, first_level: int, contact: str = "node",
-                   conform: bool = False) -> dict:
+                   conform: bool = False, order: int = 1) -> dict:
     """:func:`mesh_bias_table`'s row for one :class:`BiasCase`, with the case's mesher and sampler seed."""
     from .grasps import sample_grasps
     from .meshes import object_mesh
@@ -495,20 +509,20 @@ def _bias_case_row(case: BiasCase, squeeze_m: float, base, levels: int, friction
         if case.index >= len(grasps):
             raise ValueError(f"{case.name}: the sampler drew {len(grasps)} grasps, so there is no grasp {case.index}")
         table = mesh_bias_table(case.name, surface, object_mesh(case.name, mesher=case.mesher), [grasps[case.index]], squeeze_m, base,
-                                levels=levels, friction=friction, first_level=first_level, contact=contact, conform=conform)
+                                levels=levels, friction=friction, first_level=first_level, contact=contact, conform=conform, order=order)
     row = table.iloc[0].to_dict()
-    row.update(mesher=case.mesher, sampler_mu=case.sampler.mu, sampler_seed=case.sampler.seed, contact=contact, conform=conform)
+    row.update(mesher=case.mesher, sampler_mu=case.sampler.mu, sampler_seed=case.sampler.seed, contact=contact, conform=conform, order=order)
     return {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
 
 
 def mesh_bias_cases(cases, squeeze_m: float, base, levels: int = 4, friction: float = 0.7, first_level: int = 0, cache_dir=None,
-                    workers: int = 1, progress: bool = True, contact: str = "node", conform: bool = False):
+                    workers: int = 1, progress: bool = True, contact: str = "node", conform: bool = False, order: int = 1):
     """:func:`mesh_bias_table` over many :class:`BiasCase` grasps, one row each in the order given, on ``workers``
     processes (one BLAS thread each). With ``cache_dir``, each row is written there as it finishes (JSON, keyed by
     the case and the study's settings) and read back on a later call, so an interrupted study loses at most the
     grasps in progress. A case that raises does not stop the others; the error names every failed case. A worker
     that is killed (out of memory, say) breaks the pool, and every case not yet finished is named as failed.
-    ``contact`` and ``conform``: as in :func:`mesh_bias_table`."""
+    ``contact``, ``conform`` and ``order``: as in :func:`mesh_bias_table`."""
     import json
     import multiprocessing as mp
     import os
@@ -528,11 +542,14 @@ def mesh_bias_cases(cases, squeeze_m: float, base, levels: int = 4, friction: fl
         raise ValueError("mesh_bias_cases needs at least one case")
     if contact not in CONTACTS:
         raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
+    _check_order(order)
     settings = dict(squeeze_m=squeeze_m, base=base, levels=levels, friction=friction, first_level=first_level)
     if contact != "node":  # node contact's rows on plain meshes keep the keys they were cached under
         settings["contact"] = contact
     if conform:
         settings["conform"] = True
+    if order != 1:
+        settings["order"] = order
     paths = [Path(cache_dir) / f"{c.key(**settings)}.json" if cache_dir else None for c in cases]
     rows = [json.loads(p.read_text()) if p is not None and p.exists() else None for p in paths]
     todo = [k for k, r in enumerate(rows) if r is None]
@@ -547,7 +564,7 @@ def mesh_bias_cases(cases, squeeze_m: float, base, levels: int = 4, friction: fl
                 Path(tmp).write_text(json.dumps(row))
         bar.update(1)
 
-    args = (squeeze_m, base, levels, friction, first_level, contact, conform)
+    args = (squeeze_m, base, levels, friction, first_level, contact, conform, order)
     failed = {}  # case label -> the error; the other cases still finish and are cached
 
     def attempt(k, get_row):
