@@ -613,3 +613,33 @@ def test_20_package_order_is_the_one_the_committed_full_run_chose():
     assert full["grasps"] >= 15 and full["order_2mm_pair"] == EXTRAPOLATION_ORDER
     pair = next(row for row in full["rows"] if row["levels"] == [0, 1])
     assert pair["order"] == EXTRAPOLATION_ORDER and pair["held-out within 2%"] <= full["grasps"]
+
+
+def test_21_quadratic_elements(quick_run):
+    """Ten-node tetrahedra against notebook 20's committed reference: the ratios are g over that reference (read
+    back here), the ball is bracketed by the two discretisations, and on every mesh the ten-node force is the lower
+    and the closer to the reference."""
+    from pathlib import Path
+
+    import pandas as pd
+
+    r = quick_run[0]["21_quadratic_elements"]["results"]
+    p = QUICK_PARAMETERS["21_quadratic_elements"]
+    assert r["grasps"] == len(r["rows"]) == len(p["THESIS_OBJECTS"]) * p["THESIS_GRASPS"] + p["FAMILY_MEMBERS"]
+    assert r["objects"] == ["lemon"] and r["sizes_near_mm"] == pytest.approx([4.0, 2 * 2 ** 0.5])
+    ref = pd.read_csv(Path(__file__).parents[1] / "figures" / "20_conforming.csv").set_index(["object", "grasp"])
+    for row in r["rows"]:
+        best = ref.loc[(row["object"], row["grasp"])]
+        g_ref = best.g_extrapolated if best.reliable else best.g_level3
+        assert row["g_ref"] == pytest.approx(g_ref, rel=1e-12) and row["ref_reliable"] == bool(best.reliable)
+        for mesh in ("mesh", "level-2", "level-1"):
+            linear, quadratic = row[f"linear_{mesh}_over_ref"], row[f"quadratic_{mesh}_over_ref"]
+            assert 0.5 < quadratic < linear < 2 and abs(quadratic - 1) < abs(linear - 1)
+            assert row[f"bracket_{mesh}"] == (quadratic <= 1 <= linear)
+        assert row["n_tets_linear"] == row["n_tets_quadratic"]  # gmsh's outline-following meshes are deterministic: the same tetrahedra
+    hertz = r["hertz"]
+    assert len(hertz["rows"]) == p["HERTZ_LEVELS"] and hertz["bracketed"]
+    for row in hertz["rows"]:
+        assert row["quadratic_over_hertz"] < hertz["linear_extrapolated_over_hertz"] < row["linear_over_hertz"]
+        assert row["contact_nodes"] > 0 and row["n_nodes"] > row["n_tets"]
+    assert r["reliable"] == sum(row["ref_reliable"] for row in r["rows"])

@@ -7,13 +7,13 @@ import pytest
 import trimesh
 
 from ymlab.fem import Material, squeeze
-from ymlab.gripper import PadGeometry
 from ymlab.grasps import Grasp
 from ymlab.meshes import SizeField, gmsh_sphere
 from ymlab.references import (
     contact_radius_from_forces,
     finite_ball_force_ratio,
     grasp_contacts_m,
+    hertz_ball_squeeze,
     hertz_contact_radius_m,
     hertz_force_n,
     richardson,
@@ -108,13 +108,7 @@ def hertz_squeezes():
     """A 25 mm ball between two large frictionless pads, 0.6 mm in total (δ = 0.3 mm per contact, a ≈ 2.7 mm),
     on exact-sphere meshes graded around the poles, refined by √2 twice."""
     delta = 0.3e-3
-    base = SizeField(6e-3, [(0, 0, -R), (0, 0, R)], 2e-3, 1.5 * math.sqrt(R * delta), 0.4)
-    out = []
-    for k in range(3):
-        mesh = gmsh_sphere(R, base.scaled(2 ** (-k / 2)))
-        out.append((mesh, squeeze(mesh, [0, 0, 0], [0, 0, 1], [1, 0, 0], 2 * delta, Material(E, NU), PadGeometry(0.04, 0.04, 0.002),
-                                  friction=0.0, n_steps=1)))
-    return delta, out
+    return delta, [hertz_ball_squeeze(k, delta, R, E, NU) for k in range(3)]
 
 
 def test_ball_mesh_is_the_exact_sphere_and_graded():
@@ -278,8 +272,8 @@ def test_ten_node_tetrahedra_approach_the_extrapolated_hertz_force_from_below(he
     hertz = hertz_force_n(E, NU, R, delta)
     linear = [r.force_n / hertz for _, r in runs]
     limit = richardson([2e-3 * 2 ** (-k / 2) for k in range(3)], linear).value
-    quadratic = squeeze(runs[0][0].quadratic(), [0, 0, 0], [0, 0, 1], [1, 0, 0], 2 * delta, Material(E, NU), PadGeometry(0.04, 0.04, 0.002),
-                        friction=0.0, n_steps=1).force_n / hertz
-    print(f"linear {linear}, extrapolated {limit}, quadratic on the coarsest {quadratic}")
+    mesh, run = hertz_ball_squeeze(0, delta, R, E, NU, order=2)
+    assert mesh.order == 2 and mesh.linear.n_tets == runs[0][0].n_tets  # the same tetrahedra, ten nodes each
+    quadratic = run.force_n / hertz
     assert quadratic < limit < linear[-1]
     assert abs(quadratic / limit - 1) < 0.6 * abs(linear[0] / limit - 1)

@@ -71,6 +71,22 @@ def contact_radius_from_forces(points_m, forces_n, axis_point_m, axis) -> float:
     return math.sqrt(2.5 * float((f * r2).sum()) / float(f.sum()))
 
 
+def hertz_ball_squeeze(level: int = 0, approach_m: float = 0.3e-3, radius_m: float = 0.025, E_pa: float = 1e5, nu: float = 0.3,
+                       order: int = 1):
+    """Notebook 02's Hertz ball: gmsh's exact sphere of ``radius_m`` (every surface node on it), graded around both
+    poles (2 mm within 1.5 √(R δ) of them, 6 mm far, grade 0.4; all scaled by 2^(−level/2)), squeezed by 2 ``approach_m``
+    (δ per contact, m) in one step between two frictionless 40 × 40 mm pads along z; ``order`` 2 on ten-node
+    tetrahedra (:func:`with_order`). Returns (mesh, :class:`ymlab.fem.SqueezeResult`)."""
+    from .fem import Material, squeeze
+    from .gripper import PadGeometry
+    from .meshes import SizeField, gmsh_sphere
+
+    field = SizeField(6e-3, [(0, 0, -radius_m), (0, 0, radius_m)], 2e-3, 1.5 * math.sqrt(radius_m * approach_m), 0.4).scaled(2 ** (-level / 2))
+    mesh = with_order(gmsh_sphere(radius_m, field), order)
+    return mesh, squeeze(mesh, [0, 0, 0], [0, 0, 1], [1, 0, 0], 2 * approach_m, Material(E_pa, nu), PadGeometry(0.04, 0.04, 0.002),
+                         friction=0.0, n_steps=1)
+
+
 @dataclass(frozen=True)
 class Richardson:
     """What a refinement sequence says: the extrapolated value, the observed order, and whether the last three
@@ -413,11 +429,13 @@ def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, le
                     order: int = 1):
     """One row per grasp: g = F/E (N/Pa) on ``mesh`` (the dataset's, say) and on each level of
     :func:`refinement_study`, the extrapolation, and ``mesh / finest`` and ``mesh / extrapolated``: the factor by
-    which ``mesh`` overstates the force (and a model-based estimate inverting with it understates E). With
+    which ``mesh`` overstates the force (and a model-based estimate inverting with it understates E); ``seconds_mesh``: the squeeze on ``mesh``. With
     ``neohookean``, also g of the Neo-Hookean solid on ``mesh`` and ``neohookean_over_linear``: the linear model's
     own error at this squeeze (finite strain and rotation), on the same mesh. ``contact`` is the FEM's contact on
     every mesh ("node" or "mortar", :func:`ymlab.fem.pad_contact_points`); ``conform``: the levels follow the pads'
     outline (:func:`refinement_study`); ``order`` 2: ten-node tetrahedra on ``mesh`` and on every level (:func:`with_order`)."""
+    import time
+
     import pandas as pd
 
     from .fem import Material, squeeze
@@ -425,11 +443,13 @@ def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, le
     rows = []
     mesh = with_order(mesh, order)
     for grasp in grasps:
+        t = time.perf_counter()
         on_mesh = squeeze(mesh, squeeze_m=squeeze_m, material=Material(1e5, 0.3), friction=friction, contact=contact,
                           **grasp.squeeze_args()).force_n / 1e5
+        seconds_mesh = time.perf_counter() - t
         study = refinement_study(surface, grasp, squeeze_m, base, levels=levels, friction=friction, first_level=first_level, contact=contact,
                                  conform=conform, order=order)
-        row = dict(object=name, grasp=grasp.index, g_mesh=on_mesh, n_tets_mesh=mesh.n_tets)
+        row = dict(object=name, grasp=grasp.index, g_mesh=on_mesh, n_tets_mesh=mesh.n_tets, seconds_mesh=seconds_mesh)
         for k, level in enumerate(study.rows, start=first_level):
             row[f"g_level{k}"] = level["g_n_per_pa"]
             row[f"n_tets_level{k}"] = level["n_tets"]

@@ -58,6 +58,7 @@ QUICK_PARAMETERS: dict[str, dict] = {
                          "SIZE_NEAR_M": 4e-3, "SIZE_FAR_M": 8e-3, "WORKERS": 1},  # 11's family dataset
     "20_four_levels": {"THESIS_OBJECTS": ["lemon"], "THESIS_GRASPS": 1, "FAMILY_MEMBERS": 1, "LEVELS": 4, "SIZE_NEAR_M": 5e-3,
                        "SIZE_FAR_M": 10e-3, "WORKERS": 1, "COARSE_LEVELS": 1},
+    "21_quadratic_elements": {"THESIS_OBJECTS": ["lemon"], "THESIS_GRASPS": 1, "FAMILY_MEMBERS": 0, "HERTZ_LEVELS": 1, "WORKERS": 1},
 }
 
 
