@@ -194,6 +194,9 @@ def test_mesh_bias_cases_measure_each_grasp_once_and_resume_from_the_cache(tmp_p
     sizes = [8e-3 * 2 ** (-k / 2) for k in range(4)]
     expected = observed_orders(sizes, g)
     assert (math.isnan(row.order_previous) and math.isnan(expected[0])) or row.order_previous == pytest.approx(expected[0], rel=1e-9)
+    # the observed order of the finest triple, not the elements' polynomial degree (element_order)
+    assert (math.isnan(row.order) and math.isnan(expected[1])) or row.order == pytest.approx(expected[1], rel=1e-9)
+    assert row.element_order == 1
     assert len(list(tmp_path.glob("lemon_ftetwild_0_*.json"))) == 1
 
     def refuse(*args):

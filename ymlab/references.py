@@ -531,7 +531,8 @@ def _bias_case_row(case: BiasCase, squeeze_m: float, base, levels: int, friction
         table = mesh_bias_table(case.name, surface, object_mesh(case.name, mesher=case.mesher), [grasps[case.index]], squeeze_m, base,
                                 levels=levels, friction=friction, first_level=first_level, contact=contact, conform=conform, order=order)
     row = table.iloc[0].to_dict()
-    row.update(mesher=case.mesher, sampler_mu=case.sampler.mu, sampler_seed=case.sampler.seed, contact=contact, conform=conform, order=order)
+    row.update(mesher=case.mesher, sampler_mu=case.sampler.mu, sampler_seed=case.sampler.seed, contact=contact, conform=conform,
+               element_order=order)
     return {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
 
 
