@@ -102,14 +102,14 @@ def shape_gradients(mesh: TetMesh) -> np.ndarray:
 TET_GAUSS_4 = np.full((4, 4), 0.1381966011250105) + np.eye(4) * (0.5854101966249685 - 0.1381966011250105)
 
 
-def quadratic_shape_gradients(mesh, barycentric) -> np.ndarray:
+def quadratic_shape_gradients(G: np.ndarray, barycentric) -> np.ndarray:
     """Gradients ∇N_a (M, 10, 3) of a ten-node tetrahedron's shape functions (1/m) at the point with barycentric
     coordinates L (4,): ∇N_i = (4 L_i − 1) ∇L_i at a corner, ∇N_ij = 4 (L_i ∇L_j + L_j ∇L_i) at an edge
-    (:class:`ymlab.meshes.QuadraticTetMesh`; ∇L_i are the linear ones, constant on a tetrahedron)."""
+    (:class:`ymlab.meshes.QuadraticTetMesh`), from the corners' linear gradients G = ∇L (M, 4, 3), constant on a
+    tetrahedron (:func:`shape_gradients` of the corner mesh)."""
     from .meshes import TET10_EDGES
 
     L = np.asarray(barycentric, float)
-    G = shape_gradients(mesh.linear)
     i, j = TET10_EDGES[:, 0], TET10_EDGES[:, 1]
     corner = (4 * L[None, :, None] - 1) * G
     edge = 4 * (L[i][None, :, None] * G[:, j] + L[j][None, :, None] * G[:, i])
@@ -142,9 +142,10 @@ def linear_stiffness(mesh, material: Material) -> sp.csr_matrix:
     V = mesh.volumes[:, None, None, None, None]
     if mesh.order == 1:
         return _scatter(mesh, V * _elasticity_integrand(shape_gradients(mesh), lam, mu))
+    G = shape_gradients(mesh.linear)
     Ke = np.zeros((mesh.n_tets, 10, 3, 10, 3))
     for L in TET_GAUSS_4:
-        Ke += _elasticity_integrand(quadratic_shape_gradients(mesh, L), lam, mu)
+        Ke += _elasticity_integrand(quadratic_shape_gradients(G, L), lam, mu)
     Ke *= V / 4
     return _scatter(mesh, Ke)
 

@@ -152,12 +152,16 @@ class QuadraticTetMesh(_NodalMesh):
         """Volume of each tetrahedron (m³)."""
         return self.linear.volumes
 
+    @cached_property
+    def _edge_keys(self) -> np.ndarray:
+        """a · N + b of each edge (a < b), ascending as :attr:`edges` is sorted."""
+        return self.edges[:, 0] * self.linear.n_nodes + self.edges[:, 1]
+
     def edge_nodes(self, a, b) -> np.ndarray:
         """The edge node between corner nodes ``a`` and ``b`` (arrays of the same shape)."""
         key = np.sort(np.stack([np.asarray(a), np.asarray(b)], axis=-1), axis=-1)
-        flat = key.reshape(-1, 2)
-        at = np.searchsorted(self.edges[:, 0] * self.linear.n_nodes + self.edges[:, 1], flat[:, 0] * self.linear.n_nodes + flat[:, 1])
-        return (self.linear.n_nodes + at).reshape(key.shape[:-1])
+        at = np.searchsorted(self._edge_keys, key[..., 0] * self.linear.n_nodes + key[..., 1])
+        return self.linear.n_nodes + at
 
     @cached_property
     def surface_faces(self) -> np.ndarray:
