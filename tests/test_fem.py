@@ -600,3 +600,29 @@ def test_quadratic_mesh_refuses_what_it_does_not_support(cube_mesh, model, conta
 
     with pytest.raises(TypeError, match="linear tetrahedra"):
         QuadraticTetMesh(cube_mesh.quadratic())
+
+
+@pytest.mark.parametrize("friction", [0.1, 0.0, math.inf])
+def test_reduced_contact_system_gives_the_full_systems_solution(lemon_mesh, friction, monkeypatch):
+    """Node contact solves its KKT system reduced to the DOFs no constraint fixes (``_solve_kkt_nodes``): the same
+    squeeze as the full system (``REDUCED_KKT = False``, what mortar contact solves) to rounding, iteration for
+    iteration, with sticking and slipping nodes (μ 0.1, on four- and ten-node tetrahedra), frictionless and bonded."""
+    from ymlab.fem import _ContactSet
+
+    for mesh in (lemon_mesh, lemon_mesh.quadratic()) if friction == 0.1 else (lemon_mesh,):
+        results = {}
+        for reduced in (False, True):
+            monkeypatch.setattr(_ContactSet, "REDUCED_KKT", reduced)
+            results[reduced] = squeeze(mesh, [0, 0, 0], [0, 1, 0], [1, 0, 0], 0.006, Material(1e5, 0.3), friction=friction, n_steps=6)
+        full, reduced = results[False], results[True]
+        assert [s.iterations for s in reduced.steps] == [s.iterations for s in full.steps]
+        assert reduced.normal_forces_n == pytest.approx(full.normal_forces_n, rel=1e-10)
+        u_full, u_reduced = full.steps[-1].displacement_m, reduced.steps[-1].displacement_m
+        assert np.abs(u_reduced - u_full).max() < 1e-9 * np.abs(u_full).max()
+        for a, b in zip(full.steps[-1].contact_forces_n, reduced.steps[-1].contact_forces_n):
+            assert np.abs(a - b).max() < 1e-9 * np.abs(a).max()
+        sticking = np.concatenate(full.steps[-1].sticking)
+        if friction == 0.1:
+            assert sticking.any() and not sticking.all()  # both kinds of contact row were in the reduced system
+        for a, b in zip(full.steps, reduced.steps):
+            assert [list(s) for s in a.sticking] == [list(s) for s in b.sticking]

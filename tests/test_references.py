@@ -101,6 +101,12 @@ def test_size_field_grades_from_its_points_and_scales_everywhere():
     assert SizeField(4e-3)((1, 2, 3)) == 4e-3
     with pytest.raises(ValueError, match="size_near <= size_far"):
         SizeField(1e-3, [(0, 0, 0)], 2e-3)
+    # the plain-float field gmsh calls is the formula as numpy computes it, to the last bit (the meshes stay the same)
+    rng = np.random.default_rng(3)
+    two = SizeField(6e-3, rng.normal(scale=0.02, size=(2, 3)), 1.5e-3, 11e-3, 0.4)
+    for x in rng.normal(scale=0.03, size=(500, 3)):
+        d = np.sqrt(((np.asarray(two.points_m) - x) ** 2).sum(axis=1)).min()
+        assert two(x) == min(6e-3, 1.5e-3 + 0.4 * max(0.0, d - 11e-3))
 
 
 @pytest.fixture(scope="module")

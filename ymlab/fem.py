@@ -358,6 +358,7 @@ class _ContactSet:
         self.length_scale = length_scale
         self.rigid_reaction = 0.0
         self.band = 0.0
+        self._rotated = None  # (S, signs, S in the nodes' bases) of the last reduced KKT solve
 
     def start_step(self, u):
         self.anchor = self.P @ u
@@ -412,6 +413,10 @@ class _ContactSet:
         return bool(np.isfinite(self.mu) and self.mu > 0)
 
     _STATE = ("status", "slip_dir", "anchor", "force", "lam_n", "slip_w", "rigid_reaction")
+
+    #: Node contact solves the KKT system reduced to the DOFs no constraint fixes (:meth:`_solve_kkt_nodes`, the
+    #: same solution to rounding, 5-50 × faster); False: the full system, as mortar contact always does.
+    REDUCED_KKT = True
 
     def solve(self, S, r, u, pad_offsets, current_modes=False, max_iter=200):
         """Solve S du − Fᵀλ − Q μ = r with active gaps closed, sticking nodes anchored, free modes fixed.
@@ -517,20 +522,16 @@ class _ContactSet:
         """
         n, m, q = len(self.X), len(sys_.target), Q.shape[1]
         act = sys_.act
+        node_of = self._point_nodes() if self.REDUCED_KKT else None
+        if node_of is not None:
+            return self._solve_kkt_nodes(sys_, S, r, u, Q, node_of)
         A = np.zeros((3 * n + m + q, 3 * n + m + q))
         A[: 3 * n, : 3 * n] = S
         rhs = r.copy()
         if np.isfinite(self.mu):
-            P_t = self.tangents.T @ self.tangents
-            for j in act[sys_.slip]:
-                s_j = self.slip_dir[j]
-                k = self.mu * max(self.lam_n[j], 0.0) / max(self.slip_w[j], 1e-9 * self.length_scale)
-                Pk = k * (P_t - np.outer(s_j, s_j))
-                nodes = np.flatnonzero(self.P[j])
-                w = self.P[j, nodes]
-                dofs = (3 * nodes[:, None] + np.arange(3)).ravel()
-                A[np.ix_(dofs, dofs)] += np.kron(np.outer(w, w), Pk)
-                rhs[dofs] -= np.kron(w, Pk @ (w @ u[nodes] - self.anchor[j]))
+            for dofs, K, term in self._slip_terms(sys_, u):
+                A[np.ix_(dofs, dofs)] += K
+                rhs[dofs] -= term
         A[: 3 * n, 3 * n : 3 * n + m] = -sys_.F.T
         A[: 3 * n, 3 * n + m :] = -Q
         A[3 * n : 3 * n + m, : 3 * n] = sys_.G
@@ -548,6 +549,107 @@ class _ContactSet:
         lam_n = sys_.lam[: len(act)]
         sys_.scale = max(np.abs(lam_n).max(initial=0), np.abs(r).max(initial=0), np.abs(S).max() * np.abs(sys_.target).max(initial=0), 1e-300)
         self.rigid_reaction = float(np.abs(sol[3 * n + m :]).max(initial=0) / sys_.scale)
+
+    def _slip_terms(self, sys_: _Linearised, u):
+        """K_slip, the linearisation of f_t = −μ f_n w/|w| across each slipping point's direction: per slipping
+        point (the DOFs of its nodes, its block of K_slip, and the block's term K_slip w to take from the right-hand side)."""
+        P_t = self.tangents.T @ self.tangents
+        for j in sys_.act[sys_.slip]:
+            s_j = self.slip_dir[j]
+            k = self.mu * max(self.lam_n[j], 0.0) / max(self.slip_w[j], 1e-9 * self.length_scale)
+            Pk = k * (P_t - np.outer(s_j, s_j))
+            nodes = np.flatnonzero(self.P[j])
+            w = self.P[j, nodes]
+            dofs = (3 * nodes[:, None] + np.arange(3)).ravel()
+            yield dofs, np.kron(np.outer(w, w), Pk), np.kron(w, Pk @ (w @ u[nodes] - self.anchor[j]))
+
+    def _point_nodes(self) -> np.ndarray | None:
+        """The retained node of each contact point where every point is one node (node contact: each row of P a
+        unit row, no node shared), else None (mortar contact)."""
+        P = self.P
+        cols = np.argmax(P, axis=1)
+        if P.shape[0] and not (np.array_equal(P[np.arange(len(P)), cols], np.ones(len(P))) and np.count_nonzero(P) == len(P)
+                               and len(np.unique(cols)) == len(cols)):
+            return None
+        return cols
+
+    def _solve_kkt_nodes(self, sys_: _Linearised, S, r, u, Q, node_of) -> None:
+        """:meth:`_solve_kkt` where each contact point is a node: the same system, reduced to the DOFs no
+        constraint fixes. In each retained node's basis (e₁ its pad's normal, c where it has none, e₂ and e₃ the
+        tangents) the rows G pick DOFs p (a normal per active node, both tangents of a sticking one), so ũ_p is the
+        target, the p rows of the equilibrium give λ = D⁻¹(S̃_pf ũ_f + S̃_pp ũ_p − Q̃_p μ − r̃_p) (D the force directions'
+        normal parts: 1, or n·(n − μ s) for a slipping node), and the rest is
+        [[S̃_ff − B D⁻¹ S̃_pf, B D⁻¹ Q̃_p − Q̃_f], [Q̃_fᵀ, 0]] [ũ_f, μ] = [r̃_f − S̃_fp ũ_p + B D⁻¹ (S̃_pp ũ_p − r̃_p), −Q̃_pᵀ ũ_p],
+        B the slipping forces' tangential parts on f: of size (free DOFs + q) instead of 3n + m + q."""
+        n, m, q = len(self.X), len(sys_.target), Q.shape[1]
+        act, stick = sys_.act, sys_.stick
+        # per node: columns (±c, t₁, t₂), the sign that of its pad's normal (+ where it touches none)
+        basis = np.vstack([self.normals[0], self.tangents]).T  # (3, 3)
+        sign = np.ones(n)
+        on = self.pad_of >= 0
+        sign[node_of[on]] = np.where(self.pad_of[on] == 0, 1.0, -1.0)
+        flip = np.ones((n, 3))
+        flip[:, 0] = sign
+        flip = flip.ravel()
+
+        def to_basis(V):  # Tᵀ V for V (3n, k)
+            return (basis.T @ V.reshape(n, 3, -1)).reshape(3 * n, -1) * flip[:, None]
+
+        cached = self._rotated
+        if cached is not None and cached[0] is S and np.array_equal(cached[1], flip):
+            St = cached[2]
+        else:  # S changes only as nodes are retained: a load step's iterations share one
+            St = to_basis(to_basis(S).T).T  # Tᵀ S T
+            self._rotated = (S, flip, St)
+        rhs = r.copy()
+        if np.isfinite(self.mu) and sys_.slip.any():
+            St = St.copy()
+            for dofs, K, term in self._slip_terms(sys_, u):  # one node's 3 DOFs each
+                T = basis * flip[dofs]
+                St[np.ix_(dofs, dofs)] += T.T @ K @ T
+                rhs[dofs] -= term
+        rt = to_basis(rhs[:, None])[:, 0]
+        Qt = to_basis(Q)
+        p = np.concatenate([3 * node_of[act], (3 * node_of[stick][:, None] + np.array([1, 2])).ravel()])
+        free = np.ones(3 * n, bool)
+        free[p] = False
+        f = np.flatnonzero(free)
+        # the force directions in the basis: normal part d on p, tangential parts on the slipping nodes' f DOFs
+        d = np.ones(m)
+        B = np.zeros((len(f), m))
+        rows = np.flatnonzero(sys_.slip)
+        if rows.size:
+            fdir = self.normals[self.pad_of[act[rows]]] - self.mu * self.slip_dir[act[rows]]
+            comp = fdir @ basis
+            comp[:, 0] *= np.where(self.pad_of[act[rows]] == 0, 1.0, -1.0)
+            d[rows] = comp[:, 0]
+            at = np.searchsorted(f, 3 * node_of[act[rows]][:, None] + np.array([1, 2]))
+            B[at[:, 0], rows], B[at[:, 1], rows] = comp[:, 1], comp[:, 2]
+        u_p = sys_.target
+        BD = B / d
+        S_pf, S_pp = St[np.ix_(p, f)], St[np.ix_(p, p)]
+        Q_p, Q_f = Qt[p], Qt[f]
+        nf = len(f)
+        A = np.zeros((nf + q, nf + q))
+        A[:nf, :nf] = St[np.ix_(f, f)] - BD @ S_pf
+        A[:nf, nf:] = BD @ Q_p - Q_f
+        A[nf:, :nf] = Q_f.T
+        b = np.concatenate([rt[f] - St[np.ix_(f, p)] @ u_p + BD @ (S_pp @ u_p - rt[p]), -Q_p.T @ u_p])
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
+                sol = scipy.linalg.solve(A, b, check_finite=False) if len(b) else b
+        except scipy.linalg.LinAlgError as exc:
+            raise RuntimeError("singular contact system: the contact set cannot hold the object") from exc
+        ut = np.zeros(3 * n)
+        ut[f], ut[p] = sol[:nf], u_p
+        mu_q = sol[nf:]
+        lam = (S_pf @ sol[:nf] + S_pp @ u_p - Q_p @ mu_q - rt[p]) / d
+        sys_.du = np.einsum("ak,ik->ia", basis, (ut * flip).reshape(n, 3))
+        sys_.lam = lam
+        lam_n = lam[: len(act)]
+        sys_.scale = max(np.abs(lam_n).max(initial=0), np.abs(r).max(initial=0), np.abs(S).max() * np.abs(sys_.target).max(initial=0), 1e-300)
+        self.rigid_reaction = float(np.abs(mu_q).max(initial=0) / sys_.scale)
 
     def _normal_update(self, sys_: _Linearised, u, pad_offsets, band: float = 0.0):
         """Proposed status: release nodes in tension, add penetrating ones (anchored where they land); with a
@@ -978,6 +1080,7 @@ class _Flexibility:
         self.dofs = np.zeros(0, np.int64)  # the DOFs whose flexibility is known, in the order of C's rows
         self.C = np.zeros((0, 0))
         self.col_of = {}
+        self._last = None  # (r_dofs, S) of the last stiffness
 
     def _columns(self, dofs, rows):
         """C[rows][:, dofs] from K_f⁻¹ applied to unit vectors at ``dofs``, in blocks (both free DOFs)."""
@@ -1007,7 +1110,10 @@ class _Flexibility:
         self.dofs, self.C = dofs_all, C
 
     def stiffness(self, r_dofs: np.ndarray):
-        """S (len(r), len(r)) on retained DOFs r (which contain the six support DOFs)."""
+        """S (len(r), len(r)) on retained DOFs r (which contain the six support DOFs); the last one is kept, since
+        a load step asks again for the same r until more nodes come into contact."""
+        if self._last is not None and np.array_equal(self._last[0], r_dofs):
+            return self._last[1]
         self.ensure(r_dofs)
         is_s = np.isin(r_dofs, self.s)
         f = r_dofs[~is_s]
@@ -1019,7 +1125,10 @@ class _Flexibility:
         s_pos = [int(np.flatnonzero(r_dofs == d)[0]) for d in self.s]
         L[:, s_pos] = -self.R[f] @ Rs_inv
         S = L.T @ scipy.linalg.solve(Cff, L, assume_a="pos")
-        return 0.5 * (S + S.T)
+        S = 0.5 * (S + S.T)
+        S.setflags(write=False)  # shared by the calls that ask for the same r
+        self._last = (np.array(r_dofs), S)
+        return S
 
     def fields(self, r_dofs: np.ndarray, S: np.ndarray, U_r: np.ndarray) -> np.ndarray:
         """Full displacement fields (3N, k) from retained displacements U_r (len(r), k): no load elsewhere, so

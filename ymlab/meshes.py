@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import hashlib
+import math
 import os
 from dataclasses import dataclass
 from functools import cached_property
@@ -478,8 +479,6 @@ class SizeField:
         if not (np.isfinite(self.size_far_m) and 0 < near <= self.size_far_m and self.near_m >= 0 and self.grade > 0):
             raise ValueError(f"a size field needs 0 < size_near <= size_far (m), near >= 0 and grade > 0, got {self}")
         object.__setattr__(self, "points_m", tuple(tuple(float(v) for v in q) for q in np.reshape(self.points_m, (-1, 3))))
-        # gmsh calls the field once per candidate vertex: the array is built once, not per call
-        object.__setattr__(self, "_points", np.asarray(self.points_m, float).reshape(-1, 3))
 
     def scaled(self, factor: float) -> "SizeField":
         near = None if self.size_near_m is None else self.size_near_m * factor
@@ -488,8 +487,11 @@ class SizeField:
     def __call__(self, x) -> float:
         if not self.points_m or self.size_near_m is None:
             return self.size_far_m
-        d = float(np.sqrt(((self._points - np.asarray(x, float)) ** 2).sum(axis=1)).min())
-        return min(self.size_far_m, self.size_near_m + self.grade * max(0.0, d - self.near_m))
+        # plain floats, not numpy: gmsh calls this ~10⁵ times a mesh (its 1-D meshing most), and numpy's per-call
+        # overhead made it most of the meshing time; the sums run in numpy's order, so the sizes are the same bits
+        x0, x1, x2 = (float(v) for v in x)
+        d2 = min((p0 - x0) * (p0 - x0) + (p1 - x1) * (p1 - x1) + (p2 - x2) * (p2 - x2) for p0, p1, p2 in self.points_m)
+        return min(self.size_far_m, self.size_near_m + self.grade * max(0.0, math.sqrt(d2) - self.near_m))
 
 
 def _gmsh_volume_mesh(build, size: SizeField, threads: int, netgen: bool = False) -> TetMesh:
