@@ -626,3 +626,18 @@ def test_reduced_contact_system_gives_the_full_systems_solution(lemon_mesh, fric
             assert sticking.any() and not sticking.all()  # both kinds of contact row were in the reduced system
         for a, b in zip(full.steps, reduced.steps):
             assert [list(s) for s in a.sticking] == [list(s) for s in b.sticking]
+
+
+def test_reduced_contact_system_in_the_neohookean_newton_steps(cube_mesh, monkeypatch):
+    """The Neo-Hookean squeeze's Newton steps condense a new tangent each time: the reduced system gives the full
+    one's squeeze there too (a cube between large pads at 10 % strain, sticking, slipping and frictionless)."""
+    from ymlab.fem import _ContactSet
+
+    for friction in (0.3, 0.0):
+        forces, iters = {}, {}
+        for reduced in (False, True):
+            monkeypatch.setattr(_ContactSet, "REDUCED_KKT", reduced)
+            r = cube_squeeze(cube_mesh, 0.1, Material(1e5, 0.3, "neohookean"), friction=friction, n_steps=3)
+            forces[reduced], iters[reduced] = r.normal_forces_n, [s.iterations for s in r.steps]
+        assert iters[True] == iters[False]
+        assert forces[True] == pytest.approx(forces[False], rel=1e-10)

@@ -9,9 +9,9 @@ import trimesh
 
 from ymlab.dataset import load_index
 from ymlab.gripper import PadGeometry
-from ymlab.model import SiameseRegressor, mirror_average_output
+from ymlab.model import MIRROR_FLIPS, SiameseRegressor, mirror_average_output, mirror_pairs, mirror_tactile
 from ymlab.tactile import TACTILE_CLIP_M, dataset_tactile_maps, gap_maps, tactile_shape
-from ymlab.training import TrainConfig, evaluate, load_model, preset, train
+from ymlab.training import evaluate, load_model, preset, train
 
 
 def _grid(pad=PadGeometry()):
@@ -64,8 +64,6 @@ def test_refusals():
             tactile_shape(PadGeometry(), bad)
         with pytest.raises(ValueError, match="clip_m"):
             gap_maps(s.vertices, s.faces, [0, 0, 0], [1, 0, 0], [0, 0, 1], clip_m=bad)
-    with pytest.raises(ValueError, match="augment_mirror"):
-        TrainConfig(tactile=True, augment_mirror=True)
 
 
 def test_a_datasets_maps_are_the_grasps_gap_maps_shared_by_their_samples(tiny_dataset):
@@ -103,8 +101,12 @@ def test_the_tactile_branch_is_an_input_the_model_needs_and_uses():
             m(d0, d1, s)
         with pytest.raises(ValueError, match="no tactile branch"):
             SiameseRegressor("small", "physics", 32).eval()(d0, d1, s, tac)
-        with pytest.raises(ValueError, match="mirrored views"):
-            mirror_average_output(m, d0, d1, s, tac)
+        # the four mirrored views, each with its maps mirrored: a mirrored sample has the same average
+        avg = mirror_average_output(m, d0, d1, s, tac)
+        for dims in MIRROR_FLIPS:
+            torch.testing.assert_close(mirror_average_output(m, d0.flip(dims), d1.flip(dims), s, mirror_tactile(tac, len(dims) == 1)), avg,
+                                       rtol=1e-5, atol=1e-6)
+        assert not torch.allclose(mirror_average_output(m, d0.flip(-1), d1.flip(-1), s, tac), avg)  # the maps left as they were
     assert any("tactile" in row[0] for row in m.layer_table())
 
 
@@ -159,8 +161,8 @@ def test_training_with_tactile_maps_records_them_and_evaluate_repeats_its_predic
     train(tiny_dataset, preset("cpu", epochs=1, image_size=32), tmp_path / "plain", progress=False)
     with pytest.raises(ValueError, match="without tactile maps"):
         estimate(tmp_path / "plain", *args, tactile=gaps_m)
-    with pytest.raises(ValueError, match="mirrored views"):
-        estimate(tmp_path / "run", *args, tactile=gaps_m, mirror_average=True)
+    mirrored = evaluate(tmp_path / "run", tiny_dataset, rows=[0], split_name="one", mirror_average=True)  # the maps mirrored with the views
+    assert estimate(tmp_path / "run", *args, tactile=gaps_m, mirror_average=True)["E_pa"] == pytest.approx(float(mirrored.E_pred_pa.iloc[0]), rel=1e-4)
     np.save(tmp_path / "gaps.npy", gaps_m)
     for name, x in (("d0.npy", args[0]), ("d1.npy", args[1])):
         np.save(tmp_path / name, x)
@@ -221,3 +223,42 @@ def test_the_contact_share_regression_recovers_a_power_law_per_object():
         contact_share_predictions(index, share, tr[obj[tr] == "box"], te)
     with pytest.raises(ValueError, match="share"):
         contact_share_predictions(index, np.where(np.arange(n) == 3, 0.0, share), tr, te)
+
+
+def test_a_reflected_object_and_grasp_give_each_pad_its_map_with_the_columns_reversed():
+    """What :func:`ymlab.model.mirror_tactile` relies on: under any reflection of the surface and the grasp, the grasp
+    frame's b = c × a turns against the reflected b, so each pad sees its own map mirrored along the pad's width."""
+    from ymlab.grasps import GraspSamplerConfig, sample_grasps
+    from ymlab.objects import make_object
+
+    surface = make_object("banana")
+    grasps = sample_grasps(surface, "banana", GraspSamplerConfig(n_grasps=2, seed=1, mu=0.3))
+    rng = np.random.default_rng(0)
+    for k in range(len(grasps)):
+        g = grasps[k]
+        maps = gap_maps(surface.vertices, surface.faces, g.center_m, g.closing, g.approach)
+        assert np.abs(maps - maps[:, :, ::-1]).max() > 1e-4  # not symmetric across the pad's width already
+        for _ in range(2):
+            n = rng.normal(size=3)
+            n /= np.linalg.norm(n)
+            R, p = np.eye(3) - 2 * np.outer(n, n), rng.normal(scale=0.01, size=3)  # a reflection through a plane through p
+            mirrored = gap_maps((surface.vertices - p) @ R.T + p, surface.faces[:, ::-1], R @ (g.center_m - p) + p, R @ g.closing, R @ g.approach)
+            assert np.abs(mirrored - maps[:, :, ::-1]).max() < 1e-12
+            assert np.abs(mirrored - maps).max() > 1e-4 and np.abs(mirrored - maps[:, ::-1]).max() > 1e-4
+
+
+def test_mirror_pairs_mirror_the_maps_with_their_images_and_train_a_tactile_model(tiny_dataset, tmp_path):
+    d0, d1 = torch.rand(64, 1, 8, 8), torch.rand(64, 1, 8, 8)
+    tac = torch.rand(64, 2, 40, 20)
+    m0, m1 = mirror_pairs(d0, d1, torch.Generator().manual_seed(5))
+    n0, n1, t = mirror_pairs(d0, d1, torch.Generator().manual_seed(5), tac)
+    assert torch.equal(m0, n0) and torch.equal(m1, n1)  # the same draws with the maps
+    kinds = set()
+    for i in range(64):
+        dims = next(dims for dims in MIRROR_FLIPS if torch.equal(n0[i], d0[i].flip(dims) if dims else d0[i]))
+        kinds.add(dims)
+        assert torch.equal(t[i], tac[i].flip(-1) if len(dims) == 1 else tac[i])
+    assert kinds == set(MIRROR_FLIPS)
+    r = train(tiny_dataset, preset("cpu", epochs=1, image_size=32, tactile=True, augment_mirror=True), tmp_path / "run", progress=False)
+    p = evaluate(r.out_dir, tiny_dataset, mirror_average=True)
+    assert len(p) and np.isfinite(p.E_pred_pa).all() and (p.E_pred_pa > 0).all()

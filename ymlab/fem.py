@@ -415,7 +415,8 @@ class _ContactSet:
     _STATE = ("status", "slip_dir", "anchor", "force", "lam_n", "slip_w", "rigid_reaction")
 
     #: Node contact solves the KKT system reduced to the DOFs no constraint fixes (:meth:`_solve_kkt_nodes`, the
-    #: same solution to rounding, 5-50 × faster); False: the full system, as mortar contact always does.
+    #: same solution to rounding; 5.8 → 0.8 s on a 1.41 mm rectangle squeeze); False: the full system, as mortar
+    #: contact always does.
     REDUCED_KKT = True
 
     def solve(self, S, r, u, pad_offsets, current_modes=False, max_iter=200):
@@ -598,9 +599,11 @@ class _ContactSet:
         cached = self._rotated
         if cached is not None and cached[0] is S and np.array_equal(cached[1], flip):
             St = cached[2]
-        else:  # S changes only as nodes are retained: a load step's iterations share one
+        else:
             St = to_basis(to_basis(S).T).T  # Tᵀ S T
-            self._rotated = (S, flip, St)
+            # a read-only S is linear elasticity's, shared until more nodes are retained (_Flexibility.stiffness):
+            # keep its rotation; a Newton step's S (Neo-Hookean) is new each time, and keeping it would only hold memory
+            self._rotated = None if S.flags.writeable else (S, flip, St)
         rhs = r.copy()
         if np.isfinite(self.mu) and sys_.slip.any():
             St = St.copy()

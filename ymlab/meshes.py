@@ -488,7 +488,8 @@ class SizeField:
         if not self.points_m or self.size_near_m is None:
             return self.size_far_m
         # plain floats, not numpy: gmsh calls this ~10⁵ times a mesh (its 1-D meshing most), and numpy's per-call
-        # overhead made it most of the meshing time; the sums run in numpy's order, so the sizes are the same bits
+        # overhead made it most of the meshing time; the sums run in the order numpy sums three numbers (left to
+        # right, as numpy 2 does for so short an axis), and sqrt is monotone and correctly rounded, so the sizes are the same bits
         x0, x1, x2 = (float(v) for v in x)
         d2 = min((p0 - x0) * (p0 - x0) + (p1 - x1) * (p1 - x1) + (p2 - x2) * (p2 - x2) for p0, p1, p2 in self.points_m)
         return min(self.size_far_m, self.size_near_m + self.grade * max(0.0, math.sqrt(d2) - self.near_m))

@@ -101,18 +101,33 @@ def augment_depth_images(images: torch.Tensor, sigma_m: float, generator: torch.
 MIRROR_FLIPS = ((), (-1,), (-2,), (-2, -1))
 
 
+def mirror_tactile(tactile: torch.Tensor, reflected) -> torch.Tensor:
+    """The pads' tactile maps (B, 2, rows, columns; :mod:`ymlab.tactile`) of the mirrored scene: under any reflection
+    of the object and the grasp (closing c and approach a reflected with it), the grasp frame's third axis b = c × a
+    turns against the reflected b, so a point at (c, a, b) coordinates (γ, α, β) lies at (γ, α, −β) in the mirrored
+    grasp's frame: each pad keeps its map with its columns (along b) reversed. ``reflected`` (bool, or a (B,) mask):
+    the view is a reflection, as an image flipped along one of its two axes is; flipped along both it is a rotation
+    by 180°, whose maps are the same. ``tests/test_tactile.py`` checks this on :func:`ymlab.tactile.gap_maps` of
+    reflected surfaces."""
+    if isinstance(reflected, bool):
+        return tactile.flip(-1) if reflected else tactile
+    return torch.where(reflected.view(-1, 1, 1, 1), tactile.flip(-1), tactile)
+
+
 def mirror_average_output(model: nn.Module, depth_initial: torch.Tensor, depth_final: torch.Tensor, scalars: torch.Tensor, tactile=None) -> torch.Tensor:
     """The network's output averaged over the four mirrored views of each pair (:data:`MIRROR_FLIPS`), the same flips
-    for both images: a test-time use of the mirror symmetry of :func:`mirror_pairs` (each view has the same label).
+    for both images, and for a model with tactile maps those maps mirrored with them (:func:`mirror_tactile`): a
+    test-time use of the mirror symmetry of :func:`mirror_pairs` (each view has the same label).
 
     For the physics head the output is standardised log g, so the estimate is E = F / exp(mean log g), the
     geometric mean of the four views' E; for the thesis head the mean of their E. The model must be in ``eval()``
     mode (in training mode batch normalisation would mix the views' statistics): ValueError otherwise."""
     if model.training:
         raise ValueError("mirror_average_output: put the model in eval() mode first")
-    if tactile is not None or getattr(model, "tactile", None) is not None:
-        raise ValueError("mirror_average_output: a model with tactile maps has no mirrored views (the maps' mirror is not derived)")
-    views = [model(*(d.flip(dims) if dims else d for d in (depth_initial, depth_final)), scalars) for dims in MIRROR_FLIPS]
+    views = []
+    for dims in MIRROR_FLIPS:
+        tac = None if tactile is None else mirror_tactile(tactile, len(dims) == 1)
+        views.append(model(*(d.flip(dims) if dims else d for d in (depth_initial, depth_final)), scalars, tac))
     return torch.stack(views).mean(0)
 
 
@@ -122,10 +137,12 @@ def check_dropout(p: float) -> None:
         raise ValueError(f"dropout must lie in [0, 1), got {p}")
 
 
-def mirror_pairs(depth_initial: torch.Tensor, depth_final: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+def mirror_pairs(depth_initial: torch.Tensor, depth_final: torch.Tensor, generator: torch.Generator, tactile: torch.Tensor | None = None):
     """Both images (B, 1, H, W) of each sample flipped left-right with probability 1/2 and, independently,
     top-bottom with probability 1/2 (the same flips for a sample's initial and final image), drawn from
-    ``generator``: a training-time augmentation.
+    ``generator``: a training-time augmentation. With ``tactile`` (B, 2, rows, columns) the pads' maps of each
+    sample are mirrored with its images (:func:`mirror_tactile`: columns reversed where exactly one flip was drawn)
+    and returned third; the draws are the same with or without them.
 
     A flipped image pair is the view of the mirrored scene: the object and the grasp reflected through a plane
     that contains the camera (the left-right flip mirrors the camera's side, φ → −φ; the top-bottom flip the
@@ -142,7 +159,9 @@ def mirror_pairs(depth_initial: torch.Tensor, depth_final: torch.Tensor, generat
     for d in (depth_initial, depth_final):
         d = torch.where(flips[:, 0].view(b, 1, 1, 1), d.flip(-1), d)
         out.append(torch.where(flips[:, 1].view(b, 1, 1, 1), d.flip(-2), d))
-    return out[0], out[1]
+    if tactile is None:
+        return out[0], out[1]
+    return out[0], out[1], mirror_tactile(tactile, flips[:, 0] ^ flips[:, 1])
 
 
 class SmallCNN(nn.Module):

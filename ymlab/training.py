@@ -69,7 +69,7 @@ class TrainConfig:
     depth_noise_m: float = 0.0  # training-time depth noise σ (m)
     depth_quantum_m: float = 0.0  # training-time depth step (m)
     augment_depth_noise_m: float = 0.0  # augmentation: depth noise σ (m) on the network's input pixels, new every epoch, training only
-    augment_mirror: bool = False  # augmentation: each training pair flipped left-right / top-bottom at random (model.mirror_pairs)
+    augment_mirror: bool = False  # augmentation: each training pair flipped left-right / top-bottom at random, tactile maps with it (model.mirror_pairs)
     dropout: float = 0.0  # probability of zeroing each image feature while training (model.SiameseRegressor)
     tactile: bool = False  # the pads' tactile gap maps (ymlab.tactile) as a third input, through the model's tactile branch
     flush_denormal: bool = False  # train with subnormal floats flushed to zero (torch.set_flush_denormal): faster on a CPU where subnormals arise (see train)
@@ -99,8 +99,6 @@ class TrainConfig:
             raise ValueError(f"split_seed must be None or a whole number >= 0, got {self.split_seed!r}")
         if self.split_seed is not None and self.split_seed == self.seed:  # the same split as None: one configuration, one checkpoint
             object.__setattr__(self, "split_seed", None)
-        if self.tactile and self.augment_mirror:
-            raise ValueError("tactile with augment_mirror: the tactile maps' mirror image is not derived; use one of the two")
         if not 0 <= self.val_fraction < 1:  # NaN fails too
             raise ValueError(f"val_fraction must lie in [0, 1), got {self.val_fraction}")
         if self.lr_schedule not in ("constant", "cosine"):
@@ -302,8 +300,10 @@ def _train_epoch(model, opt, norm, data: "_Batches", epoch: int, config: TrainCo
     losses = []
     for d0, d1, s, E, F, nu, tac, _ in data.batches(order, config.batch_size):
         d0, d1 = (augment_depth_images(d, config.augment_depth_noise_m, augment) for d in (d0, d1))
-        if config.augment_mirror:
+        if config.augment_mirror and tac is None:
             d0, d1 = mirror_pairs(d0, d1, augment)
+        elif config.augment_mirror:
+            d0, d1, tac = mirror_pairs(d0, d1, augment, tac)
         opt.zero_grad()
         out = model(d0.to(device), d1.to(device), s.to(device), None if tac is None else tac.to(device))
         loss = loss_fn(model, norm, out, E.to(device), F.to(device), nu.to(device))
