@@ -643,3 +643,32 @@ def test_21_quadratic_elements(quick_run):
         assert row["quadratic_over_hertz"] < hertz["linear_extrapolated_over_hertz"] < row["linear_over_hertz"]
         assert row["contact_nodes"] > 0 and row["n_nodes"] > row["n_tets"]
     assert r["reliable"] == sum(row["ref_reliable"] for row in r["rows"])
+
+
+def test_22_tactile_mirror(quick_run):
+    r = quick_run[0]["22_tactile_mirror"]["results"]
+    p = QUICK_PARAMETERS["22_tactile_mirror"]
+    candidates = r["candidates"]
+    assert set(candidates) == {"tactile maps", "tactile maps, mirrored views", "tactile maps, mirror", "tactile maps, mirror, mirrored views"}
+    runs = r["runs"]
+    sets = {"family test shapes", "thesis's four, gmsh mesh", "thesis's four, ftetwild mesh"}
+    assert {(x["candidate"], x["test set"], x["seed"]) for x in runs} == {(c, s, seed) for c in candidates for s in sets for seed in p["SEEDS"]}
+    for s in sets:
+        assert len({x["samples"] for x in runs if x["test set"] == s}) == 1  # every candidate on the same test samples
+    val = {}
+    for x in runs:
+        if x["test set"] == "family test shapes":
+            val.setdefault(x["candidate"], []).append(x["validation 95 % (%)"])
+    assert r["chosen"] == min(val, key=lambda c: sum(val[c]) / len(val[c]))  # chosen on validation only
+    # the plain tactile runs are notebook 19's (run before it here): the same numbers, and the comparison table says so
+    r19 = {(x["candidate"], x["test set"], x["seed"]): x["95 % (%)"] for x in quick_run[0]["19_tactile_new_shapes"]["results"]["runs"]}
+    plain = {(x["test set"], x["seed"]): x["95 % (%)"] for x in runs if x["candidate"] == "tactile maps"}
+    assert plain and all(v == pytest.approx(r19[("tactile maps", *k)], rel=1e-9) for k, v in plain.items())
+    assert len(r["against_19"]) == len(plain)
+    assert all(x["95 % (%)"] == pytest.approx(x["notebook 19's 95 % (%)"], rel=1e-9) for x in r["against_19"])
+    for trained in ("tactile maps", "tactile maps, mirror"):  # the mirrored views (maps mirrored with them) change the estimates
+        views = {(x["test set"], x["seed"]): x["95 % (%)"] for x in runs if x["candidate"] == f"{trained}, mirrored views"}
+        same = {(x["test set"], x["seed"]): x["95 % (%)"] for x in runs if x["candidate"] == trained}
+        assert views != same
+    mirror = {(x["test set"], x["seed"]): x["95 % (%)"] for x in runs if x["candidate"] == "tactile maps, mirror"}
+    assert mirror != plain  # the mirror augmentation trains other models

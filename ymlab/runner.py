@@ -59,6 +59,8 @@ QUICK_PARAMETERS: dict[str, dict] = {
     "20_four_levels": {"THESIS_OBJECTS": ["lemon"], "THESIS_GRASPS": 1, "FAMILY_MEMBERS": 1, "LEVELS": 4, "SIZE_NEAR_M": 5e-3,
                        "SIZE_FAR_M": 10e-3, "WORKERS": 1, "COARSE_LEVELS": 1},
     "21_quadratic_elements": {"THESIS_OBJECTS": ["lemon"], "THESIS_GRASPS": 1, "FAMILY_MEMBERS": 0, "HERTZ_LEVELS": 1, "WORKERS": 1},
+    "22_tactile_mirror": {"EPOCHS": 2, "IMAGE_SIZE": 32, "CAMERA_PX": 96, "FAMILY_SHAPES": 14, "FAMILY_GRASPS": 2, "FAMILY_SAMPLES": 4,
+                          "VAL_FRACTION": 0.15, "SEEDS": [0, 1], "THESIS_GRASPS": 2, "THESIS_SAMPLES": 2, "WORKERS": 1},  # 19's datasets and runs
 }
 
 

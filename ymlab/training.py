@@ -613,3 +613,40 @@ def run_split_rows(run_dir: str | Path, dataset_dir: str | Path, split: str) -> 
     if len(rows) == 0:
         raise ValueError(f"{run_dir}: has no {split} split (trained with test_split={cfg.test_split})")
     return rows
+
+
+def candidate_runs(folder: str | Path, candidates: dict, seeds, data_dir: str | Path, preset_name: str = "cpu", split: str = "object",
+                   val_fraction: float = 0.1, epochs: int | None = None, image_size: int | None = None, test_sets: dict | None = None,
+                   test_name: str = "family test shapes", **changes):
+    """Train and score model candidates under the test protocol (:func:`protocol_config`): for each candidate
+    ``name: (TrainConfig changes, mirrored views at test time, (run prefix, slug))`` and seed, the run in
+    ``run_dir(data_dir, preset_name, split, prefix, f"{slug}_s{seed}")`` (trained, or resumed, on ``folder``), scored on
+    its test part (``test_name``) and on every dataset folder of ``test_sets`` (name: folder, scored whole), with the
+    mirrored views (:func:`ymlab.model.mirror_average_output`) where the candidate asks for them, on validation too.
+    ``changes`` go to every candidate's configuration. Returns (one row per candidate, test set and seed: best
+    epoch, training seconds, :func:`ymlab.analysis.accuracy_summary`, :func:`ymlab.analysis.signed_error_summary`
+    and the run's validation 95 % error; and the scored predictions by (candidate, test set, seed)). What notebooks
+    19 and 22 compare; the choice among the candidates is the caller's, on the validation column."""
+    import pandas as pd
+
+    from .analysis import accuracy_summary, signed_error_summary, with_errors
+
+    index = load_index(folder)
+    rows, tested = [], {}
+    for name, (candidate_changes, views, (prefix, slug)) in candidates.items():
+        for seed in seeds:
+            cfg = protocol_config(preset_name, split, seed, val_fraction, epochs, image_size, **changes, **candidate_changes)
+            r = train(folder, cfg, run_dir(data_dir, preset_name, split, prefix, f"{slug}_s{seed}"))
+            tr, va, te = split_rows(index, cfg)
+            if split == "object" and set(index.object.iloc[te]) & set(index.object.iloc[tr]):
+                raise AssertionError(f"{name}, seed {seed}: a test object was trained on")
+            if views:
+                part = {s: with_errors(evaluate(r.out_dir, folder, rows=x, split_name=s, mirror_average=True)) for s, x in (("validation", va), ("test", te))}
+            else:
+                part = {s: with_errors(p) for s, p in r.predictions.groupby("split")}
+            sets = {test_name: part["test"], **{k: with_errors(evaluate(r.out_dir, f, mirror_average=views)) for k, f in (test_sets or {}).items()}}
+            for set_name, p in sets.items():
+                tested[(name, set_name, seed)] = p
+                rows.append({"candidate": name, "test set": set_name, "seed": seed, "best epoch": r.best_epoch, "training (s)": float(r.history.seconds.sum()),
+                             **accuracy_summary(p), **signed_error_summary(p), "validation 95 % (%)": float(np.percentile(part["validation"].error_pct, 95))})
+    return pd.DataFrame(rows), tested
