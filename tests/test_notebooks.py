@@ -510,17 +510,14 @@ def test_18_what_limits_new_grasps(quick_run):
             assert x["95 % (%)"] == pytest.approx(own[(x["option"], x["seed"])], rel=1e-12)
 
 
-def test_19_tactile_new_shapes(quick_run):
-    r = quick_run[0]["19_tactile_new_shapes"]["results"]
-    p = QUICK_PARAMETERS["19_tactile_new_shapes"]
+def _check_candidate_runs(r, seeds, names):
+    """Notebooks 19 and 22 (``training.candidate_runs``): every candidate, test set and seed scored, each test set on
+    the same samples for every candidate, and the choice made on the family's validation errors only. Returns the runs."""
     candidates = r["candidates"]
-    assert set(candidates) == {"baseline", "mirror", "mirror, mirrored views", "tactile maps"}
+    assert set(candidates) == names
     runs = r["runs"]
     sets = {"family test shapes", "thesis's four, gmsh mesh", "thesis's four, ftetwild mesh"}
-    assert {(x["candidate"], x["test set"], x["seed"]) for x in runs} == {(c, s, seed) for c in candidates for s in sets for seed in p["SEEDS"]}
-    for x in runs:
-        q = [x[k] for k in ("68 % (%)", "95 % (%)", "99.7 % (%)")]
-        assert all(math.isfinite(v) and v >= 0 for v in q) and q == sorted(q)
+    assert {(x["candidate"], x["test set"], x["seed"]) for x in runs} == {(c, s, seed) for c in candidates for s in sets for seed in seeds}
     for s in sets:
         assert len({x["samples"] for x in runs if x["test set"] == s}) == 1  # every candidate on the same test samples
     val = {}
@@ -528,6 +525,15 @@ def test_19_tactile_new_shapes(quick_run):
         if x["test set"] == "family test shapes":
             val.setdefault(x["candidate"], []).append(x["validation 95 % (%)"])
     assert r["chosen"] == min(val, key=lambda c: sum(val[c]) / len(val[c]))  # chosen on validation only
+    return runs
+
+
+def test_19_tactile_new_shapes(quick_run):
+    r = quick_run[0]["19_tactile_new_shapes"]["results"]
+    runs = _check_candidate_runs(r, QUICK_PARAMETERS["19_tactile_new_shapes"]["SEEDS"], {"baseline", "mirror", "mirror, mirrored views", "tactile maps"})
+    for x in runs:
+        q = [x[k] for k in ("68 % (%)", "95 % (%)", "99.7 % (%)")]
+        assert all(math.isfinite(v) and v >= 0 for v in q) and q == sorted(q)
     views = {(x["test set"], x["seed"]): x["95 % (%)"] for x in runs if x["candidate"] == "mirror, mirrored views"}
     plain = {(x["test set"], x["seed"]): x["95 % (%)"] for x in runs if x["candidate"] == "mirror"}
     assert views != plain  # the mirrored views change the estimates of the same runs
@@ -647,19 +653,8 @@ def test_21_quadratic_elements(quick_run):
 
 def test_22_tactile_mirror(quick_run):
     r = quick_run[0]["22_tactile_mirror"]["results"]
-    p = QUICK_PARAMETERS["22_tactile_mirror"]
-    candidates = r["candidates"]
-    assert set(candidates) == {"tactile maps", "tactile maps, mirrored views", "tactile maps, mirror", "tactile maps, mirror, mirrored views"}
-    runs = r["runs"]
-    sets = {"family test shapes", "thesis's four, gmsh mesh", "thesis's four, ftetwild mesh"}
-    assert {(x["candidate"], x["test set"], x["seed"]) for x in runs} == {(c, s, seed) for c in candidates for s in sets for seed in p["SEEDS"]}
-    for s in sets:
-        assert len({x["samples"] for x in runs if x["test set"] == s}) == 1  # every candidate on the same test samples
-    val = {}
-    for x in runs:
-        if x["test set"] == "family test shapes":
-            val.setdefault(x["candidate"], []).append(x["validation 95 % (%)"])
-    assert r["chosen"] == min(val, key=lambda c: sum(val[c]) / len(val[c]))  # chosen on validation only
+    runs = _check_candidate_runs(r, QUICK_PARAMETERS["22_tactile_mirror"]["SEEDS"],
+                                 {"tactile maps", "tactile maps, mirrored views", "tactile maps, mirror", "tactile maps, mirror, mirrored views"})
     # the plain tactile runs are notebook 19's (run before it here): the same numbers, and the comparison table says so
     r19 = {(x["candidate"], x["test set"], x["seed"]): x["95 % (%)"] for x in quick_run[0]["19_tactile_new_shapes"]["results"]["runs"]}
     plain = {(x["test set"], x["seed"]): x["95 % (%)"] for x in runs if x["candidate"] == "tactile maps"}
