@@ -208,6 +208,23 @@ def test_seed_summary_reports_mean_and_range_over_seeds():
     assert list(seed_summary(runs, "split", "within x2").columns) == ["split", "seeds", "within x2 mean"]  # one column by name
 
 
+def test_by_kind_quantiles_groups_family_members_by_kind_and_keeps_only_the_sets_asked():
+    from ymlab.analysis import by_kind_quantiles
+
+    rng = np.random.default_rng(0)
+    p = pd.DataFrame({"object": ["egg-0001"] * 100 + ["egg-0002"] * 100 + ["box-0003"] * 50, "error_pct": rng.uniform(0, 1, 250)})
+    p.loc[p.object == "box-0003", "error_pct"] *= 10.0
+    q = pd.DataFrame({"object": ["banana"] * 20, "error_pct": np.arange(20.0)})
+    tested = {("a", "family", 0): p, ("a", "four", 0): q, ("a", "other", 0): q}
+    out = by_kind_quantiles(tested, ["family", "four"]).set_index(["test set", "kind or object"])["95 % (%)"]
+    assert set(out.index) == {("family", "egg"), ("family", "box"), ("four", "banana")}  # "other" left out, members pooled by kind
+    assert out["family", "egg"] == pytest.approx(np.percentile(p.error_pct[:200], 95))
+    assert out["family", "box"] == pytest.approx(np.percentile(p.error_pct[200:], 95)) and out["family", "box"] > 5
+    assert out["four", "banana"] == pytest.approx(np.percentile(np.arange(20.0), 95))
+    with pytest.raises(ValueError, match="no predictions"):
+        by_kind_quantiles(tested, ["nothing"])
+
+
 def test_signed_error_summary_and_calibration_by_object_remove_a_known_bias():
     from ymlab.analysis import calibrate_by_object, signed_error_summary
 

@@ -467,8 +467,9 @@ def test_18_what_limits_new_grasps(quick_run):
     r = quick_run[0]["18_what_limits_new_grasps"]["results"]
     p = QUICK_PARAMETERS["18_what_limits_new_grasps"]
     conditions = r["conditions"]
-    assert len(conditions) == 6 and {v[0] for v in conditions.values()} == {"dataset mesh", "finer mesh"}
-    assert sum(bool(v[1].get("tactile")) for v in conditions.values()) == 2
+    assert len(conditions) == 8 and {v[0] for v in conditions.values()} == {"dataset mesh", "finer mesh"}
+    assert sum(bool(v[1].get("tactile")) for v in conditions.values()) == 4
+    assert sum(bool(v[1].get("tactile") and v[1].get("augment_mirror")) for v in conditions.values()) == 2  # the maps mirrored with the images
     runs = r["runs"]
     assert {(x["model"], x["scored on"], x["seed"]) for x in runs} == {(m, s, seed) for m in conditions for s in ("own labels", "other labels")
                                                                       for seed in p["SEEDS"]}
@@ -525,6 +526,13 @@ def _check_candidate_runs(r, seeds, names):
         if x["test set"] == "family test shapes":
             val.setdefault(x["candidate"], []).append(x["validation 95 % (%)"])
     assert r["chosen"] == min(val, key=lambda c: sum(val[c]) / len(val[c]))  # chosen on validation only
+    thesis = {"banana", "lemon", "orange", "rectangle"}
+    groups = {x["kind or object"] for x in r["by_kind"]}
+    assert thesis <= groups  # the thesis's four, every one tested
+    assert groups - thesis and groups <= {"ellipsoid", "superquadric", "tube", "egg", "capsule", "box", "blob"} | thesis
+    assert {x["candidate"] for x in r["by_kind"]} == names
+    assert all(x["seeds"] == len(seeds) for x in r["by_kind"] if x["kind or object"] in thesis)  # tested whole with every seed
+    assert all(1 <= x["seeds"] <= len(seeds) for x in r["by_kind"])  # a kind is tested by the seeds whose test shapes hold one
     return runs
 
 
@@ -541,10 +549,6 @@ def test_19_tactile_new_shapes(quick_run):
     r12 = {(x["configuration"], x["test set"], x["seed"]): x["95 % (%)"] for x in quick_run[0]["12_model_selection"]["results"]["runs"]}
     shared = [(x, r12[(x["candidate"], x["test set"], x["seed"])]) for x in runs if (x["candidate"], x["test set"], x["seed"]) in r12]
     assert shared and all(x["95 % (%)"] == pytest.approx(v, rel=1e-6) for x, v in shared)
-    groups = {x["kind or object"] for x in r["by_kind"]}
-    assert {"banana", "lemon", "orange", "rectangle"} <= groups  # the thesis's four, every one tested
-    assert groups - {"banana", "lemon", "orange", "rectangle"} and groups <= {"ellipsoid", "superquadric", "tube", "egg", "capsule", "box", "blob",
-                                                                           "banana", "lemon", "orange", "rectangle"}
 
 
 def test_20_four_levels(quick_run):
@@ -667,3 +671,7 @@ def test_22_tactile_mirror(quick_run):
         assert views != same
     mirror = {(x["test set"], x["seed"]): x["95 % (%)"] for x in runs if x["candidate"] == "tactile maps, mirror"}
     assert mirror != plain  # the mirror augmentation trains other models
+    kinds19 = {(x["test set"], x["kind or object"]): x["95 % (%) mean"] for x in quick_run[0]["19_tactile_new_shapes"]["results"]["by_kind"]
+               if x["candidate"] == "tactile maps"}
+    kinds = {(x["test set"], x["kind or object"]): x["95 % (%) mean"] for x in r["by_kind"] if x["candidate"] == "tactile maps"}
+    assert kinds.keys() == kinds19.keys() and all(v == pytest.approx(kinds19[k], rel=1e-9) for k, v in kinds.items())  # the same runs by kind

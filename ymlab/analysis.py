@@ -163,6 +163,22 @@ def seed_summary(runs: pd.DataFrame, by, columns=("95 % (%)",), spread=("95 % (%
     return runs.groupby(by, sort=False).agg(**aggs).reset_index()
 
 
+def by_kind_quantiles(tested: dict, sets, level: float = 95.0) -> pd.DataFrame:
+    """The error quantile at ``level`` % per kind of shape or per object: for every (candidate, test set, seed) →
+    predictions entry of ``tested`` (as :func:`ymlab.training.candidate_runs` returns it) whose test set is in
+    ``sets``, one row per group of the object name before its first "-" (a family member "egg-0012" counts as
+    "egg", a thesis object as itself), in order of appearance."""
+    rows = []
+    for (name, set_name, seed), p in tested.items():
+        if set_name not in sets:
+            continue
+        for g, x in p.groupby(p.object.str.split("-").str[0], sort=False):
+            rows.append({"candidate": name, "test set": set_name, "seed": seed, "kind or object": g, f"{level:g} % (%)": float(np.percentile(x.error_pct, level))})
+    if not rows:
+        raise ValueError(f"no predictions for the test sets {list(sets)}")
+    return pd.DataFrame(rows)
+
+
 def power_law_fit(n, error_pct, target_pct: float | None = None) -> dict:
     """Least-squares fit of a data-scaling curve in log-log: error ≈ a · n^(−α) (n training grasps, shapes or
     samples; error in %). Returns ``a``, ``alpha``, the residual scatter in log10 and, with ``target_pct``,
