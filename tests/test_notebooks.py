@@ -526,10 +526,12 @@ def _check_candidate_runs(r, seeds, names):
         if x["test set"] == "family test shapes":
             val.setdefault(x["candidate"], []).append(x["validation 95 % (%)"])
     assert r["chosen"] == min(val, key=lambda c: sum(val[c]) / len(val[c]))  # chosen on validation only
-    thesis = {"banana", "lemon", "orange", "rectangle"}
+    from ymlab.objects import FAMILY_KINDS, OBJECT_NAMES
+
+    thesis = set(OBJECT_NAMES)
     groups = {x["kind or object"] for x in r["by_kind"]}
     assert thesis <= groups  # the thesis's four, every one tested
-    assert groups - thesis and groups <= {"ellipsoid", "superquadric", "tube", "egg", "capsule", "box", "blob"} | thesis
+    assert groups - thesis and groups <= set(FAMILY_KINDS) | thesis
     assert {x["candidate"] for x in r["by_kind"]} == names
     assert all(x["seeds"] == len(seeds) for x in r["by_kind"] if x["kind or object"] in thesis)  # tested whole with every seed
     assert all(1 <= x["seeds"] <= len(seeds) for x in r["by_kind"])  # a kind is tested by the seeds whose test shapes hold one
