@@ -268,3 +268,40 @@ def test_member_error_correlation_is_one_for_alike_members_and_near_zero_for_ind
     assert member_error_correlation(half) == pytest.approx(0.5, abs=0.05)  # equal shared and own variance
     with pytest.raises(ValueError, match="at least two"):
         member_error_correlation(own[:1])
+
+
+def test_cross_validated_summary_pools_the_folds_and_refuses_overlapping_or_unequal_folds():
+    """Five folds of synthetic estimates with a per-grasp offset: the pooled test quantile is the quantile of all
+    folds' test errors together (not the mean of the folds'), per object too; the per-fold spread brackets it; the
+    grasp bootstrap's upper limit lies above the quantile; a sample tested twice, or options tested on other
+    samples, are refused."""
+    from ymlab.analysis import cross_validated_summary
+
+    rng = np.random.default_rng(0)
+    rows = [{"object": o, "grasp_id": g, "sample": f"{o}{g}-{k}", "E_true_pa": 1e5} for o in ("a", "b") for g in range(20) for k in range(6)]
+    base = pd.DataFrame(rows)
+    offset = dict(zip(zip(base.object, base.grasp_id), rng.normal(0, 0.05, len(base))))  # one error per grasp, correlated samples
+    base["E_pred_pa"] = 1e5 * (1 + np.array([offset[k] for k in zip(base.object, base.grasp_id)]) + rng.normal(0, 0.01, len(base)))
+    fold_of = base.grasp_id % 5
+
+    def folds(p):
+        return [{"test": p[fold_of == k].assign(split="test"), "validation": p[fold_of == (k + 1) % 5].assign(split="validation")} for k in range(5)]
+
+    worse = base.assign(E_pred_pa=1e5 + 2 * (base.E_pred_pa - 1e5))
+    t = cross_validated_summary({"model": folds(base), "worse": folds(worse)}, bound_pct=5.0).set_index("option")
+    err = np.abs(base.E_pred_pa / 1e5 - 1) * 100
+    assert t.loc["model", "95 % (%)"] == pytest.approx(np.percentile(err, 95)) and t.loc["model", "samples"] == len(base)
+    assert t.loc["model", "validation 95 % (%)"] == pytest.approx(np.percentile(err, 95))  # every sample validated once too
+    assert t.loc["model", "test 95 % a (%)"] == pytest.approx(np.percentile(err[base.object == "a"], 95))
+    per_fold = [np.percentile(err[fold_of == k], 95) for k in range(5)]
+    assert t.loc["model", "fold 95 % mean (%)"] == pytest.approx(np.mean(per_fold)) and t.loc["model", "fold 95 % min (%)"] == pytest.approx(min(per_fold))
+    assert t.loc["model", "fold 95 % min (%)"] <= t.loc["model", "95 % (%)"] <= t.loc["model", "fold 95 % max (%)"]
+    assert t.loc["worse", "95 % (%)"] == pytest.approx(2 * t.loc["model", "95 % (%)"], rel=0.05)
+    assert t.loc["model", "upper confidence limit 95 % (%)"] > t.loc["model", "95 % (%)"]
+    assert t.loc["model", "below 5 %"] == (t.loc["model", "upper confidence limit 95 % (%)"] < 5.0) and not t.loc["worse", "below 5 %"]
+    twice = folds(base)
+    twice[1]["test"] = pd.concat([twice[1]["test"], twice[0]["test"]])
+    with pytest.raises(ValueError, match="tested in two folds"):
+        cross_validated_summary({"model": twice})
+    with pytest.raises(ValueError, match="other samples"):
+        cross_validated_summary({"model": folds(base), "fewer": folds(base)[:4]})

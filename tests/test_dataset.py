@@ -368,6 +368,48 @@ def test_three_way_splits_never_share_a_grasp_or_an_object():
         split_three(index[index.object.isin(["a", "b"]) & (index.grasp_id < 2)], "grasp", 0.45)  # 4 grasps: 2 + 2 + 0
 
 
+def test_cross_validation_folds_test_and_validate_every_grasp_once_and_never_share_one():
+    import pandas as pd
+
+    from ymlab.dataset import split_folds
+    from ymlab.training import preset, split_rows
+
+    objects, per = {"a": 10, "b": 12, "c": 7}, 3  # grasps per object: not all divisible by the folds
+    index = pd.DataFrame([{"sample": i, "object": o, "grasp_id": g} for i, (o, g, _) in
+                          enumerate((o, g, k) for o, n in objects.items() for g in range(n) for k in range(per))])
+    key = lambda rows: set(zip(index.object[rows], index.grasp_id[rows]))  # noqa: E731
+    folds = [split_folds(index, "grasp", 5, k, seed=4) for k in range(5)]
+    tests = [key(te) for _, _, te in folds]
+    assert set().union(*tests) == key(np.arange(len(index))) and sum(len(t) for t in tests) == sum(objects.values())  # each grasp tested once
+    for k, (tr, va, te) in enumerate(folds):
+        assert sorted(np.concatenate([tr, va, te])) == list(range(len(index)))
+        assert not (key(tr) & key(va)) and not (key(tr) & key(te)) and not (key(va) & key(te))
+        assert key(va) == tests[(k + 1) % 5]  # validation is the next fold's test: every grasp validated once too
+        for o, n in objects.items():  # dealt per object: each fold holds n/5 of each object's grasps, rounded
+            assert {len([g for g in key(te) if g[0] == o])} <= {n // 5, -(-n // 5)}
+    again = split_folds(index, "grasp", 5, 2, seed=4)
+    assert all(np.array_equal(a, b) for a, b in zip(again, folds[2]))  # seeded
+    assert any(not np.array_equal(a, b) for a, b in zip(split_folds(index, "grasp", 5, 2, seed=5), folds[2]))
+    by_object = [split_folds(index, "object", 3, k) for k in range(3)]
+    tested = [set(index.object[te]) for _, _, te in by_object]
+    assert all(len(t) == 1 for t in tested) and set().union(*tested) == set(objects)  # each object the test set of one fold
+    # the training configuration's folds are these, the same partition for every fold of one split seed
+    cfg = preset("cpu", split="grasp", test_split=True, folds=5, fold=3, seed=7, split_seed=4)
+    assert all(np.array_equal(a, b) for a, b in zip(split_rows(index, cfg), folds[3]))
+    with pytest.raises(ValueError, match="n_folds must be"):
+        split_folds(index, "grasp", 2, 0)
+    with pytest.raises(ValueError, match="fold must be"):
+        split_folds(index, "grasp", 5, 5)
+    with pytest.raises(ValueError, match="cannot fill"):
+        split_folds(index, "object", 4, 0)  # three objects
+    with pytest.raises(ValueError, match="fold must be"):
+        preset("cpu", split="grasp", test_split=True, folds=5, fold=-1)
+    with pytest.raises(ValueError, match="need test_split"):
+        preset("cpu", split="grasp", folds=5)
+    with pytest.raises(ValueError, match="needs folds"):
+        preset("cpu", split="grasp", test_split=True, fold=2)
+
+
 def test_fewer_training_grasps_are_nested_per_object_and_leave_validation_and_test_alone():
     import pandas as pd
 

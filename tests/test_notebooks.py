@@ -677,3 +677,37 @@ def test_22_tactile_mirror(quick_run):
                if x["candidate"] == "tactile maps"}
     kinds = {(x["test set"], x["kind or object"]): x["95 % (%) mean"] for x in r["by_kind"] if x["candidate"] == "tactile maps"}
     assert kinds.keys() == kinds19.keys() and all(v == pytest.approx(kinds19[k], rel=1e-9) for k, v in kinds.items())  # the same runs by kind
+
+
+def test_23_cross_validated_grasps(quick_run):
+    r = quick_run[0]["23_cross_validated_grasps"]["results"]
+    folds = QUICK_PARAMETERS["23_cross_validated_grasps"]["FOLDS"]
+    parts = r["fold_grasps"]
+    assert sorted(parts) == [str(k) for k in range(folds)]
+    every = {tuple(g) for k in parts for p in parts[k].values() for g in p}
+    for k, v in parts.items():  # no grasp in two parts of a fold; validation is the next fold's test
+        tr, va, te = ({tuple(g) for g in v[p]} for p in ("train", "validation", "test"))
+        assert not (tr & va) and not (tr & te) and not (va & te) and tr | va | te == every
+        assert va == {tuple(g) for g in parts[str((int(k) + 1) % folds)]["test"]}
+    tested = [tuple(g) for v in parts.values() for g in v["test"]]
+    assert len(tested) == len(set(tested)) == len(every)  # every grasp tested exactly once
+    assert {x["model"] for x in r["fold_runs"]} and len(r["fold_runs"]) == 4 * folds
+    summary = r["summary"]
+    for labels in ("dataset mesh", "finer mesh"):
+        rows = [x for x in summary if x["labels"] == labels]
+        nets = sorted({x["model"] for x in r["fold_runs"] if x["model"].startswith(labels)})
+        assert {x["option"] for x in rows} == {"regression", *nets, *(f"{m} + regression" for m in nets)}
+        assert r["chosen"][labels] == min(rows, key=lambda x: x["validation 95 % (%)"])["option"]
+        assert [x["option"] for x in rows if x["chosen"]] == [r["chosen"][labels]]
+        for x in rows:
+            assert x["samples"] == r["samples"] and x["folds"] == folds  # pooled: every sample of the dataset tested once
+            q = [x[k] for k in ("68 % (%)", "95 % (%)", "99.7 % (%)")]
+            assert all(math.isfinite(v) and v >= 0 for v in q) and q == sorted(q)
+            assert x["fold 95 % min (%)"] <= x["fold 95 % mean (%)"] <= x["fold 95 % max (%)"]
+            assert x["upper confidence limit 95 % (%)"] >= x["95 % (%)"] * 0.999
+            assert 0 <= x["within x1.1"] <= x["within x2"] <= x["within x10"] <= 1
+    # a network alone: its pooled per-fold test 95 % are the runs' own
+    for name in {x["model"] for x in r["fold_runs"]}:
+        row = next(x for x in summary if x["option"] == name)
+        per_fold = [x["test 95 % (%)"] for x in r["fold_runs"] if x["model"] == name]
+        assert row["fold 95 % mean (%)"] == pytest.approx(statistics.mean(per_fold), rel=1e-9)

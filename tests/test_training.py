@@ -154,6 +154,17 @@ def test_a_test_split_run_reports_test_rows_and_evaluate_remakes_them(tiny_datas
     assert set(two_way.predictions.split) == {"train", "validation"}
     assert main(["evaluate", str(tmp_path / "two"), str(tiny_dataset), "--split", "test"]) == 2
     assert "no test split" in capsys.readouterr().err
+    # a cross-validation fold from the command line: its test rows are split_folds', and evaluate remakes them
+    from ymlab.dataset import load_index, split_folds
+    from ymlab.training import run_config
+
+    assert main(["train", str(tiny_dataset), "--epochs", "1", "--image-size", "32", "--split", "grasp", "--folds", "3", "--fold", "1",
+                 "--out", str(tmp_path / "cv")]) == 0
+    capsys.readouterr()
+    cv = run_config(tmp_path / "cv")
+    assert (cv.folds, cv.fold, cv.test_split) == (3, 1, True)
+    assert main(["evaluate", str(tmp_path / "cv"), str(tiny_dataset), "--split", "test"]) == 0
+    assert json.loads(capsys.readouterr().out)["samples"] == len(split_folds(load_index(tiny_dataset), "grasp", 3, 1, seed=0)[2]) > 0
 
 
 def test_robot_sensors_at_train_and_test_time(tiny_dataset, tmp_path):

@@ -216,7 +216,8 @@ def _cmd_train(args):
     changes = {k: v for k, v in {"epochs": args.epochs, "image_size": args.image_size, "split": args.split, "holdout_object": args.holdout_object,
                                  "device": args.device, "seed": args.seed, "split_seed": args.split_seed, "force_noise_n": args.force_noise, "depth_noise_m": args.depth_noise,
                                  "depth_quantum_m": args.depth_quantum, "sensors": args.sensors,
-                                 "augment_depth_noise_m": args.augment_depth_noise, "dropout": args.dropout}.items() if v is not None}
+                                 "augment_depth_noise_m": args.augment_depth_noise, "dropout": args.dropout, "folds": args.folds,
+                                 "fold": args.fold}.items() if v is not None}
     if args.augment_mirror:
         changes["augment_mirror"] = True
     if args.tactile:
@@ -227,7 +228,7 @@ def _cmd_train(args):
         changes["holdout_object"] = tuple(args.holdout_object.split(","))
     if args.predict_nu:
         changes["predict_nu"] = True
-    if args.test_split:
+    if args.test_split or args.folds is not None:
         changes["test_split"] = True
     config = preset(args.preset, **changes)
     out = args.out or run_dir("data", args.preset, config.split)
@@ -414,6 +415,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split-seed", type=int, help="seed of the split where it differs from --seed (an ensemble's members on one split); default: --seed")
     p.add_argument("--sensors", help="a named training-time sensor model (ideal, robot, robot_close, d405, encoder: ymlab.sensors.SENSOR_PRESETS)")
     p.add_argument("--test-split", action="store_true", help="hold out a test set too (train/validation/test; see dataset.split_three)")
+    p.add_argument("--folds", type=int, help="cross-validation by --split: this many folds, --fold the test one, the next validation (dataset.split_folds)")
+    p.add_argument("--fold", type=int, help="with --folds: which fold (0 … folds-1) is the test set; default 0")
     p.add_argument("--out", help="training folder (default data/training/<preset>_<split>)")
     p.set_defaults(func=_cmd_train)
 

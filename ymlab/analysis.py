@@ -179,6 +179,44 @@ def by_kind_quantiles(tested: dict, sets, level: float = 95.0) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def cross_validated_summary(options: dict, level: float = 95.0, bound_pct: float | None = None, n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
+    """One row per option of a cross-validation (:func:`ymlab.dataset.split_folds`): ``options`` maps an option's
+    name to its folds, each a {"validation": predictions, "test": predictions} dict. Every sample is tested in one
+    fold and validated in one, so the quantiles pool the folds:
+
+    - ``validation {level} % (%)``: over all folds' validation samples (what a choice among options may use);
+    - :func:`accuracy_summary` of all folds' test samples, and ``test {level} % {object} (%)`` per object;
+    - ``fold {level} % mean / min / max (%)``: the per-fold test quantiles' spread;
+    - with ``bound_pct``, :func:`hypothesis_test`'s one-sided 95 % upper confidence limit of the pooled test
+      quantile, resampling grasps, and whether it lies below ``bound_pct``.
+
+    ValueError for folds that test a sample twice or options tested on different samples."""
+    rows, tested = [], None
+    for name, folds in options.items():
+        folds = list(folds)
+        if not folds:
+            raise ValueError(f"{name}: no folds")
+        pooled = {k: with_errors(pd.concat([f[k] for f in folds], ignore_index=True)) for k in ("validation", "test")}
+        keys = ("object", "grasp_id", "sample") if "sample" in pooled["test"] else ("object", "grasp_id")
+        if pooled["test"].duplicated(list(keys)).any():
+            raise ValueError(f"{name}: a sample is tested in two folds; folds must partition the samples")
+        here = sorted(map(tuple, pooled["test"][list(keys)].astype(str).to_numpy()))
+        if tested is not None and here != tested:
+            raise ValueError(f"{name}: tested on other samples than the options before it")
+        tested = here
+        per_fold = [float(np.percentile(with_errors(f["test"]).error_pct, level)) for f in folds]
+        row = {"option": name, "folds": len(folds), f"validation {level:g} % (%)": float(np.percentile(pooled["validation"].error_pct, level)),
+               **accuracy_summary(pooled["test"]), **signed_error_summary(pooled["test"]),
+               f"fold {level:g} % mean (%)": float(np.mean(per_fold)), f"fold {level:g} % min (%)": min(per_fold),
+               f"fold {level:g} % max (%)": max(per_fold),
+               **{f"test {level:g} % {o} (%)": float(np.percentile(x.error_pct, level)) for o, x in pooled["test"].groupby("object", sort=False)}}
+        if bound_pct is not None:
+            h = hypothesis_test(pooled["test"].assign(split="test"), "test", bound_pct, level, n_boot, seed)
+            row.update({f"upper confidence limit {level:g} % (%)": h["upper_confidence_limit_pct"], f"below {bound_pct:g} %": h["holds"]})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def power_law_fit(n, error_pct, target_pct: float | None = None) -> dict:
     """Least-squares fit of a data-scaling curve in log-log: error ≈ a · n^(−α) (n training grasps, shapes or
     samples; error in %). Returns ``a``, ``alpha``, the residual scatter in log10 and, with ``target_pct``,

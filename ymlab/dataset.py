@@ -662,6 +662,43 @@ def split_three(index, by: str = "sample", val_fraction: float = 0.2, seed: int 
     return _split(index, by, val_fraction, seed, holdout_object, test=True)
 
 
+def split_folds(index, by: str = "grasp", n_folds: int = 5, fold: int = 0, seed: int = 0):
+    """(train, validation, test rows) of fold ``fold`` of a ``n_folds``-fold cross-validation: the groups (grasps,
+    objects or samples, by ``by``) are dealt at random into ``n_folds`` folds; fold ``fold`` is the test set and fold
+    ``fold + 1`` (mod ``n_folds``) validation, the rest train. Over ``fold = 0 … n_folds − 1`` every group is tested
+    exactly once and validated exactly once, so a test quantile can pool all of them.
+
+    By grasp the folds are dealt per object (each object's grasps in a seeded order, dealt in turn, the turn carried
+    from one object to the next), so every fold holds about 1/``n_folds`` of each object's grasps. ``seed`` draws
+    the folds: the same seed gives the same partition for every ``fold``."""
+    if isinstance(n_folds, bool) or not isinstance(n_folds, (int, np.integer)) or n_folds < 3:
+        raise ValueError(f"n_folds must be a whole number >= 3 (train, validation and test folds), got {n_folds!r}")
+    if isinstance(fold, bool) or not isinstance(fold, (int, np.integer)) or not 0 <= fold < n_folds:
+        raise ValueError(f"fold must be a whole number in [0, {n_folds}), got {fold!r}")
+    rng = np.random.default_rng([seed, 611953])  # a stream of its own: split_three's draws are unchanged
+    n = len(index)
+    if by == "sample":
+        keys, strata = np.arange(n).astype(str), np.zeros(n, int)
+    elif by == "grasp":
+        keys, strata = _grasp_keys(index), index.object.astype(str).to_numpy()
+    elif by == "object":
+        keys = index.object.astype(str).to_numpy()
+        strata = np.zeros(n, int)
+    else:
+        raise ValueError(f"split by 'sample', 'grasp' or 'object', not {by!r}")
+    fold_of, turn = {}, 0
+    for stratum in sorted(set(strata.tolist())):
+        groups = np.array(sorted(set(keys[strata == stratum].tolist())))
+        for j, g in enumerate(rng.permutation(groups)):
+            fold_of[g] = (turn + j) % n_folds
+        turn = (turn + len(groups)) % n_folds
+    if len(set(fold_of.values())) < n_folds:
+        raise ValueError(f"{len(fold_of)} {by}s cannot fill {n_folds} folds; choose fewer folds")
+    f = np.array([fold_of[k] for k in keys])
+    is_test, is_val = f == fold, f == (fold + 1) % n_folds
+    return np.flatnonzero(~(is_test | is_val)), np.flatnonzero(is_val), np.flatnonzero(is_test)
+
+
 def _grasp_keys(index):
     return (index.object.astype(str) + "/" + index.grasp_id.astype(str)).to_numpy()
 

@@ -33,7 +33,7 @@ import torch
 if TYPE_CHECKING:
     import pandas as pd
 
-from .dataset import SqueezeDataset, config_hash, load_index, split_indices, split_three
+from .dataset import SqueezeDataset, config_hash, load_index, split_folds, split_indices, split_three
 from .sensors import DEPTH_NOISE_STREAM, SENSOR_PRESETS, camera_depth, measured_distances, measured_forces, sensor_noise
 from .store import DEPTH_KEYS, DatasetFolder, atomic_path
 from .model import (Normalizer, SiameseRegressor, augment_depth_images, check_dropout, loss_fn, mirror_average_output, mirror_pairs, predict_E,
@@ -62,6 +62,8 @@ class TrainConfig:
     val_fraction: float = 0.2
     holdout_object: str | tuple | None = None  # one object's name or several (split "object")
     test_split: bool = False  # hold out a test set too (dataset.split_three); False: the thesis's train/validation
+    folds: int | None = None  # cross-validation (dataset.split_folds): this many folds by ``split``, test = fold ``fold``, validation = the next; None: a split by ``val_fraction``
+    fold: int = 0  # which fold is the test set (with ``folds``)
     train_grasps_per_object: int | None = None  # train on this many of each object's training grasps (nested; None: all)
     train_objects: int | None = None  # train on this many of the training objects (nested; None: all), e.g. shapes of a family
     predict_nu: bool = False
@@ -107,6 +109,15 @@ class TrainConfig:
             raise ValueError(f"split must be 'sample', 'grasp' or 'object', got {self.split!r}")
         if self.test_split and (self.split != "object" or self.holdout_object is None) and not 0 < self.val_fraction < 0.5:
             raise ValueError(f"test_split takes val_fraction of the data for validation and as much for test: it must lie in (0, 0.5), got {self.val_fraction}")
+        if self.folds is not None:
+            if isinstance(self.folds, bool) or not isinstance(self.folds, (int, np.integer)) or self.folds < 3:
+                raise ValueError(f"folds must be None or a whole number >= 3, got {self.folds!r}")
+            if isinstance(self.fold, bool) or not isinstance(self.fold, (int, np.integer)) or not 0 <= self.fold < self.folds:
+                raise ValueError(f"fold must be a whole number in [0, {self.folds}), got {self.fold!r}")
+            if self.holdout_object is not None or not self.test_split:
+                raise ValueError("folds make train, validation and test folds: they need test_split=True and no holdout_object")
+        elif self.fold != 0:
+            raise ValueError(f"fold {self.fold!r} needs folds (the number of folds)")
         self.noise  # validates the noise levels (SensorNoise)
 
     @property
@@ -359,11 +370,14 @@ def split_rows(index, config: TrainConfig):
     ``config.test_split``): the one place a run's split is made, so ``evaluate`` can remake it. With
     ``train_grasps_per_object`` the training rows keep only that many grasps of each object
     (:func:`fewer_grasps`), with ``train_objects`` only that many of the training objects (:func:`fewer_objects`);
-    validation and test are unchanged. All of them are drawn with ``config.split_seed`` where it is set, else
+    validation and test are unchanged. With ``config.folds`` the three are fold ``config.fold``'s of a
+    cross-validation (:func:`ymlab.dataset.split_folds`; ``val_fraction`` unused). All of them are drawn with ``config.split_seed`` where it is set, else
     with ``config.seed``."""
     seed = config.split_seed_used
     args = (index, config.split, config.val_fraction, seed, config.holdout_object)
-    if config.test_split:
+    if config.folds is not None:
+        tr, va, te = split_folds(index, config.split, config.folds, config.fold, seed)
+    elif config.test_split:
         tr, va, te = split_three(*args)
     else:
         (tr, va), te = split_indices(*args), np.array([], int)
