@@ -696,7 +696,8 @@ def test_23_cross_validated_grasps(quick_run):
     for labels in ("dataset mesh", "finer mesh"):
         rows = [x for x in summary if x["labels"] == labels]
         nets = sorted({x["model"] for x in r["fold_runs"] if x["model"].startswith(labels)})
-        assert {x["option"] for x in rows} == {"regression", *nets, *(f"{m} + regression" for m in nets)}
+        regs = ("regression", "regression, free edge")
+        assert {x["option"] for x in rows} == {*regs, *nets, *(f"{m} + {g}" for m in nets for g in regs)}
         assert r["chosen"][labels] == min(rows, key=lambda x: x["validation 95 % (%)"])["option"]
         assert [x["option"] for x in rows if x["chosen"]] == [r["chosen"][labels]]
         for x in rows:

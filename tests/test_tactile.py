@@ -225,6 +225,39 @@ def test_the_contact_share_regression_recovers_a_power_law_per_object():
         contact_share_predictions(index, np.where(np.arange(n) == 3, 0.0, share), tr, te)
 
 
+def test_the_free_edge_is_the_touched_outline_inside_the_faces_and_the_regression_learns_its_term():
+    """free_edge_m: a pad wholly touching reads 0, a pad touched up to a straight edge across its width reads the
+    width, a centred square patch its perimeter (each pad counted); the regression with the free-edge term
+    recovers g = c · s^a · w^b · exp(k ℓ/P) where the share-and-width one cannot."""
+    import pandas as pd
+
+    from ymlab.analysis import PADS_PERIMETER_M, contact_share_predictions, with_errors
+    from ymlab.tactile import TACTILE_PIXEL_M, free_edge_m, tactile_shape
+
+    rows, cols = tactile_shape()
+    full = np.zeros((1, 2, rows, cols))
+    half = np.ones((1, 2, rows, cols))
+    half[:, 0, : rows // 2] = 0.0  # pad 0 touched on the half nearer its top: an edge across its width; pad 1 sees nothing
+    patch = np.ones((1, 2, rows, cols))
+    patch[:, 1, 10:16, 4:10] = 0.2  # a 6 × 6-pixel patch within the gap on pad 1
+    edge = free_edge_m(np.concatenate([full, half, patch]), 1.5e-3)
+    np.testing.assert_allclose(edge, [0.0, cols * TACTILE_PIXEL_M, 24 * TACTILE_PIXEL_M])
+    assert PADS_PERIMETER_M == pytest.approx(0.12)
+    with pytest.raises(ValueError, match="gap_m"):
+        free_edge_m(full, 4e-3)
+    rng = np.random.default_rng(1)
+    n = 2000
+    share, width, ell = rng.uniform(0.2, 1.0, n), rng.uniform(0.03, 0.08, n), rng.uniform(0.0, 0.04, n)
+    g = 2e-4 * share ** 0.8 * width ** -0.5 * np.exp(-3.0 * ell / PADS_PERIMETER_M)
+    E = rng.uniform(2e4, 5e5, n)
+    index = pd.DataFrame({"sample": np.arange(n), "object": "box", "grasp_id": np.arange(n), "E_pa": E, "force_n": E * g, "distance_initial_m": width})
+    tr, te = np.arange(0, n, 2), np.arange(1, n, 2)
+    assert with_errors(contact_share_predictions(index, share, tr, te, free_edge_m=ell)).error_pct.max() < 0.5
+    assert with_errors(contact_share_predictions(index, share, tr, te)).error_pct.max() > 10.0
+    with pytest.raises(ValueError, match="free_edge_m"):
+        contact_share_predictions(index, share, tr, te, free_edge_m=-ell)
+
+
 def test_a_reflected_object_and_grasp_give_each_pad_its_map_with_the_columns_reversed():
     """What :func:`ymlab.model.mirror_tactile` relies on: under any reflection of the surface and the grasp, the grasp
     frame's b = c × a turns against the reflected b, so each pad sees its own map mirrored along the pad's width."""

@@ -465,13 +465,26 @@ def geometry_predictions(index: pd.DataFrame, geom: pd.DataFrame, train_rows, ro
     return _g_predictions(index, rows, np.exp(fitted + offset[rows]), log_g[rows], split_name)
 
 
-def contact_share_predictions(index: pd.DataFrame, share, train_rows, rows, split_name: str = "test") -> pd.DataFrame:
+def _pads_perimeter_m() -> float:
+    from .gripper import PadGeometry
+
+    pad = PadGeometry()
+    return 4 * (pad.length_m + pad.width_m)
+
+
+#: both pads' outlines (m) of the default pad (:class:`ymlab.gripper.PadGeometry`): 4 (20 + 10 mm) = 0.12 m
+PADS_PERIMETER_M = _pads_perimeter_m()
+
+
+def contact_share_predictions(index: pd.DataFrame, share, train_rows, rows, split_name: str = "test", free_edge_m=None) -> pd.DataFrame:
     """A tactile-feature baseline for objects seen in training: per object, log g = β₀ + β₁ log s + β₂ log w fitted
     by least squares on the training rows' measured log(F/E), with s the pads' contact share
     (:func:`ymlab.tactile.contact_share`, one value per row of ``index``, in (0, 1]) and w the initial tip distance
-    (m); then E = F / g. The fit is :func:`geometry_predictions`' (standardised features, a ridge penalty of one
-    sample's weight), per object. ValueError for an object of ``rows`` without training rows, or a share outside
-    (0, 1]."""
+    (m); then E = F / g. With ``free_edge_m`` (one length per row, :func:`ymlab.tactile.free_edge_m`) a third term
+    β₃ ℓ/P, ℓ the touched region's outline inside the faces and P the pads' perimeter (both pads: 4 (length +
+    width) of the default pad, 0.12 m), for the compliance a free edge beside the pressed patch adds. The fit is
+    :func:`geometry_predictions`' (standardised features, a ridge penalty of one sample's weight), per object.
+    ValueError for an object of ``rows`` without training rows, a share outside (0, 1] or a negative length."""
     train_rows, rows = np.asarray(train_rows), np.asarray(rows)
     share = np.asarray(share, float)
     if share.shape != (len(index),) or not ((share > 0) & (share <= 1)).all():
@@ -479,6 +492,11 @@ def contact_share_predictions(index: pd.DataFrame, share, train_rows, rows, spli
     obj = index.object.astype(str).to_numpy()
     log_g = np.log((index.force_n / index.E_pa).to_numpy())
     X = np.stack([np.log(share), np.log(index.distance_initial_m.to_numpy())], axis=1)
+    if free_edge_m is not None:
+        edge = np.asarray(free_edge_m, float)
+        if edge.shape != (len(index),) or not (np.isfinite(edge) & (edge >= 0)).all():
+            raise ValueError("free_edge_m must hold one finite length >= 0 (m) per row of the index")
+        X = np.column_stack([X, edge / PADS_PERIMETER_M])
     g = np.full(len(rows), np.nan)
     for name in np.unique(obj[rows]):
         fit, here = train_rows[obj[train_rows] == name], obj[rows] == name
