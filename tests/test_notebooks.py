@@ -712,3 +712,8 @@ def test_23_cross_validated_grasps(quick_run):
         row = next(x for x in summary if x["option"] == name)
         per_fold = [x["test 95 % (%)"] for x in r["fold_runs"] if x["model"] == name]
         assert row["fold 95 % mean (%)"] == pytest.approx(statistics.mean(per_fold), rel=1e-9)
+    against = r["labels_against_g_inf"]  # notebook 05's g∞ (run before it here) for the grasps both have
+    if against is not None:
+        assert {x["labels"] for x in against} == {"dataset mesh", "finer mesh"}
+        for x in against:
+            assert x["grasps"] >= 1 and math.isfinite(x["median offset (%)"]) and x["spread: std of log (%)"] >= 0
