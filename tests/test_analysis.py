@@ -297,11 +297,38 @@ def test_cross_validated_summary_pools_the_folds_and_refuses_overlapping_or_uneq
     assert t.loc["model", "fold 95 % mean (%)"] == pytest.approx(np.mean(per_fold)) and t.loc["model", "fold 95 % min (%)"] == pytest.approx(min(per_fold))
     assert t.loc["model", "fold 95 % min (%)"] <= t.loc["model", "95 % (%)"] <= t.loc["model", "fold 95 % max (%)"]
     assert t.loc["worse", "95 % (%)"] == pytest.approx(2 * t.loc["model", "95 % (%)"], rel=0.05)
-    assert t.loc["model", "upper confidence limit 95 % (%)"] > t.loc["model", "95 % (%)"]
-    assert t.loc["model", "below 5 %"] == (t.loc["model", "upper confidence limit 95 % (%)"] < 5.0) and not t.loc["worse", "below 5 %"]
+    h = hypothesis_test(with_errors(base.assign(split="test")), "test", 5.0, n_boot=2000, seed=0)  # the grasp bootstrap on all samples at once
+    assert t.loc["model", "upper confidence limit 95 % (%)"] == pytest.approx(h["upper_confidence_limit_pct"], rel=1e-12)
+    assert t.loc["model", "upper confidence limit 95 % (%)"] > t.loc["model", "95 % (%)"] and not t.loc["worse", "below 5 %"]
     twice = folds(base)
     twice[1]["test"] = pd.concat([twice[1]["test"], twice[0]["test"]])
     with pytest.raises(ValueError, match="tested in two folds"):
         cross_validated_summary({"model": twice})
+    with pytest.raises(ValueError, match="not their test samples"):
+        cross_validated_summary({"model": folds(base)[:3]})  # folds missing: what they validate is not what they test
+    leaky = folds(base)
+    leaky[2]["validation"] = leaky[2]["test"].assign(split="validation")
+    with pytest.raises(ValueError, match="validates and tests the same sample"):
+        cross_validated_summary({"model": leaky})
     with pytest.raises(ValueError, match="other samples"):
-        cross_validated_summary({"model": folds(base), "fewer": folds(base)[:4]})
+        cross_validated_summary({"model": folds(base), "fewer": [{k: f[k][f[k].object == "a"] for k in f} for f in folds(base)]})
+
+
+def test_choose_per_fold_takes_each_folds_own_validation_and_never_its_test():
+    """Two options, each better in some folds' validation: the choice follows validation fold by fold, and an option
+    that is best on every test fold but worst on validation is never taken."""
+    from ymlab.analysis import choose_per_fold
+
+    def fold(val_err, test_err, k):
+        rows = lambda e, split: pd.DataFrame({"split": split, "object": "a", "grasp_id": np.arange(10) + 10 * k, "sample": np.arange(10) + 10 * k,  # noqa: E731
+                                              "E_true_pa": 1e5, "E_pred_pa": 1e5 * (1 + e * np.linspace(0.1, 1, 10))})
+        return {"validation": rows(val_err, "validation"), "test": rows(test_err, "test")}
+
+    options = {"steady": [fold(0.05, 0.05, k) for k in range(4)],
+               "test-lucky": [fold(0.2, 0.0, k) for k in range(4)],
+               "alternating": [fold(0.01 if k % 2 else 0.5, 0.1, k) for k in range(4)]}
+    chosen, winners = choose_per_fold(options)
+    assert winners == ["steady", "alternating", "steady", "alternating"]
+    assert all(c is options[w][k] for k, (c, w) in enumerate(zip(chosen, winners)))
+    with pytest.raises(ValueError, match="same number of folds"):
+        choose_per_fold({"a": options["steady"], "b": options["steady"][:3]})

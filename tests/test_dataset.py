@@ -402,6 +402,8 @@ def test_cross_validation_folds_test_and_validate_every_grasp_once_and_never_sha
         split_folds(index, "grasp", 5, 5)
     with pytest.raises(ValueError, match="cannot fill"):
         split_folds(index, "object", 4, 0)  # three objects
+    with pytest.raises(ValueError, match="at least 3 per object"):
+        split_folds(index[(index.object != "c") | (index.grasp_id < 2)], "grasp", 5, 0)  # c with 2 grasps: a fold would not train on it
     with pytest.raises(ValueError, match="fold must be"):
         preset("cpu", split="grasp", test_split=True, folds=5, fold=-1)
     with pytest.raises(ValueError, match="need test_split"):

@@ -680,39 +680,51 @@ def test_22_tactile_mirror(quick_run):
 
 
 def test_23_cross_validated_grasps(quick_run):
-    r = quick_run[0]["23_cross_validated_grasps"]["results"]
+    summary_all = quick_run[0]
+    r = summary_all["23_cross_validated_grasps"]["results"]
     folds = QUICK_PARAMETERS["23_cross_validated_grasps"]["FOLDS"]
     parts = r["fold_grasps"]
     assert sorted(parts) == [str(k) for k in range(folds)]
     every = {tuple(g) for k in parts for p in parts[k].values() for g in p}
     for k, v in parts.items():  # no grasp in two parts of a fold; validation is the next fold's test
         tr, va, te = ({tuple(g) for g in v[p]} for p in ("train", "validation", "test"))
-        assert not (tr & va) and not (tr & te) and not (va & te) and tr | va | te == every
+        assert tr and va and te and not (tr & va) and not (tr & te) and not (va & te) and tr | va | te == every
         assert va == {tuple(g) for g in parts[str((int(k) + 1) % folds)]["test"]}
     tested = [tuple(g) for v in parts.values() for g in v["test"]]
     assert len(tested) == len(set(tested)) == len(every)  # every grasp tested exactly once
-    assert {x["model"] for x in r["fold_runs"]} and len(r["fold_runs"]) == 4 * folds
-    summary = r["summary"]
+    nets = {x["model"] for x in r["fold_runs"]}
+    assert len(nets) == 4 and sorted(x["fold"] for x in r["fold_runs"]) == sorted(list(range(folds)) * 4)
+    summary, per_fold = r["summary"], r["per_fold"]
+    regs = ("regression", "regression, free edge")
     for labels in ("dataset mesh", "finer mesh"):
-        rows = [x for x in summary if x["labels"] == labels]
-        nets = sorted({x["model"] for x in r["fold_runs"] if x["model"].startswith(labels)})
-        regs = ("regression", "regression, free edge")
-        assert {x["option"] for x in rows} == {*regs, *nets, *(f"{m} + {g}" for m in nets for g in regs)}
-        assert r["chosen"][labels] == min(rows, key=lambda x: x["validation 95 % (%)"])["option"]
-        assert [x["option"] for x in rows if x["chosen"]] == [r["chosen"][labels]]
-        for x in rows:
+        rows = {x["option"]: x for x in summary if x["labels"] == labels}
+        mine = sorted(m for m in nets if m.startswith(labels))
+        options = {*regs, *mine, *(f"{m} + {g}" for m in mine for g in regs)}
+        assert set(rows) == options | {"chosen in each fold"}
+        for x in rows.values():
             assert x["samples"] == r["samples"] and x["folds"] == folds  # pooled: every sample of the dataset tested once
             q = [x[k] for k in ("68 % (%)", "95 % (%)", "99.7 % (%)")]
             assert all(math.isfinite(v) and v >= 0 for v in q) and q == sorted(q)
-            assert x["fold 95 % min (%)"] <= x["fold 95 % mean (%)"] <= x["fold 95 % max (%)"]
             assert x["upper confidence limit 95 % (%)"] >= x["95 % (%)"] * 0.999
             assert 0 <= x["within x1.1"] <= x["within x2"] <= x["within x10"] <= 1
-    # a network alone: its pooled per-fold test 95 % are the runs' own
-    for name in {x["model"] for x in r["fold_runs"]}:
-        row = next(x for x in summary if x["option"] == name)
-        per_fold = [x["test 95 % (%)"] for x in r["fold_runs"] if x["model"] == name]
-        assert row["fold 95 % mean (%)"] == pytest.approx(statistics.mean(per_fold), rel=1e-9)
-    against = r["labels_against_g_inf"]  # notebook 05's g∞ (run before it here) for the grasps both have
+        # the choice in fold k is the lowest validation error of fold k, and the chosen row's folds are those options' test folds
+        table = {(x["option"], x["fold"]): x for x in per_fold if x["labels"] == labels}
+        assert {o for o, _ in table} == options
+        winners = r["winners"][labels]
+        assert len(winners) == folds
+        for k, w in enumerate(winners):
+            assert table[(w, k)]["validation 95 % (%)"] == min(table[(o, k)]["validation 95 % (%)"] for o in options)  # ties: either
+        chosen = rows["chosen in each fold"]
+        assert chosen["fold 95 % mean (%)"] == pytest.approx(statistics.mean(table[(w, k)]["test 95 % (%)"] for k, w in enumerate(winners)), rel=1e-9)
+        assert chosen["fold 95 % max (%)"] == pytest.approx(max(table[(w, k)]["test 95 % (%)"] for k, w in enumerate(winners)), rel=1e-9)
+    for name in nets:  # a network alone: its per-fold test 95 % in the options table are the runs' own
+        runs = {x["fold"]: x["test 95 % (%)"] for x in r["fold_runs"] if x["model"] == name}
+        labels = "dataset mesh" if name.startswith("dataset mesh") else "finer mesh"
+        assert all(next(x for x in per_fold if (x["labels"], x["option"], x["fold"]) == (labels, name, k))["test 95 % (%)"] == pytest.approx(v, rel=1e-9)
+                   for k, v in runs.items())
+    against = r["labels_against_g_inf"]  # notebook 05 (extrapolated labels) runs before it: its g∞ for the grasps both have
+    if "05_dataset" in summary_all:
+        assert against is not None
     if against is not None:
         assert {x["labels"] for x in against} == {"dataset mesh", "finer mesh"}
         for x in against:

@@ -228,10 +228,10 @@ def test_the_contact_share_regression_recovers_a_power_law_per_object():
 def test_the_free_edge_is_the_touched_outline_inside_the_faces_and_the_regression_learns_its_term():
     """free_edge_m: a pad wholly touching reads 0, a pad touched up to a straight edge across its width reads the
     width, a centred square patch its perimeter (each pad counted); the regression with the free-edge term
-    recovers g = c · s^a · w^b · exp(k ℓ/P) where the share-and-width one cannot."""
+    recovers g = c · s^a · w^b · exp(k ℓ) where the share-and-width one cannot."""
     import pandas as pd
 
-    from ymlab.analysis import PADS_PERIMETER_M, contact_share_predictions, with_errors
+    from ymlab.analysis import contact_share_predictions, with_errors
     from ymlab.tactile import TACTILE_PIXEL_M, free_edge_m, tactile_shape
 
     rows, cols = tactile_shape()
@@ -242,13 +242,12 @@ def test_the_free_edge_is_the_touched_outline_inside_the_faces_and_the_regressio
     patch[:, 1, 10:16, 4:10] = 0.2  # a 6 × 6-pixel patch within the gap on pad 1
     edge = free_edge_m(np.concatenate([full, half, patch]), 1.5e-3)
     np.testing.assert_allclose(edge, [0.0, cols * TACTILE_PIXEL_M, 24 * TACTILE_PIXEL_M])
-    assert PADS_PERIMETER_M == pytest.approx(0.12)
     with pytest.raises(ValueError, match="gap_m"):
         free_edge_m(full, 4e-3)
     rng = np.random.default_rng(1)
     n = 2000
     share, width, ell = rng.uniform(0.2, 1.0, n), rng.uniform(0.03, 0.08, n), rng.uniform(0.0, 0.04, n)
-    g = 2e-4 * share ** 0.8 * width ** -0.5 * np.exp(-3.0 * ell / PADS_PERIMETER_M)
+    g = 2e-4 * share ** 0.8 * width ** -0.5 * np.exp(-25.0 * ell)  # ℓ in m
     E = rng.uniform(2e4, 5e5, n)
     index = pd.DataFrame({"sample": np.arange(n), "object": "box", "grasp_id": np.arange(n), "E_pa": E, "force_n": E * g, "distance_initial_m": width})
     tr, te = np.arange(0, n, 2), np.arange(1, n, 2)

@@ -230,8 +230,10 @@ def _cmd_train(args):
         changes["predict_nu"] = True
     if args.test_split or args.folds is not None:
         changes["test_split"] = True
+    if args.folds is not None and args.split_seed is None:
+        changes["split_seed"] = 0  # one partition for every fold, whatever --seed each fold trains with
     config = preset(args.preset, **changes)
-    out = args.out or run_dir("data", args.preset, config.split)
+    out = args.out or run_dir("data", args.preset, config.split, suffix=f"f{config.fold}of{config.folds}" if config.folds else "")
     r = train(args.dataset, config, out)
     print(json.dumps({"out": str(out), "epochs": len(r.history), "best_epoch": r.best_epoch, "val_p95_pct": float(r.history.val_p95_pct.min()),
                       "seconds": round(r.seconds, 1)}))
@@ -415,7 +417,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split-seed", type=int, help="seed of the split where it differs from --seed (an ensemble's members on one split); default: --seed")
     p.add_argument("--sensors", help="a named training-time sensor model (ideal, robot, robot_close, d405, encoder: ymlab.sensors.SENSOR_PRESETS)")
     p.add_argument("--test-split", action="store_true", help="hold out a test set too (train/validation/test; see dataset.split_three)")
-    p.add_argument("--folds", type=int, help="cross-validation by --split: this many folds, --fold the test one, the next validation (dataset.split_folds)")
+    p.add_argument("--folds", type=int, help="cross-validation by --split: this many folds, --fold the test one, the next validation (dataset.split_folds); "
+                   "the partition is drawn with --split-seed (default 0 with --folds), the same for every fold")
     p.add_argument("--fold", type=int, help="with --folds: which fold (0 … folds-1) is the test set; default 0")
     p.add_argument("--out", help="training folder (default data/training/<preset>_<split>)")
     p.set_defaults(func=_cmd_train)

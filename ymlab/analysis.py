@@ -190,17 +190,28 @@ def cross_validated_summary(options: dict, level: float = 95.0, bound_pct: float
     - with ``bound_pct``, :func:`hypothesis_test`'s one-sided 95 % upper confidence limit of the pooled test
       quantile, resampling grasps, and whether it lies below ``bound_pct``.
 
-    ValueError for folds that test a sample twice or options tested on different samples."""
+    A choice among options by the pooled validation column is **not** a choice blind to test: the grasps validated
+    in fold k are tested in fold k + 1, by a model that shares two thirds of its training folds. Use
+    :func:`choose_per_fold` for a choice whose pooled test numbers no choice saw.
+
+    ValueError for folds that test a sample twice, a fold whose validation and test share a sample, pooled
+    validation samples other than the pooled test ones (folds missing or not a partition), or options tested on
+    different samples."""
     rows, tested = [], None
     for name, folds in options.items():
         folds = list(folds)
         if not folds:
             raise ValueError(f"{name}: no folds")
         pooled = {k: with_errors(pd.concat([f[k] for f in folds], ignore_index=True)) for k in ("validation", "test")}
-        keys = ("object", "grasp_id", "sample") if "sample" in pooled["test"] else ("object", "grasp_id")
-        if pooled["test"].duplicated(list(keys)).any():
+        keys = ["object", "grasp_id", "sample"] if "sample" in pooled["test"] else ["object", "grasp_id"]
+        key_set = lambda p: set(map(tuple, p[keys].astype(str).to_numpy()))  # noqa: E731
+        if pooled["test"].duplicated(keys).any():
             raise ValueError(f"{name}: a sample is tested in two folds; folds must partition the samples")
-        here = sorted(map(tuple, pooled["test"][list(keys)].astype(str).to_numpy()))
+        if any(key_set(f["validation"]) & key_set(f["test"]) for f in folds):
+            raise ValueError(f"{name}: a fold validates and tests the same sample")
+        if pooled["validation"].duplicated(keys).any() or key_set(pooled["validation"]) != key_set(pooled["test"]):
+            raise ValueError(f"{name}: the folds' validation samples are not their test samples once each; pass every fold of one partition")
+        here = sorted(key_set(pooled["test"]))
         if tested is not None and here != tested:
             raise ValueError(f"{name}: tested on other samples than the options before it")
         tested = here
@@ -215,6 +226,24 @@ def cross_validated_summary(options: dict, level: float = 95.0, bound_pct: float
             row.update({f"upper confidence limit {level:g} % (%)": h["upper_confidence_limit_pct"], f"below {bound_pct:g} %": h["holds"]})
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def choose_per_fold(options: dict, level: float = 95.0) -> tuple[list[dict], list[str]]:
+    """A choice among options made inside each fold of a cross-validation: fold k takes the option with the lowest
+    ``level`` % error on fold k's own validation samples, and keeps that option's predictions. Returns (the chosen
+    predictions per fold, as :func:`cross_validated_summary` takes them; the option chosen in each fold). Pooled over
+    the folds, the chosen predictions' test errors are on samples that no choice saw: fold k's test samples entered
+    neither its training, nor its epoch, nor its choice. ValueError for options with different numbers of folds."""
+    names = list(options)
+    counts = {len(list(options[o])) for o in names}
+    if not names or len(counts) != 1 or 0 in counts:
+        raise ValueError(f"every option needs the same number of folds (at least one), got {sorted(counts)}")
+    chosen, winners = [], []
+    for k in range(counts.pop()):
+        best = min(names, key=lambda o: float(np.percentile(with_errors(options[o][k]["validation"]).error_pct, level)))
+        chosen.append(options[best][k])
+        winners.append(best)
+    return chosen, winners
 
 
 def power_law_fit(n, error_pct, target_pct: float | None = None) -> dict:
@@ -465,24 +494,13 @@ def geometry_predictions(index: pd.DataFrame, geom: pd.DataFrame, train_rows, ro
     return _g_predictions(index, rows, np.exp(fitted + offset[rows]), log_g[rows], split_name)
 
 
-def _pads_perimeter_m() -> float:
-    from .gripper import PadGeometry
-
-    pad = PadGeometry()
-    return 4 * (pad.length_m + pad.width_m)
-
-
-#: both pads' outlines (m) of the default pad (:class:`ymlab.gripper.PadGeometry`): 4 (20 + 10 mm) = 0.12 m
-PADS_PERIMETER_M = _pads_perimeter_m()
-
-
 def contact_share_predictions(index: pd.DataFrame, share, train_rows, rows, split_name: str = "test", free_edge_m=None) -> pd.DataFrame:
     """A tactile-feature baseline for objects seen in training: per object, log g = β₀ + β₁ log s + β₂ log w fitted
     by least squares on the training rows' measured log(F/E), with s the pads' contact share
     (:func:`ymlab.tactile.contact_share`, one value per row of ``index``, in (0, 1]) and w the initial tip distance
     (m); then E = F / g. With ``free_edge_m`` (one length per row, :func:`ymlab.tactile.free_edge_m`) a third term
-    β₃ ℓ/P, ℓ the touched region's outline inside the faces and P the pads' perimeter (both pads: 4 (length +
-    width) of the default pad, 0.12 m), for the compliance a free edge beside the pressed patch adds. The fit is
+    β₃ ℓ, ℓ the touched region's outline inside the pads' faces (m), for the compliance a free edge beside the
+    pressed patch adds (the features are standardised, so ℓ's unit only rescales β₃). The fit is
     :func:`geometry_predictions`' (standardised features, a ridge penalty of one sample's weight), per object.
     ValueError for an object of ``rows`` without training rows, a share outside (0, 1] or a negative length."""
     train_rows, rows = np.asarray(train_rows), np.asarray(rows)
@@ -496,7 +514,7 @@ def contact_share_predictions(index: pd.DataFrame, share, train_rows, rows, spli
         edge = np.asarray(free_edge_m, float)
         if edge.shape != (len(index),) or not (np.isfinite(edge) & (edge >= 0)).all():
             raise ValueError("free_edge_m must hold one finite length >= 0 (m) per row of the index")
-        X = np.column_stack([X, edge / PADS_PERIMETER_M])
+        X = np.column_stack([X, edge])
     g = np.full(len(rows), np.nan)
     for name in np.unique(obj[rows]):
         fit, here = train_rows[obj[train_rows] == name], obj[rows] == name

@@ -669,8 +669,9 @@ def split_folds(index, by: str = "grasp", n_folds: int = 5, fold: int = 0, seed:
     exactly once and validated exactly once, so a test quantile can pool all of them.
 
     By grasp the folds are dealt per object (each object's grasps in a seeded order, dealt in turn, the turn carried
-    from one object to the next), so every fold holds about 1/``n_folds`` of each object's grasps. ``seed`` draws
-    the folds: the same seed gives the same partition for every ``fold``."""
+    from one object to the next), so every fold holds about 1/``n_folds`` of each object's grasps; an object with
+    fewer than 3 grasps is refused (some fold would not train on it). ``seed`` draws the folds: only the same seed for
+    every ``fold`` makes them one partition."""
     if isinstance(n_folds, bool) or not isinstance(n_folds, (int, np.integer)) or n_folds < 3:
         raise ValueError(f"n_folds must be a whole number >= 3 (train, validation and test folds), got {n_folds!r}")
     if isinstance(fold, bool) or not isinstance(fold, (int, np.integer)) or not 0 <= fold < n_folds:
@@ -689,6 +690,8 @@ def split_folds(index, by: str = "grasp", n_folds: int = 5, fold: int = 0, seed:
     fold_of, turn = {}, 0
     for stratum in sorted(set(strata.tolist())):
         groups = np.array(sorted(set(keys[strata == stratum].tolist())))
+        if by == "grasp" and len(groups) < 3:
+            raise ValueError(f"{stratum}: {len(groups)} grasp(s); a fold by grasp needs at least 3 per object, so that each fold trains on it")
         for j, g in enumerate(rng.permutation(groups)):
             fold_of[g] = (turn + j) % n_folds
         turn = (turn + len(groups)) % n_folds

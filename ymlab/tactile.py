@@ -123,30 +123,31 @@ def contact_share(maps, gap_m: float, clip_m: float = TACTILE_CLIP_M) -> np.ndar
     """Per row of normalised maps (N, 2, rows, columns) as :func:`dataset_tactile_maps` gives them: the share of the
     pads' faces (both pads together) where the gap is at most ``gap_m`` (m), i.e. what the pads would touch if the
     object did not deform. ``gap_m`` must lie in (0, ``clip_m``]."""
+    return _touched(maps, gap_m, clip_m).mean(axis=(1, 2, 3))
+
+
+def _touched(maps, gap_m: float, clip_m: float) -> np.ndarray:
+    """Boolean (N, 2, rows, columns): where normalised maps show a gap of at most ``gap_m`` (m)."""
     if not (np.isfinite(gap_m) and 0 < gap_m <= clip_m):
         raise ValueError(f"gap_m must lie in (0, {clip_m}] m (the maps are clipped there), got {gap_m}")
     maps = np.asarray(maps)
     if maps.ndim != 4 or maps.shape[1] != 2:
         raise ValueError(f"maps must be (N, 2 pads, rows, columns), got shape {maps.shape}")
-    return (maps <= gap_m / clip_m + 1e-7).mean(axis=(1, 2, 3))
+    return maps <= gap_m / clip_m + 1e-7
 
 
 def free_edge_m(maps, gap_m: float, clip_m: float = TACTILE_CLIP_M, pixel_m: float = TACTILE_PIXEL_M) -> np.ndarray:
     """Per row of normalised maps (N, 2, rows, columns): the length (m) of the touched region's outline that lies
     inside the pads' faces, both pads summed, the touched region being where the gap is at most ``gap_m`` (m) as in
-    :func:`contact_share`. It counts the sides between a touched and an untouched pixel (× ``pixel_m``), so an
-    outline at an angle θ to the grid reads |cos θ| + |sin θ| times its length (up to √2 ×).
+    :func:`contact_share`. It counts the sides between a touched and an untouched pixel (× ``pixel_m``, the maps'
+    pitch: :data:`TACTILE_PIXEL_M` for maps made with the default), so an outline at an angle θ to the grid reads
+    |cos θ| + |sin θ| times its length (up to √2 ×).
 
     What it measures: a pad that overhangs an object's edge touches a region bounded by that edge inside the face
     (a free surface beside the pressed patch), where a pad wholly on a face touches all of it and reads 0; on a
     curved object it is the pressed patch's perimeter."""
-    if not (np.isfinite(gap_m) and 0 < gap_m <= clip_m):
-        raise ValueError(f"gap_m must lie in (0, {clip_m}] m (the maps are clipped there), got {gap_m}")
     if not (np.isfinite(pixel_m) and pixel_m > 0):
         raise ValueError(f"the tactile pixel pitch must be a positive length (m), got {pixel_m}")
-    maps = np.asarray(maps)
-    if maps.ndim != 4 or maps.shape[1] != 2:
-        raise ValueError(f"maps must be (N, 2 pads, rows, columns), got shape {maps.shape}")
-    touched = maps <= gap_m / clip_m + 1e-7
+    touched = _touched(maps, gap_m, clip_m)
     sides = (touched[:, :, 1:, :] != touched[:, :, :-1, :]).sum(axis=(1, 2, 3)) + (touched[:, :, :, 1:] != touched[:, :, :, :-1]).sum(axis=(1, 2, 3))
     return sides * pixel_m

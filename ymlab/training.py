@@ -62,7 +62,7 @@ class TrainConfig:
     val_fraction: float = 0.2
     holdout_object: str | tuple | None = None  # one object's name or several (split "object")
     test_split: bool = False  # hold out a test set too (dataset.split_three); False: the thesis's train/validation
-    folds: int | None = None  # cross-validation (dataset.split_folds): this many folds by ``split``, test = fold ``fold``, validation = the next; None: a split by ``val_fraction``
+    folds: int | None = None  # cross-validation (dataset.split_folds): this many folds by ``split``, test = fold ``fold``, validation = the next; None: a split by ``val_fraction``. The partition is drawn with the split seed: give every fold the same ``split_seed`` where ``seed`` varies
     fold: int = 0  # which fold is the test set (with ``folds``)
     train_grasps_per_object: int | None = None  # train on this many of each object's training grasps (nested; None: all)
     train_objects: int | None = None  # train on this many of the training objects (nested; None: all), e.g. shapes of a family
