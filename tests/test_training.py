@@ -158,13 +158,15 @@ def test_a_test_split_run_reports_test_rows_and_evaluate_remakes_them(tiny_datas
     from ymlab.dataset import load_index, split_folds
     from ymlab.training import run_config
 
-    assert main(["train", str(tiny_dataset), "--epochs", "1", "--image-size", "32", "--split", "grasp", "--folds", "3", "--fold", "1",
-                 "--out", str(tmp_path / "cv")]) == 0
+    assert main(["train", str(tiny_dataset), "--epochs", "1", "--image-size", "32", "--split", "sample", "--folds", "3", "--fold", "1",
+                 "--seed", "4", "--out", str(tmp_path / "cv")]) == 0
     capsys.readouterr()
     cv = run_config(tmp_path / "cv")
-    assert (cv.folds, cv.fold, cv.test_split) == (3, 1, True)
+    assert (cv.folds, cv.fold, cv.test_split, cv.seed, cv.split_seed_used) == (3, 1, True, 4, 0)  # one partition whatever the seed
     assert main(["evaluate", str(tmp_path / "cv"), str(tiny_dataset), "--split", "test"]) == 0
-    assert json.loads(capsys.readouterr().out)["samples"] == len(split_folds(load_index(tiny_dataset), "grasp", 3, 1, seed=0)[2]) > 0
+    assert json.loads(capsys.readouterr().out)["samples"] == len(split_folds(load_index(tiny_dataset), "sample", 3, 1, seed=0)[2]) > 0
+    assert main(["train", str(tiny_dataset), "--epochs", "1", "--split", "grasp", "--folds", "3", "--out", str(tmp_path / "cv2")]) == 2
+    assert "at least 3 per object" in capsys.readouterr().err  # two grasps per object here
 
 
 def test_robot_sensors_at_train_and_test_time(tiny_dataset, tmp_path):
