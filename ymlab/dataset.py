@@ -662,6 +662,15 @@ def split_three(index, by: str = "sample", val_fraction: float = 0.2, seed: int 
     return _split(index, by, val_fraction, seed, holdout_object, test=True)
 
 
+def check_folds(n_folds, fold) -> None:
+    """ValueError unless ``n_folds`` is a whole number >= 3 (train, validation and test folds) and ``fold`` one of
+    0 … ``n_folds`` − 1."""
+    if isinstance(n_folds, bool) or not isinstance(n_folds, (int, np.integer)) or n_folds < 3:
+        raise ValueError(f"n_folds must be a whole number >= 3 (train, validation and test folds), got {n_folds!r}")
+    if isinstance(fold, bool) or not isinstance(fold, (int, np.integer)) or not 0 <= fold < n_folds:
+        raise ValueError(f"fold must be a whole number in [0, {n_folds}), got {fold!r}")
+
+
 def split_folds(index, by: str = "grasp", n_folds: int = 5, fold: int = 0, seed: int = 0):
     """(train, validation, test rows) of fold ``fold`` of a ``n_folds``-fold cross-validation: the groups (grasps,
     objects or samples, by ``by``) are dealt at random into ``n_folds`` folds; fold ``fold`` is the test set and fold
@@ -672,10 +681,7 @@ def split_folds(index, by: str = "grasp", n_folds: int = 5, fold: int = 0, seed:
     from one object to the next), so every fold holds about 1/``n_folds`` of each object's grasps; an object with
     fewer than 3 grasps is refused (some fold would not train on it). ``seed`` draws the folds: only the same seed for
     every ``fold`` makes them one partition."""
-    if isinstance(n_folds, bool) or not isinstance(n_folds, (int, np.integer)) or n_folds < 3:
-        raise ValueError(f"n_folds must be a whole number >= 3 (train, validation and test folds), got {n_folds!r}")
-    if isinstance(fold, bool) or not isinstance(fold, (int, np.integer)) or not 0 <= fold < n_folds:
-        raise ValueError(f"fold must be a whole number in [0, {n_folds}), got {fold!r}")
+    check_folds(n_folds, fold)
     rng = np.random.default_rng([seed, 611953])  # a stream of its own: split_three's draws are unchanged
     n = len(index)
     if by == "sample":

@@ -33,7 +33,7 @@ import torch
 if TYPE_CHECKING:
     import pandas as pd
 
-from .dataset import SqueezeDataset, config_hash, load_index, split_folds, split_indices, split_three
+from .dataset import SqueezeDataset, check_folds, config_hash, load_index, split_folds, split_indices, split_three
 from .sensors import DEPTH_NOISE_STREAM, SENSOR_PRESETS, camera_depth, measured_distances, measured_forces, sensor_noise
 from .store import DEPTH_KEYS, DatasetFolder, atomic_path
 from .model import (Normalizer, SiameseRegressor, augment_depth_images, check_dropout, loss_fn, mirror_average_output, mirror_pairs, predict_E,
@@ -110,10 +110,7 @@ class TrainConfig:
         if self.test_split and (self.split != "object" or self.holdout_object is None) and not 0 < self.val_fraction < 0.5:
             raise ValueError(f"test_split takes val_fraction of the data for validation and as much for test: it must lie in (0, 0.5), got {self.val_fraction}")
         if self.folds is not None:
-            if isinstance(self.folds, bool) or not isinstance(self.folds, (int, np.integer)) or self.folds < 3:
-                raise ValueError(f"folds must be None or a whole number >= 3, got {self.folds!r}")
-            if isinstance(self.fold, bool) or not isinstance(self.fold, (int, np.integer)) or not 0 <= self.fold < self.folds:
-                raise ValueError(f"fold must be a whole number in [0, {self.folds}), got {self.fold!r}")
+            check_folds(self.folds, self.fold)
             if self.holdout_object is not None or not self.test_split:
                 raise ValueError("folds make train, validation and test folds: they need test_split=True and no holdout_object")
         elif self.fold != 0:
