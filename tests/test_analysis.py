@@ -5,6 +5,11 @@ import pytest
 
 from ymlab.analysis import accuracy_summary, error_quantiles, hypothesis_test, range_statistics, table_5_1, to_markdown, with_errors, within_factor
 
+#: g read off a grasp's samples against the FEM at the squeeze: ν fixed; ν drawn on [0.2, 0.45], whose samples carry
+#: the 4-point ν spline's error (up to 0.4 %, simulation.NuInterpolatedResponse); on notebook 14's dataset (ν on
+#: [0.25, 0.35], 10 samples a grasp) 8 grasps agreed to 0.09 %
+RTOL_READ_G = {"fixed ν": 5e-3, "ν drawn": 1e-2}
+
 
 def make_predictions(rel_errors, E, split="validation", obj="lemon"):
     return pd.DataFrame({"split": split, "object": obj, "grasp_id": 0, "sample": np.arange(len(E)), "E_true_pa": E, "E_pred_pa": E * (1 + rel_errors)})
@@ -332,3 +337,70 @@ def test_choose_per_fold_takes_each_folds_own_validation_and_never_its_test():
     assert all(c is options[w][k] for k, (c, w) in enumerate(zip(chosen, winners)))
     with pytest.raises(ValueError, match="same number of folds"):
         choose_per_fold({"a": options["steady"], "b": options["steady"][:3]})
+
+
+def _power_law_index(g0=2e-5, p=1.3, b=0.4, nu0=0.3, squeeze_m=0.003, seed=0):
+    """Two grasps whose FEM forces follow log(F/E) = log g + p log(s/squeeze) + b (ν − ν0) exactly."""
+    rng = np.random.default_rng(seed)
+    n = 8
+    E = rng.uniform(2e4, 5e5, 2 * n)
+    s = squeeze_m * rng.uniform(0.85, 0.99, 2 * n)
+    nu = rng.uniform(0.25, 0.35, 2 * n)
+    g = np.repeat([g0, 1.5 * g0], n)
+    F = E * g * (s / squeeze_m) ** p * np.exp(b * (nu - nu0))
+    return pd.DataFrame({"object": "lemon", "grasp_id": np.repeat([0, 1], n), "sample": np.arange(2 * n), "E_pa": E, "static_force_n": F,
+                         "force_n": F * 1.001, "squeeze_final_m": s, "nu": nu})
+
+
+def test_grasp_force_per_pa_recovers_a_known_power_law_and_refuses_what_it_cannot_know():
+    from ymlab.analysis import grasp_force_per_pa
+
+    index = _power_law_index()
+    g = grasp_force_per_pa(index, 0.003, 0.3)
+    assert g.g_n_per_pa.to_numpy() == pytest.approx([2e-5, 3e-5], rel=1e-10)
+    assert g.p.to_numpy() == pytest.approx([1.3, 1.3], rel=1e-8) and g.b.to_numpy() == pytest.approx([0.4, 0.4], rel=1e-8)
+    assert (g.max_residual < 1e-10).all() and list(g.samples) == [8, 8]
+    # read at another ν: g moves by exp(b Δν)
+    assert grasp_force_per_pa(index, 0.003, 0.35).g_n_per_pa.to_numpy() == pytest.approx(np.array([2e-5, 3e-5]) * np.exp(0.4 * 0.05), rel=1e-10)
+    with pytest.raises(ValueError, match="give the ν"):
+        grasp_force_per_pa(index, 0.003)
+    fixed = index.assign(nu=0.3, squeeze_final_m=0.0027)
+    with pytest.raises(ValueError, match="is not known"):  # every sample at 2.7 mm: g at 3 mm cannot be read off
+        grasp_force_per_pa(fixed, 0.003, 0.3)
+    at = grasp_force_per_pa(fixed.assign(squeeze_final_m=0.003), 0.003)  # nothing varies, and it is the squeeze asked for: the mean
+    assert np.isnan(at.p).all() and np.isnan(at.b).all()
+    with pytest.raises(ValueError, match="ν = 0.3"):
+        grasp_force_per_pa(fixed.assign(squeeze_final_m=0.003), 0.003, 0.25)
+    with pytest.raises(ValueError, match="cannot fit"):
+        grasp_force_per_pa(index.iloc[[0, 1, 8, 9]], 0.003, 0.3)  # two samples a grasp, three terms
+
+
+def test_reference_force_scale_and_rescaled_predictions():
+    from ymlab.analysis import reference_force_scale, rescaled_predictions
+
+    index = _power_law_index()
+    ref = pd.Series([4e-5], index=pd.MultiIndex.from_tuples([("lemon", 0)], names=["object", "grasp_id"]))
+    c = reference_force_scale(index, ref, 0.003, 0.3)
+    assert c[:8] == pytest.approx(np.full(8, 2.0), rel=1e-10) and np.isnan(c[8:]).all()  # grasp 1 has no reference
+    with pytest.raises(ValueError, match="> 0"):
+        reference_force_scale(index, -ref, 0.003, 0.3)
+    p = pd.DataFrame({"split": "test", "object": "lemon", "grasp_id": 0, "sample": [3, 1], "E_true_pa": [1e5, 2e5], "E_pred_pa": [1.1e5, 1.9e5]})
+    scale = pd.Series(c, index=index["sample"])
+    assert rescaled_predictions(p, scale).E_pred_pa.to_numpy() == pytest.approx([2.2e5, 3.8e5], rel=1e-10)
+    with pytest.raises(ValueError, match="needs a finite factor"):
+        rescaled_predictions(p.assign(sample=[3, 9]), scale)  # sample 9's grasp has no reference
+
+
+def test_grasp_force_per_pa_agrees_with_the_fem_at_the_squeeze(tiny_dataset, tiny_nu_dataset):
+    """g read off a grasp's samples (at the squeezes they reached, a few per cent short of 3 mm; and at their own ν)
+    against the FEM solved at exactly 3 mm and ν = 0.3."""
+    from ymlab.analysis import fem_force_per_pa, grasp_force_per_pa
+    from ymlab.dataset import load_index
+
+    for case, folder in (("fixed ν", tiny_dataset), ("ν drawn", tiny_nu_dataset)):
+        index = load_index(folder)
+        read = grasp_force_per_pa(index, 0.003, 0.3)
+        fem = pd.Series(fem_force_per_pa(folder, index, 0.3, squeeze_m=np.full(len(index), 0.003)),
+                        index=pd.MultiIndex.from_arrays([index.object, index.grasp_id])).groupby(level=[0, 1]).first()
+        assert (index.squeeze_final_m < 0.0299).any()  # the samples fall short of 3 mm, so the exponent matters
+        assert read.g_n_per_pa.to_numpy() == pytest.approx(fem.reindex(read.index).to_numpy(), rel=RTOL_READ_G[case])

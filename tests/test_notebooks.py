@@ -695,7 +695,7 @@ def test_23_cross_validated_grasps(quick_run):
     nets = {x["model"] for x in r["fold_runs"]}
     assert len(nets) == 4 and sorted(x["fold"] for x in r["fold_runs"]) == sorted(list(range(folds)) * 4)
     summary, per_fold = r["summary"], r["per_fold"]
-    regs = ("regression", "regression, free edge")
+    regs = ("regression", "regression, free edge", "regression, free edge, squeeze")
     for labels in ("dataset mesh", "finer mesh"):
         rows = {x["option"]: x for x in summary if x["labels"] == labels}
         mine = sorted(m for m in nets if m.startswith(labels))
@@ -729,3 +729,25 @@ def test_23_cross_validated_grasps(quick_run):
         assert {x["labels"] for x in against} == {"dataset mesh", "finer mesh"}
         for x in against:
             assert x["grasps"] >= 1 and math.isfinite(x["median offset (%)"]) and x["spread: std of log (%)"] >= 0
+            assert 0.5 < x["exponent p: median"] < 2.5 and 0 <= x["fit: largest residual (%)"] < 2  # F ∝ s^p over the squeezes reached
+    ref = r["against_g_inf"]  # the same estimates against g∞ (section 6): every option, section 3's choice kept
+    assert (ref is None) == (against is None)
+    if ref is not None:
+        for labels in ("dataset mesh", "finer mesh"):
+            own = {x["option"] for x in summary if x["labels"] == labels}
+            rows = {x["option"]: x for x in ref if x["labels"] == labels}
+            model_based = [o for o in rows if o.startswith("model-based")]  # reported beside the options, not one of them
+            assert len(model_based) == 1 and set(rows) - set(model_based) == own
+            for x in rows.values():
+                assert 0 < x["samples"] <= r["samples"] and x["folds"] == folds
+                assert all(math.isfinite(x[k]) and x[k] >= 0 for k in ("95 % (%)", "95 % against own labels (%)"))
+        moved = r["force_input"]  # each network re-run with c·F on every fold's test rows
+        assert sorted((x["model"], x["fold"]) for x in moved) == sorted((m, k) for m in nets for k in range(folds))
+        assert all(0 <= x["median abs(exact / scaled − 1) (%)"] <= x["largest (%)"] < 50 for x in moved)
+    floor = r["feature_floor"]  # the tactile features fitted to one exact g per grasp, same folds: each label set, and g∞ with 05's record
+    assert {("dataset mesh", "dataset mesh"), ("finer mesh", "finer mesh")} <= {(x["features of"], x["g"]) for x in floor}  # g∞: where 3 grasps a object have it
+    assert all(x["grasps"] >= 1 and 0 <= x["median (%)"] <= x["95 % of abs(g_fit / g − 1) below (%)"] for x in floor)
+    rep = r["squeeze_replication"]  # the three regressions and the per-fold choice among them, on other grasps, per mesher
+    assert {(x["mesher"], x["option"]) for x in rep} == {(m, o) for m in ("ftetwild", "gmsh") for o in (*regs, "chosen in each fold")}
+    for x in rep:
+        assert x["folds"] == folds and x["samples"] > 0 and math.isfinite(x["95 % (%)"]) and x["95 % (%)"] >= 0

@@ -257,6 +257,33 @@ def test_the_free_edge_is_the_touched_outline_inside_the_faces_and_the_regressio
         contact_share_predictions(index, share, tr, te, free_edge_m=-ell)
 
 
+def test_the_regression_with_the_squeeze_term_follows_the_force_curve_within_a_grasp():
+    """Samples of one grasp reach different squeezes δ (the drives give way under load): with F = E · g(s, w) · δ^p,
+    the regression with the log δ term recovers E to within the ridge's shrinkage; without it the within-grasp
+    spread of δ^p stays in its errors; a squeeze that is not > 0 is refused."""
+    import pandas as pd
+
+    from ymlab.analysis import contact_share_predictions, with_errors
+    from ymlab.sensors import tip_squeeze_m
+
+    rng = np.random.default_rng(2)
+    n = 2000
+    share, width = np.repeat(rng.uniform(0.2, 1.0, n // 10), 10), np.repeat(rng.uniform(0.03, 0.08, n // 10), 10)  # 10 samples per grasp
+    E = rng.uniform(2e4, 5e5, n)
+    delta = 3e-3 * (1 - 0.15 * (E - 2e4) / 4.8e5)  # stiffer samples fall further short of 3 mm
+    g = 2e-4 * share ** 0.8 * width ** -0.5 * (delta / 3e-3) ** 1.4
+    d0 = width
+    index = pd.DataFrame({"sample": np.arange(n), "object": "ball", "grasp_id": np.arange(n) // 10, "E_pa": E, "force_n": E * g,
+                          "distance_initial_m": d0, "distance_final_m": d0 - delta - 2e-3})
+    squeeze = tip_squeeze_m(index.distance_initial_m, index.distance_final_m, 1e-3)
+    np.testing.assert_allclose(squeeze, delta, rtol=1e-9)
+    tr, te = np.flatnonzero(index.grasp_id % 2 == 0), np.flatnonzero(index.grasp_id % 2 == 1)  # by grasp
+    assert with_errors(contact_share_predictions(index, share, tr, te, squeeze_m=squeeze)).error_pct.max() < 0.5
+    assert with_errors(contact_share_predictions(index, share, tr, te)).error_pct.max() > 5.0
+    with pytest.raises(ValueError, match="squeeze_m"):
+        contact_share_predictions(index, share, tr, te, squeeze_m=np.where(np.arange(n) == 5, 0.0, squeeze))
+
+
 def test_a_reflected_object_and_grasp_give_each_pad_its_map_with_the_columns_reversed():
     """What :func:`ymlab.model.mirror_tactile` relies on: under any reflection of the surface and the grasp, the grasp
     frame's b = c × a turns against the reflected b, so each pad sees its own map mirrored along the pad's width."""

@@ -194,6 +194,28 @@ def test_robot_sensors_at_train_and_test_time(tiny_dataset, tmp_path):
         preset("cpu", test_split=True, val_fraction=0.5)
 
 
+def test_evaluate_with_scaled_forces(tiny_dataset, tmp_path):
+    """`evaluate(force_scale=c)` gives the network c·F for the same images: c = 1 repeats the predictions, another c
+    moves them (a physics head divides the force by its g), and factors that are not one positive number per row,
+    or a force noise beside them, are refused."""
+    from ymlab.dataset import load_index
+    from ymlab.sensors import SensorNoise
+    from ymlab.training import evaluate
+
+    train(tiny_dataset, preset("cpu", epochs=1, image_size=32), tmp_path / "run", progress=False)
+    n = len(load_index(tiny_dataset))
+    plain = evaluate(tmp_path / "run", tiny_dataset)
+    pd.testing.assert_frame_equal(evaluate(tmp_path / "run", tiny_dataset, force_scale=np.ones(n)), plain)
+    rows = np.arange(0, n, 2)
+    moved = evaluate(tmp_path / "run", tiny_dataset, rows=rows, force_scale=np.full(len(rows), 1.25))
+    assert list(moved["sample"]) == list(plain["sample"].iloc[rows]) and not np.allclose(moved.E_pred_pa, plain.E_pred_pa.iloc[rows], rtol=1e-3)
+    for bad in (np.ones(n - 1), np.r_[np.ones(n - 1), 0.0], np.r_[np.ones(n - 1), np.nan]):
+        with pytest.raises(ValueError, match="one finite factor > 0 per row"):
+            evaluate(tmp_path / "run", tiny_dataset, force_scale=bad)
+    with pytest.raises(ValueError, match="touches the force"):
+        evaluate(tmp_path / "run", tiny_dataset, noise=SensorNoise(force_gain_sigma=0.05), force_scale=np.ones(n))
+
+
 def test_run_dirs_differ_by_preset_split_and_experiment(tmp_path):
     from ymlab.training import run_dir
 

@@ -494,15 +494,19 @@ def geometry_predictions(index: pd.DataFrame, geom: pd.DataFrame, train_rows, ro
     return _g_predictions(index, rows, np.exp(fitted + offset[rows]), log_g[rows], split_name)
 
 
-def contact_share_predictions(index: pd.DataFrame, share, train_rows, rows, split_name: str = "test", free_edge_m=None) -> pd.DataFrame:
+def contact_share_predictions(index: pd.DataFrame, share, train_rows, rows, split_name: str = "test", free_edge_m=None,
+                              squeeze_m=None) -> pd.DataFrame:
     """A tactile-feature baseline for objects seen in training: per object, log g = β₀ + β₁ log s + β₂ log w fitted
     by least squares on the training rows' measured log(F/E), with s the pads' contact share
     (:func:`ymlab.tactile.contact_share`, one value per row of ``index``, in (0, 1]) and w the initial tip distance
-    (m); then E = F / g. With ``free_edge_m`` (one length per row, :func:`ymlab.tactile.free_edge_m`) a third term
+    (m); then E = F / g. With ``free_edge_m`` (one length per row, :func:`ymlab.tactile.free_edge_m`) a term
     β₃ ℓ, ℓ the touched region's outline inside the pads' faces (m), for the compliance a free edge beside the
-    pressed patch adds (the features are standardised, so ℓ's unit only rescales β₃). The fit is
-    :func:`geometry_predictions`' (standardised features, a ridge penalty of one sample's weight), per object.
-    ValueError for an object of ``rows`` without training rows, a share outside (0, 1] or a negative length."""
+    pressed patch adds (the features are standardised, so ℓ's unit only rescales β₃). With ``squeeze_m`` (one
+    measured squeeze δ > 0 per row, m: :func:`ymlab.sensors.tip_squeeze_m`) a term β₄ log δ: the force curve F ∝ δ^p,
+    for squeezes that fall short of the commanded one by different amounts (stiffer objects load the drives more).
+    The fit is :func:`geometry_predictions`' (standardised features, a ridge penalty of one sample's weight), per
+    object. ValueError for an object of ``rows`` without training rows, a share outside (0, 1], a negative length or
+    a squeeze that is not > 0."""
     train_rows, rows = np.asarray(train_rows), np.asarray(rows)
     share = np.asarray(share, float)
     if share.shape != (len(index),) or not ((share > 0) & (share <= 1)).all():
@@ -515,6 +519,11 @@ def contact_share_predictions(index: pd.DataFrame, share, train_rows, rows, spli
         if edge.shape != (len(index),) or not (np.isfinite(edge) & (edge >= 0)).all():
             raise ValueError("free_edge_m must hold one finite length >= 0 (m) per row of the index")
         X = np.column_stack([X, edge])
+    if squeeze_m is not None:
+        squeeze = np.asarray(squeeze_m, float)
+        if squeeze.shape != (len(index),) or not (np.isfinite(squeeze) & (squeeze > 0)).all():
+            raise ValueError("squeeze_m must hold one measured squeeze > 0 (m) per row of the index")
+        X = np.column_stack([X, np.log(squeeze)])
     g = np.full(len(rows), np.nan)
     for name in np.unique(obj[rows]):
         fit, here = train_rows[obj[train_rows] == name], obj[rows] == name
@@ -556,6 +565,74 @@ def fem_force_per_pa(folder: str | Path, index, nu: float, squeeze_m=None, mesh_
     return g
 
 
+def grasp_force_per_pa(index: pd.DataFrame, squeeze_m: float, nu: float | None = None) -> pd.DataFrame:
+    """Each grasp's force per pascal g = F/E (N/Pa) at the squeeze ``squeeze_m`` (m) and Poisson's ratio ``nu``, read
+    off its samples' FEM forces (``static_force_n``: no filter, no sensor) at the squeezes s they reached: per grasp,
+    least squares of log(F/E) = log g + p·log(s / squeeze_m) + b·(ν − nu) + b₂·(ν − nu)², the term in s only where s
+    varies within the grasp, those in ν only where ν does (b₂ where the grasp has at least five samples). One row per
+    (object, grasp_id): ``g_n_per_pa``, the exponent ``p`` and the slope ``b`` (NaN where not fitted), the fit's
+    largest residual ``max_residual`` (in log g) and ``samples``. ValueError where
+    a grasp's s (ν) does not vary and differs from ``squeeze_m`` (``nu``), where ν varies and ``nu`` is None, or
+    where a grasp has fewer samples than terms."""
+    need = {"object", "grasp_id", "E_pa", "static_force_n", "squeeze_final_m", "nu"} - set(index.columns)
+    if need:
+        raise ValueError(f"index lacks columns {sorted(need)}")
+    if not (np.isfinite(squeeze_m) and squeeze_m > 0):
+        raise ValueError(f"squeeze_m must be a squeeze > 0 (m), got {squeeze_m}")
+    rows = []
+    for (obj, gid), r in index.groupby(["object", "grasp_id"], sort=False):
+        y = np.log(r.static_force_n.to_numpy() / r.E_pa.to_numpy())
+        ls, v = np.log(r.squeeze_final_m.to_numpy() / squeeze_m), r.nu.to_numpy()
+        terms, names = [np.ones(len(r))], ["g"]
+        if np.ptp(ls) > 1e-9:
+            terms.append(ls)
+            names.append("p")
+        elif abs(ls[0]) > 1e-6:
+            raise ValueError(f"{obj} grasp {gid}: every sample reached the squeeze {r.squeeze_final_m.iloc[0]:.6g} m, so g at {squeeze_m:g} m is not known")
+        if np.ptp(v) > 1e-9:
+            if nu is None:
+                raise ValueError(f"{obj} grasp {gid}: ν varies over its samples; give the ν to read g at")
+            terms.append(v - nu)
+            names.append("b")
+            if len(r) > 4:
+                terms.append((v - nu) ** 2)
+                names.append("b2")
+        elif nu is not None and abs(v[0] - nu) > 1e-9:
+            raise ValueError(f"{obj} grasp {gid}: every sample has ν = {v[0]:g}, so g at ν = {nu:g} is not known")
+        X = np.column_stack(terms)
+        if len(r) < X.shape[1]:
+            raise ValueError(f"{obj} grasp {gid}: {len(r)} sample(s) cannot fit {X.shape[1]} terms")
+        coef = np.linalg.lstsq(X, y, rcond=None)[0]
+        fit = dict(zip(names, coef))
+        rows.append({"object": obj, "grasp_id": gid, "g_n_per_pa": float(np.exp(fit["g"])), "p": float(fit.get("p", np.nan)),
+                     "b": float(fit.get("b", np.nan)), "max_residual": float(np.abs(y - X @ coef).max()), "samples": len(r)})
+    return pd.DataFrame(rows).set_index(["object", "grasp_id"])
+
+
+def reference_force_scale(index: pd.DataFrame, g_reference: pd.Series, squeeze_m: float, nu: float | None = None) -> np.ndarray:
+    """Per row of ``index``: c = g_ref / g of its grasp, g from :func:`grasp_force_per_pa` at ``squeeze_m`` (m) and
+    ``nu``, ``g_reference`` (N/Pa, indexed by (object, grasp_id); e.g. notebook 05's g∞) at the same squeeze and ν.
+    c·F is the force the reference physics gives at the row's squeeze, the dataset's own dependence on s and ν kept
+    (one factor per grasp); NaN where the reference lacks the grasp. ValueError for a reference g that is not > 0."""
+    g = grasp_force_per_pa(index, squeeze_m, nu).g_n_per_pa
+    ref = pd.Series(g_reference, dtype=float)
+    if not (np.isfinite(ref) & (ref > 0)).all():
+        raise ValueError("g_reference must hold finite forces per pascal > 0 (N/Pa)")
+    ratio = ref.reindex(g.index) / g
+    return ratio.reindex(pd.MultiIndex.from_arrays([index.object, index.grasp_id])).to_numpy()
+
+
+def rescaled_predictions(predictions: pd.DataFrame, scale_by_sample: pd.Series) -> pd.DataFrame:
+    """The estimates of an estimator that reads g from anything but the force (E = F / ĝ), had the force been c·F:
+    E_pred·c, c from ``scale_by_sample`` (indexed by sample id, e.g. :func:`reference_force_scale` by the index's
+    ``sample``). Exact for the contact-share regression; for a network, which also reads log F, an approximation
+    of :func:`ymlab.training.evaluate` with ``force_scale``. ValueError for a sample without a factor."""
+    c = pd.Series(scale_by_sample, dtype=float).reindex(predictions["sample"]).to_numpy()
+    if not (np.isfinite(c) & (c > 0)).all():
+        raise ValueError("every sample of the predictions needs a finite factor > 0")
+    return predictions.assign(E_pred_pa=predictions.E_pred_pa.to_numpy() * c)
+
+
 def model_based_with_sensors(folder: str | Path, index: pd.DataFrame, noise, nu: float | None = None) -> pd.DataFrame:
     """The model-based estimate E = F' / g(δ') of every row of ``index`` with the sensors of ``noise`` (a
     :class:`ymlab.sensors.SensorNoise`): F' the force sensor's reading (:func:`ymlab.sensors.measured_forces`),
@@ -563,7 +640,7 @@ def model_based_with_sensors(folder: str | Path, index: pd.DataFrame, noise, nu:
     the dataset's FEM at δ' (:func:`fem_force_per_pa`) for Poisson's ratio ``nu``. Without encoder errors g is the
     sample's own (at the true squeeze); ``nu`` defaults to the dataset's one ν, and a dataset that draws ν per
     sample needs it given (then g is at that assumed ν in both cases). The images play no part."""
-    from .sensors import measured_distances, measured_forces
+    from .sensors import measured_distances, measured_forces, tip_squeeze_m
     from .store import DatasetFolder
 
     gap = DatasetFolder(folder).config().squeeze.approach_gap_m
@@ -573,7 +650,7 @@ def model_based_with_sensors(folder: str | Path, index: pd.DataFrame, noise, nu:
     F = measured_forces(folder, index, noise) if noise.touches_force else index.force_n.to_numpy()
     if noise.touches_distance or (nu is not None and not np.allclose(nus, nu, rtol=0, atol=1e-12)):
         d0, d1 = measured_distances(index.distance_initial_m.to_numpy(), index.distance_final_m.to_numpy(), index["sample"].to_numpy(), noise)
-        g = fem_force_per_pa(folder, index, float(nus[0]) if nu is None else nu, squeeze_m=np.maximum(d0 - d1 - 2 * gap, 1e-6))
+        g = fem_force_per_pa(folder, index, float(nus[0]) if nu is None else nu, squeeze_m=tip_squeeze_m(d0, d1, gap))
     else:
         g = (index.static_force_n / index.E_pa).to_numpy()
     return model_based_predictions(index, force_n=F, g_per_pa=g)

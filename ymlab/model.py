@@ -28,6 +28,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from .sensors import tip_squeeze_m
+
 BACKBONES = ("resnet50", "resnet18", "small")
 HEADS = ("thesis", "physics")
 BACKGROUND = 3.0
@@ -61,7 +63,7 @@ class Normalizer:
             if len(x) == 0 or not np.isfinite(x).all() or (name in ("force", "E") and (x <= 0).any()):
                 raise ValueError(f"training data: {name} holds NaN, infinite{' or non-positive' if name in ('force', 'E') else ''} "
                                  f"values ({int((~np.isfinite(x)).sum())} not finite of {len(x)}); regenerate the dataset")
-        s = np.maximum(d0 - d1 - 2 * approach_gap_m, 1e-6)
+        s = tip_squeeze_m(d0, d1, approach_gap_m)
         logg = np.log(F / E)
         sd = lambda x: float(max(np.std(x), 1e-12))  # noqa: E731
         return cls(camera_r_m, approach_gap_m, float(np.log(F).mean()), sd(np.log(F)), float(np.log(s).mean()), sd(np.log(s)),

@@ -48,6 +48,11 @@ DISTANCE_NOISE_STREAM = 17  # encoder noise of sample i's two readings: [seed, D
 DEPTH_EDGE_JUMP_M = 0.003
 
 
+def tip_squeeze_m(distance_initial_m, distance_final_m, approach_gap_m: float):
+    """The squeeze the gripper's tips measure (m): δ = d_initial − d_final − 2·approach gap, at least 1 µm."""
+    return np.maximum(np.asarray(distance_initial_m, float) - np.asarray(distance_final_m, float) - 2 * approach_gap_m, 1e-6)
+
+
 @dataclass(frozen=True)
 class SensorNoise:
     """Noise and errors to apply to a dataset's measurements (SI units; see the module docstring).

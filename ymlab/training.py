@@ -181,14 +181,18 @@ def _warn_if_camera_blind(noise: SensorNoise | None, camera_r_m: float) -> None:
 
 class _Batches:
     """Batches of (images, scalars, E, F, ν) for given rows, from memory (preload) or lazily from the shards;
-    with ``noise``, forces and images carry that sensor noise (sample i's from seeds [noise.seed, ·, i])."""
+    with ``noise``, forces and images carry that sensor noise (sample i's from seeds [noise.seed, ·, i]); with
+    ``force_scale`` (one factor per row) the recorded forces are multiplied by it."""
 
-    def __init__(self, folder: Path, index, rows: np.ndarray, config: TrainConfig, norm: Normalizer, noise: SensorNoise | None = None):
+    def __init__(self, folder: Path, index, rows: np.ndarray, config: TrainConfig, norm: Normalizer, noise: SensorNoise | None = None,
+                 force_scale=None):
         self.rows, self.config, self.norm, self.noise = rows, config, norm, noise
         samples = index["sample"].to_numpy()[rows]
         F = index.force_n.to_numpy()[rows]
         if noise is not None and noise.touches_force:
             F = measured_forces(folder, index.iloc[rows], noise)
+        if force_scale is not None:
+            F = F * force_scale
         d0, d1 = index.distance_initial_m.to_numpy()[rows], index.distance_final_m.to_numpy()[rows]
         if noise is not None and noise.touches_distance:
             d0, d1 = measured_distances(d0, d1, samples, noise)
@@ -573,11 +577,14 @@ def load_model(out_dir: str | Path, device: str = "cpu"):
 
 
 def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: SensorNoise | None = None, split_name: str = "test",
-             device: str = "auto", mirror_average: bool = False):
+             device: str = "auto", mirror_average: bool = False, force_scale=None):
     """Predictions (a table like ``predictions.csv``) of a finished run's best model on any dataset's rows
     (default: all), with sensor ``noise`` added at test time (None: the measurements as recorded); with
     ``mirror_average`` each estimate averages the four mirrored views of its pair
-    (:func:`ymlab.model.mirror_average_output`)."""
+    (:func:`ymlab.model.mirror_average_output`). With ``force_scale`` (one factor c > 0 per row) the network is
+    given the force c·F instead of the recorded F, everything else as recorded: the squeeze of the same images under
+    another physics, e.g. c = g_reference / g_dataset (:func:`ymlab.analysis.reference_force_scale`); E true stays
+    the row's. Not with a ``noise`` that touches the force (whose noise is made from the recorded traces)."""
     model, norm, cfg = load_model(run_dir, "cpu")
     folder = Path(dataset_dir)
     index = load_index(folder)
@@ -595,9 +602,16 @@ def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: Sen
             raise ValueError(f"{folder}: its pads or ymlab.tactile's pitch and clip ({here}) differ from those the tactile model in {run_dir} "
                              f"was trained with ({made})")
     rows = np.arange(len(index)) if rows is None else np.asarray(rows)
+    if force_scale is not None:
+        force_scale = np.asarray(force_scale, float)
+        if force_scale.shape != rows.shape or not (np.isfinite(force_scale) & (force_scale > 0)).all():
+            raise ValueError(f"force_scale needs one finite factor > 0 per row ({rows.shape[0]}), got shape {force_scale.shape}"
+                             + ("" if force_scale.shape != rows.shape else " with non-positive or non-finite values"))
+        if noise is not None and noise.touches_force:
+            raise ValueError("force_scale with a noise that touches the force is not supported: the noise is made from the recorded traces")
     dev = _device(device)
     model.to(dev)
-    data = _Batches(folder, index, rows, cfg, norm, noise)
+    data = _Batches(folder, index, rows, cfg, norm, noise, force_scale)
     pred, nus, _ = _evaluate(model, norm, data, dev, mirror_average=mirror_average)
     return _predictions_table(split_name, index, rows, pred, nus)
 
