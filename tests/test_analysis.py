@@ -375,20 +375,52 @@ def test_grasp_force_per_pa_recovers_a_known_power_law_and_refuses_what_it_canno
         grasp_force_per_pa(index.iloc[[0, 1, 8, 9]], 0.003, 0.3)  # two samples a grasp, three terms
 
 
-def test_reference_force_scale_and_rescaled_predictions():
-    from ymlab.analysis import reference_force_scale, rescaled_predictions
+def test_grasp_force_per_pa_borrows_its_objects_exponent_and_refuses_bad_rows():
+    """A grasp whose samples all stop at nearly the same squeeze, far from the one asked for, cannot fit its own
+    exponent: it takes its object's (the other grasps' median), which here is exact; with no grasp to borrow from,
+    and for rows with a non-finite force or squeezes collinear with ν, ValueError."""
+    from ymlab.analysis import grasp_force_per_pa
 
     index = _power_law_index()
-    ref = pd.Series([4e-5], index=pd.MultiIndex.from_tuples([("lemon", 0)], names=["object", "grasp_id"]))
+    tight = index.copy()
+    one = tight.grasp_id == 1
+    s1 = 0.0027 * (1 + 1e-4 * np.arange(one.sum()))  # 10 % short, spread 0.07 %
+    tight.loc[one, "static_force_n"] *= (s1 / tight.loc[one, "squeeze_final_m"].to_numpy()) ** 1.3
+    tight.loc[one, "squeeze_final_m"] = s1
+    g = grasp_force_per_pa(tight, 0.003, 0.3)
+    assert list(g.p_from) == ["grasp", "object"] and g.p.to_numpy() == pytest.approx([1.3, 1.3], rel=1e-8)
+    assert g.g_n_per_pa.to_numpy() == pytest.approx([2e-5, 3e-5], rel=1e-8)
+    with pytest.raises(ValueError, match="no grasp of lemon gives an exponent"):
+        grasp_force_per_pa(tight[one], 0.003, 0.3)
+    with pytest.raises(ValueError, match="finite and > 0"):
+        grasp_force_per_pa(index.assign(static_force_n=np.where(index["sample"] == 2, np.nan, index.static_force_n)), 0.003, 0.3)
+    collinear = index.assign(nu=0.3 + 0.5 * np.log(index.squeeze_final_m / 0.003))  # ν a function of s: the terms are one
+    with pytest.raises(ValueError, match="rank"):
+        grasp_force_per_pa(collinear, 0.003, 0.3)
+
+
+def test_reference_force_scale_and_rescaled_predictions():
+    """c = g_ref / g per grasp, on rows in any order and of several objects; the predictions scaled by each sample's
+    own factor (looked up by sample id, not by position), their old error columns dropped."""
+    from ymlab.analysis import reference_force_scale, rescaled_predictions, with_errors
+
+    index = pd.concat([_power_law_index(), _power_law_index(g0=4e-5, seed=1).assign(object="orange", sample=lambda d: d["sample"] + 100)])
+    index = index.sample(frac=1.0, random_state=0).reset_index(drop=True)  # grasps not contiguous
+    ref = pd.Series([4e-5, 6e-5, 1e-5], index=pd.MultiIndex.from_tuples([("lemon", 0), ("orange", 1), ("orange", 0)], names=["object", "grasp_id"]))
     c = reference_force_scale(index, ref, 0.003, 0.3)
-    assert c[:8] == pytest.approx(np.full(8, 2.0), rel=1e-10) and np.isnan(c[8:]).all()  # grasp 1 has no reference
+    expect = {("lemon", 0): 2.0, ("lemon", 1): np.nan, ("orange", 0): 0.25, ("orange", 1): 1.0}
+    want = np.array([expect[(o, g)] for o, g in zip(index.object, index.grasp_id)])
+    assert np.isnan(c[np.isnan(want)]).all() and c[~np.isnan(want)] == pytest.approx(want[~np.isnan(want)], rel=1e-9)
     with pytest.raises(ValueError, match="> 0"):
         reference_force_scale(index, -ref, 0.003, 0.3)
-    p = pd.DataFrame({"split": "test", "object": "lemon", "grasp_id": 0, "sample": [3, 1], "E_true_pa": [1e5, 2e5], "E_pred_pa": [1.1e5, 1.9e5]})
     scale = pd.Series(c, index=index["sample"])
-    assert rescaled_predictions(p, scale).E_pred_pa.to_numpy() == pytest.approx([2.2e5, 3.8e5], rel=1e-10)
+    p = with_errors(pd.DataFrame({"split": "test", "object": ["orange", "lemon"], "grasp_id": 0, "sample": [103, 1], "E_true_pa": [1e5, 2e5],
+                                  "E_pred_pa": [1.1e5, 1.9e5]}))
+    out = rescaled_predictions(p, scale)
+    assert out.E_pred_pa.to_numpy() == pytest.approx([1.1e5 * 0.25, 1.9e5 * 2.0], rel=1e-10)
+    assert "error_pct" not in out and with_errors(out).error_pct.to_numpy() == pytest.approx([72.5, 90.0], rel=1e-10)
     with pytest.raises(ValueError, match="needs a finite factor"):
-        rescaled_predictions(p.assign(sample=[3, 9]), scale)  # sample 9's grasp has no reference
+        rescaled_predictions(p.assign(sample=[103, 9]), scale)  # sample 9 is lemon grasp 1's, which has no reference
 
 
 def test_grasp_force_per_pa_agrees_with_the_fem_at_the_squeeze(tiny_dataset, tiny_nu_dataset):
@@ -402,5 +434,5 @@ def test_grasp_force_per_pa_agrees_with_the_fem_at_the_squeeze(tiny_dataset, tin
         read = grasp_force_per_pa(index, 0.003, 0.3)
         fem = pd.Series(fem_force_per_pa(folder, index, 0.3, squeeze_m=np.full(len(index), 0.003)),
                         index=pd.MultiIndex.from_arrays([index.object, index.grasp_id])).groupby(level=[0, 1]).first()
-        assert (index.squeeze_final_m < 0.0299).any()  # the samples fall short of 3 mm, so the exponent matters
+        assert (index.squeeze_final_m < 0.00299).any()  # the samples fall short of 3 mm, so the exponent matters
         assert read.g_n_per_pa.to_numpy() == pytest.approx(fem.reindex(read.index).to_numpy(), rel=RTOL_READ_G[case])

@@ -700,7 +700,7 @@ def test_23_cross_validated_grasps(quick_run):
         rows = {x["option"]: x for x in summary if x["labels"] == labels}
         mine = sorted(m for m in nets if m.startswith(labels))
         options = {*regs, *mine, *(f"{m} + {g}" for m in mine for g in regs)}
-        assert set(rows) == options | {"chosen in each fold"}
+        assert set(rows) == options | {"chosen in each fold", "chosen in each fold, without the squeeze term"}
         for x in rows.values():
             assert x["samples"] == r["samples"] and x["folds"] == folds  # pooled: every sample of the dataset tested once
             q = [x[k] for k in ("68 % (%)", "95 % (%)", "99.7 % (%)")]
@@ -714,6 +714,9 @@ def test_23_cross_validated_grasps(quick_run):
         assert len(winners) == folds
         for k, w in enumerate(winners):
             assert table[(w, k)]["validation 95 % (%)"] == min(table[(o, k)]["validation 95 % (%)"] for o in options)  # ties: either
+        blind = {o for o in options if "squeeze" not in o}  # the candidates fixed before the squeeze term was found
+        for k, w in enumerate(r["winners_blind"][labels]):
+            assert w in blind and table[(w, k)]["validation 95 % (%)"] == min(table[(o, k)]["validation 95 % (%)"] for o in blind)
         chosen = rows["chosen in each fold"]
         assert chosen["fold 95 % mean (%)"] == pytest.approx(statistics.mean(table[(w, k)]["test 95 % (%)"] for k, w in enumerate(winners)), rel=1e-9)
         assert chosen["fold 95 % max (%)"] == pytest.approx(max(table[(w, k)]["test 95 % (%)"] for k, w in enumerate(winners)), rel=1e-9)
@@ -738,8 +741,11 @@ def test_23_cross_validated_grasps(quick_run):
             rows = {x["option"]: x for x in ref if x["labels"] == labels}
             model_based = [o for o in rows if o.startswith("model-based")]  # reported beside the options, not one of them
             assert len(model_based) == 1 and set(rows) - set(model_based) == own
-            for x in rows.values():
+            mine = {x["option"]: x for x in summary if x["labels"] == labels}
+            for o, x in rows.items():
                 assert 0 < x["samples"] <= r["samples"] and x["folds"] == folds
+                if x["samples"] == r["samples"] and o in mine:  # every grasp has g∞: the own-labels column is section 3's number
+                    assert x["95 % against own labels (%)"] == pytest.approx(mine[o]["95 % (%)"], rel=1e-9)
                 assert all(math.isfinite(x[k]) and x[k] >= 0 for k in ("95 % (%)", "95 % against own labels (%)"))
         moved = r["force_input"]  # each network re-run with c·F on every fold's test rows
         assert sorted((x["model"], x["fold"]) for x in moved) == sorted((m, k) for m in nets for k in range(folds))

@@ -209,6 +209,10 @@ def test_evaluate_with_scaled_forces(tiny_dataset, tmp_path):
     rows = np.arange(0, n, 2)
     moved = evaluate(tmp_path / "run", tiny_dataset, rows=rows, force_scale=np.full(len(rows), 1.25))
     assert list(moved["sample"]) == list(plain["sample"].iloc[rows]) and not np.allclose(moved.E_pred_pa, plain.E_pred_pa.iloc[rows], rtol=1e-3)
+    c = np.linspace(0.8, 1.25, len(rows))  # each row its own factor: the same estimates whatever order the rows come in
+    ahead = evaluate(tmp_path / "run", tiny_dataset, rows=rows, force_scale=c).set_index("sample").E_pred_pa
+    behind = evaluate(tmp_path / "run", tiny_dataset, rows=rows[::-1], force_scale=c[::-1]).set_index("sample").E_pred_pa
+    np.testing.assert_allclose(behind.reindex(ahead.index).to_numpy(), ahead.to_numpy(), rtol=1e-5)
     for bad in (np.ones(n - 1), np.r_[np.ones(n - 1), 0.0], np.r_[np.ones(n - 1), np.nan]):
         with pytest.raises(ValueError, match="one finite factor > 0 per row"):
             evaluate(tmp_path / "run", tiny_dataset, force_scale=bad)

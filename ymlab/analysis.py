@@ -565,47 +565,79 @@ def fem_force_per_pa(folder: str | Path, index, nu: float, squeeze_m=None, mesh_
     return g
 
 
+def _grasp_power_law(key, r: pd.DataFrame, squeeze_m: float, nu, p: float | None = None) -> dict | None:
+    """:func:`grasp_force_per_pa`'s fit for one grasp's rows ``r`` (``p`` given: the exponent held at it); None where
+    the squeezes vary too little to read g at ``squeeze_m`` with the grasp's own exponent."""
+    obj, gid = key
+    y = np.log(r.static_force_n.to_numpy() / r.E_pa.to_numpy())
+    ls, v = np.log(r.squeeze_final_m.to_numpy() / squeeze_m), r.nu.to_numpy()
+    terms, names = [np.ones(len(r))], ["g"]
+    varies = np.ptp(ls) > 1e-9
+    if p is None and varies:
+        if np.sign(ls.min()) == np.sign(ls.max()) and np.abs(ls).min() > MAX_SQUEEZE_EXTRAPOLATION * np.ptp(ls):
+            return None
+        terms.append(ls)
+        names.append("p")
+    elif p is None and abs(ls[0]) > 1e-6:
+        raise ValueError(f"{obj} grasp {gid}: every sample reached the squeeze {r.squeeze_final_m.iloc[0]:.6g} m, so g at {squeeze_m:g} m is not known")
+    if np.ptp(v) > 1e-9:
+        if nu is None:
+            raise ValueError(f"{obj} grasp {gid}: ν varies over its samples; give the ν to read g at")
+        terms.append(v - nu)
+        names.append("b")
+        if len(r) > 4:
+            terms.append((v - nu) ** 2)
+            names.append("b2")
+    elif nu is not None and abs(v[0] - nu) > 1e-9:
+        raise ValueError(f"{obj} grasp {gid}: every sample has ν = {v[0]:g}, so g at ν = {nu:g} is not known")
+    X = np.column_stack(terms)
+    if len(r) < X.shape[1]:
+        raise ValueError(f"{obj} grasp {gid}: {len(r)} sample(s) cannot fit {X.shape[1]} terms")
+    target = y if p is None else y - p * ls
+    coef, _, rank, _ = np.linalg.lstsq(X, target, rcond=None)
+    if rank < X.shape[1]:
+        raise ValueError(f"{obj} grasp {gid}: its squeezes and ν do not separate the {X.shape[1]} terms (rank {rank})")
+    fit = dict(zip(names, coef))
+    exponent = p if p is not None else fit.get("p", np.nan)
+    return {"g_n_per_pa": float(np.exp(fit["g"])), "p": float(exponent), "b": float(fit.get("b", np.nan)),
+            "p_from": "object" if p is not None else ("grasp" if "p" in fit else "none"),
+            "max_residual": float(np.abs(target - X @ coef).max())}
+
+
+#: :func:`grasp_force_per_pa` reads g at a squeeze at most this many times its samples' spread (in log s) beyond them
+MAX_SQUEEZE_EXTRAPOLATION = 10.0
+
+
 def grasp_force_per_pa(index: pd.DataFrame, squeeze_m: float, nu: float | None = None) -> pd.DataFrame:
     """Each grasp's force per pascal g = F/E (N/Pa) at the squeeze ``squeeze_m`` (m) and Poisson's ratio ``nu``, read
     off its samples' FEM forces (``static_force_n``: no filter, no sensor) at the squeezes s they reached: per grasp,
     least squares of log(F/E) = log g + p·log(s / squeeze_m) + b·(ν − nu) + b₂·(ν − nu)², the term in s only where s
     varies within the grasp, those in ν only where ν does (b₂ where the grasp has at least five samples). One row per
-    (object, grasp_id): ``g_n_per_pa``, the exponent ``p`` and the slope ``b`` (NaN where not fitted), the fit's
-    largest residual ``max_residual`` (in log g) and ``samples``. ValueError where
-    a grasp's s (ν) does not vary and differs from ``squeeze_m`` (``nu``), where ν varies and ``nu`` is None, or
-    where a grasp has fewer samples than terms."""
+    (object, grasp_id): ``g_n_per_pa``, the exponent ``p`` and the slope ``b`` (NaN where not fitted), ``p_from``
+    ("grasp"; "object": a grasp whose squeezes span too little to read g at ``squeeze_m`` within
+    :data:`MAX_SQUEEZE_EXTRAPOLATION` × their spread takes the median exponent of its object's other grasps; "none":
+    s does not vary), the fit's largest residual ``max_residual`` (in log g) and ``samples``. ValueError for a non-finite or non-positive E, force
+    or squeeze; where a grasp's s (ν) does not vary and differs from ``squeeze_m`` (``nu``); where a grasp needs its
+    object's exponent and no grasp of the object has one; where ν varies and ``nu`` is None; or
+    where a grasp's samples cannot separate the terms (fewer samples than terms, or rank-deficient)."""
     need = {"object", "grasp_id", "E_pa", "static_force_n", "squeeze_final_m", "nu"} - set(index.columns)
     if need:
         raise ValueError(f"index lacks columns {sorted(need)}")
     if not (np.isfinite(squeeze_m) and squeeze_m > 0):
         raise ValueError(f"squeeze_m must be a squeeze > 0 (m), got {squeeze_m}")
-    rows = []
-    for (obj, gid), r in index.groupby(["object", "grasp_id"], sort=False):
-        y = np.log(r.static_force_n.to_numpy() / r.E_pa.to_numpy())
-        ls, v = np.log(r.squeeze_final_m.to_numpy() / squeeze_m), r.nu.to_numpy()
-        terms, names = [np.ones(len(r))], ["g"]
-        if np.ptp(ls) > 1e-9:
-            terms.append(ls)
-            names.append("p")
-        elif abs(ls[0]) > 1e-6:
-            raise ValueError(f"{obj} grasp {gid}: every sample reached the squeeze {r.squeeze_final_m.iloc[0]:.6g} m, so g at {squeeze_m:g} m is not known")
-        if np.ptp(v) > 1e-9:
-            if nu is None:
-                raise ValueError(f"{obj} grasp {gid}: ν varies over its samples; give the ν to read g at")
-            terms.append(v - nu)
-            names.append("b")
-            if len(r) > 4:
-                terms.append((v - nu) ** 2)
-                names.append("b2")
-        elif nu is not None and abs(v[0] - nu) > 1e-9:
-            raise ValueError(f"{obj} grasp {gid}: every sample has ν = {v[0]:g}, so g at ν = {nu:g} is not known")
-        X = np.column_stack(terms)
-        if len(r) < X.shape[1]:
-            raise ValueError(f"{obj} grasp {gid}: {len(r)} sample(s) cannot fit {X.shape[1]} terms")
-        coef = np.linalg.lstsq(X, y, rcond=None)[0]
-        fit = dict(zip(names, coef))
-        rows.append({"object": obj, "grasp_id": gid, "g_n_per_pa": float(np.exp(fit["g"])), "p": float(fit.get("p", np.nan)),
-                     "b": float(fit.get("b", np.nan)), "max_residual": float(np.abs(y - X @ coef).max()), "samples": len(r)})
+    values = index[["E_pa", "static_force_n", "squeeze_final_m"]].to_numpy(float)
+    if not (np.isfinite(values) & (values > 0)).all() or not np.isfinite(index.nu.to_numpy(float)).all():
+        raise ValueError("E_pa, static_force_n and squeeze_final_m must be finite and > 0, and nu finite, on every row")
+    groups = list(index.groupby(["object", "grasp_id"], sort=False))
+    fits = {key: _grasp_power_law(key, r, squeeze_m, nu) for key, r in groups}
+    for (obj, gid), r in groups:  # a grasp whose squeezes barely differ takes its object's median exponent
+        if fits[(obj, gid)] is None:
+            own = [f["p"] for (o, _), f in fits.items() if o == obj and f is not None and f["p_from"] == "grasp"]
+            if not own:
+                raise ValueError(f"{obj} grasp {gid}: its squeezes span too little to read g at {squeeze_m:g} m (beyond "
+                                 f"{MAX_SQUEEZE_EXTRAPOLATION:g} × their spread), and no grasp of {obj} gives an exponent to borrow")
+            fits[(obj, gid)] = _grasp_power_law((obj, gid), r, squeeze_m, nu, p=float(np.median(own)))
+    rows = [{"object": obj, "grasp_id": gid, **fits[(obj, gid)], "samples": len(r)} for (obj, gid), r in groups]
     return pd.DataFrame(rows).set_index(["object", "grasp_id"])
 
 
@@ -626,11 +658,13 @@ def rescaled_predictions(predictions: pd.DataFrame, scale_by_sample: pd.Series) 
     """The estimates of an estimator that reads g from anything but the force (E = F / ĝ), had the force been c·F:
     E_pred·c, c from ``scale_by_sample`` (indexed by sample id, e.g. :func:`reference_force_scale` by the index's
     ``sample``). Exact for the contact-share regression; for a network, which also reads log F, an approximation
-    of :func:`ymlab.training.evaluate` with ``force_scale``. ValueError for a sample without a factor."""
+    of :func:`ymlab.training.evaluate` with ``force_scale``. Columns computed from the old E (errors, log g) are
+    dropped: take :func:`with_errors` again. ValueError for a sample without a factor."""
     c = pd.Series(scale_by_sample, dtype=float).reindex(predictions["sample"]).to_numpy()
     if not (np.isfinite(c) & (c > 0)).all():
         raise ValueError("every sample of the predictions needs a finite factor > 0")
-    return predictions.assign(E_pred_pa=predictions.E_pred_pa.to_numpy() * c)
+    stale = [k for k in ("abs_error_pa", "error_pct", "log_g_pred", "log_g_true") if k in predictions]  # made for the old E
+    return predictions.drop(columns=stale).assign(E_pred_pa=predictions.E_pred_pa.to_numpy() * c)
 
 
 def model_based_with_sensors(folder: str | Path, index: pd.DataFrame, noise, nu: float | None = None) -> pd.DataFrame:
