@@ -402,17 +402,18 @@ def test_grasp_force_per_pa_borrows_its_objects_exponent_and_refuses_bad_rows():
 def test_reference_force_scale_and_rescaled_predictions():
     """c = g_ref / g per grasp, on rows in any order and of several objects; the predictions scaled by each sample's
     own factor (looked up by sample id, not by position), their old error columns dropped."""
-    from ymlab.analysis import reference_force_scale, rescaled_predictions, with_errors
+    from ymlab.analysis import grasp_force_per_pa, reference_force_scale, rescaled_predictions, with_errors
 
     index = pd.concat([_power_law_index(), _power_law_index(g0=4e-5, seed=1).assign(object="orange", sample=lambda d: d["sample"] + 100)])
     index = index.sample(frac=1.0, random_state=0).reset_index(drop=True)  # grasps not contiguous
     ref = pd.Series([4e-5, 6e-5, 1e-5], index=pd.MultiIndex.from_tuples([("lemon", 0), ("orange", 1), ("orange", 0)], names=["object", "grasp_id"]))
-    c = reference_force_scale(index, ref, 0.003, 0.3)
+    g = grasp_force_per_pa(index, 0.003, 0.3).g_n_per_pa
+    c = reference_force_scale(index, ref, g)
     expect = {("lemon", 0): 2.0, ("lemon", 1): np.nan, ("orange", 0): 0.25, ("orange", 1): 1.0}
     want = np.array([expect[(o, g)] for o, g in zip(index.object, index.grasp_id)])
     assert np.isnan(c[np.isnan(want)]).all() and c[~np.isnan(want)] == pytest.approx(want[~np.isnan(want)], rel=1e-9)
     with pytest.raises(ValueError, match="> 0"):
-        reference_force_scale(index, -ref, 0.003, 0.3)
+        reference_force_scale(index, -ref, g)
     scale = pd.Series(c, index=index["sample"])
     p = with_errors(pd.DataFrame({"split": "test", "object": ["orange", "lemon"], "grasp_id": 0, "sample": [103, 1], "E_true_pa": [1e5, 2e5],
                                   "E_pred_pa": [1.1e5, 1.9e5]}))

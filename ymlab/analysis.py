@@ -630,23 +630,25 @@ def grasp_force_per_pa(index: pd.DataFrame, squeeze_m: float, nu: float | None =
         raise ValueError("E_pa, static_force_n and squeeze_final_m must be finite and > 0, and nu finite, on every row")
     groups = list(index.groupby(["object", "grasp_id"], sort=False))
     fits = {key: _grasp_power_law(key, r, squeeze_m, nu) for key, r in groups}
-    for (obj, gid), r in groups:  # a grasp whose squeezes barely differ takes its object's median exponent
+    own = pd.Series({key: f["p"] for key, f in fits.items() if f is not None and f["p_from"] == "grasp"}, dtype=float)
+    borrow = own.groupby(level=0).median() if len(own) else pd.Series(dtype=float)  # each object's median exponent
+    for (obj, gid), r in groups:  # a grasp whose squeezes barely differ takes its object's
         if fits[(obj, gid)] is None:
-            own = [f["p"] for (o, _), f in fits.items() if o == obj and f is not None and f["p_from"] == "grasp"]
-            if not own:
+            if obj not in borrow:
                 raise ValueError(f"{obj} grasp {gid}: its squeezes span too little to read g at {squeeze_m:g} m (beyond "
                                  f"{MAX_SQUEEZE_EXTRAPOLATION:g} × their spread), and no grasp of {obj} gives an exponent to borrow")
-            fits[(obj, gid)] = _grasp_power_law((obj, gid), r, squeeze_m, nu, p=float(np.median(own)))
+            fits[(obj, gid)] = _grasp_power_law((obj, gid), r, squeeze_m, nu, p=float(borrow[obj]))
     rows = [{"object": obj, "grasp_id": gid, **fits[(obj, gid)], "samples": len(r)} for (obj, gid), r in groups]
     return pd.DataFrame(rows).set_index(["object", "grasp_id"])
 
 
-def reference_force_scale(index: pd.DataFrame, g_reference: pd.Series, squeeze_m: float, nu: float | None = None) -> np.ndarray:
-    """Per row of ``index``: c = g_ref / g of its grasp, g from :func:`grasp_force_per_pa` at ``squeeze_m`` (m) and
-    ``nu``, ``g_reference`` (N/Pa, indexed by (object, grasp_id); e.g. notebook 05's g∞) at the same squeeze and ν.
-    c·F is the force the reference physics gives at the row's squeeze, the dataset's own dependence on s and ν kept
-    (one factor per grasp); NaN where the reference lacks the grasp. ValueError for a reference g that is not > 0."""
-    g = grasp_force_per_pa(index, squeeze_m, nu).g_n_per_pa
+def reference_force_scale(index: pd.DataFrame, g_reference: pd.Series, g_labels: pd.Series) -> np.ndarray:
+    """Per row of ``index``: c = g_ref / g of its grasp, ``g_labels`` the dataset's g per (object, grasp_id) at a
+    squeeze and ν (:func:`grasp_force_per_pa`'s ``g_n_per_pa``), ``g_reference`` (N/Pa, same index; e.g. notebook
+    05's g∞) at the same squeeze and ν. c·F is the force the reference physics gives at the row's squeeze, the
+    dataset's own dependence on s and ν kept (one factor per grasp); NaN where the reference lacks the grasp.
+    ValueError for a reference g that is not > 0."""
+    g = pd.Series(g_labels, dtype=float)
     ref = pd.Series(g_reference, dtype=float)
     if not (np.isfinite(ref) & (ref > 0)).all():
         raise ValueError("g_reference must hold finite forces per pascal > 0 (N/Pa)")

@@ -605,8 +605,8 @@ def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: Sen
     if force_scale is not None:
         force_scale = np.asarray(force_scale, float)
         if force_scale.shape != rows.shape or not (np.isfinite(force_scale) & (force_scale > 0)).all():
-            raise ValueError(f"force_scale needs one finite factor > 0 per row ({rows.shape[0]}), got shape {force_scale.shape}"
-                             + ("" if force_scale.shape != rows.shape else " with non-positive or non-finite values"))
+            raise ValueError(f"force_scale needs one finite factor > 0 per row ({rows.shape[0]} rows), got {force_scale.shape[0]} values "
+                             f"of which {int((~(np.isfinite(force_scale) & (force_scale > 0))).sum())} are not")
         if noise is not None and noise.touches_force:
             raise ValueError("force_scale with a noise that touches the force is not supported: the noise is made from the recorded traces")
     dev = _device(device)
