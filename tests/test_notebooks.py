@@ -757,3 +757,29 @@ def test_23_cross_validated_grasps(quick_run):
     assert {(x["mesher"], x["option"]) for x in rep} == {(m, o) for m in ("ftetwild", "gmsh") for o in (*regs, "chosen in each fold")}
     for x in rep:
         assert x["folds"] == folds and x["samples"] > 0 and math.isfinite(x["95 % (%)"]) and x["95 % (%)"] >= 0
+
+
+def test_24_grasp_from_depth(quick_run):
+    r = quick_run[0]["24_grasp_from_depth"]["results"]
+    params = QUICK_PARAMETERS["24_grasp_from_depth"]
+    assert r["grasps"] == 4 * params["GRASPS_PER_OBJECT"] and r["samples"] == 4 * params["SAMPLES_PER_OBJECT"]
+    poses = r["pose_summary"]  # one estimate per grasp, each object's
+    assert sum(x["grasps"] for x in poses) == r["grasps"] and r["pose_seconds_median"] > 0
+    assert all(0 <= x["axis_error_deg_median"] <= 90 and 0 <= x["centre_within_2mm"] <= 1 for x in poses)
+    mesh = {(x["pose"], x["object"]): x for x in r["dataset_mesh"]}
+    assert set(mesh) == {(p, o) for p in ("known", "estimated from depth") for o in ("banana", "lemon", "orange", "rectangle", "all")}
+    assert all(x["95 %"] < 0.5 for (p, _), x in mesh.items() if p == "known")  # the pose known: the force noise's precision floor
+    assert all(math.isfinite(x["95 %"]) and x["68 %"] <= x["95 %"] <= x["99.7 %"] for x in mesh.values())
+    seeds = {x["seed"]: x for x in r["seeds"]}  # the estimator's seeds on the dataset's mesh, and their spread
+    assert set(seeds) == {str(k) for k in params["POSE_SEEDS"]} | {"mean", "min", "max"}
+    assert seeds[str(params["POSE_SEEDS"][0])]["all"] == pytest.approx(r["dataset_mesh_95_pct"], rel=1e-12)
+    for o in ("banana", "lemon", "orange", "rectangle", "all"):
+        runs = [seeds[str(k)][o] for k in params["POSE_SEEDS"]]
+        assert seeds["min"][o] == min(runs) <= seeds["mean"][o] <= max(runs) == seeds["max"][o]
+    ref = r["converged"]  # the true and the estimated grasp squeezed on converged meshes
+    assert [(x["object"], x["grasp_id"]) for x in ref] == [(o, k) for o, n in params["REFERENCE_GRASPS"].items() for k in range(n)]
+    for x in ref:
+        assert x["error_pct"] == pytest.approx(100 * (x["g_inf_true_n_per_pa"] / x["g_inf_estimated_n_per_pa"] - 1), rel=1e-12)
+        assert abs(x["error_pct"]) < r["target_pct"]  # the box's pose from a 96² image: g within the target on converged meshes
+        assert 0.8 < x["mesh_over_g_inf"] < 1.25
+    assert r["converged_within_target"] == sum(abs(x["error_pct"]) <= r["target_pct"] for x in ref)

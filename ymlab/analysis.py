@@ -533,13 +533,15 @@ def contact_share_predictions(index: pd.DataFrame, share, train_rows, rows, spli
     return _g_predictions(index, rows, g, log_g[rows], split_name)
 
 
-def fem_force_per_pa(folder: str | Path, index, nu: float, squeeze_m=None, mesh_only: bool = False) -> np.ndarray:
+def fem_force_per_pa(folder: str | Path, index, nu: float, squeeze_m=None, mesh_only: bool = False, grasps: dict | None = None) -> np.ndarray:
     """g: the FEM's mean pad force per pascal of E (N/Pa) at each row's final squeeze (or at ``squeeze_m``, one per
     row: e.g. the squeeze measured by an encoder), for Poisson's ratio ``nu``, from the dataset's own meshes and
     grasps (one FEM solve per grasp, cached): what a model-based estimator that assumes ``nu`` divides the force by.
     Where the dataset's forces carry extrapolated labels (``force_labels="extrapolated"``), each grasp's g is scaled
     by its ``label_over_mesh`` as its forces were (measured at the dataset's ν; at another ``nu`` an approximation),
-    so that g is the labels' physics; ``mesh_only=True`` leaves it the mesh's."""
+    so that g is the labels' physics; ``mesh_only=True`` leaves it the mesh's. ``grasps`` ({(object, grasp_id): Grasp})
+    squeezes those grasps instead of the dataset's, e.g. grasps estimated from the depth images
+    (:func:`ymlab.pose.dataset_grasp_estimates`); the label factor then stays the dataset grasp's."""
     from .simulation import SimObject, grasp_response
     from .store import DatasetFolder
 
@@ -551,10 +553,13 @@ def fem_force_per_pa(folder: str | Path, index, nu: float, squeeze_m=None, mesh_
     g = np.full(len(index), np.nan)
     for name, rows in index.groupby("object").groups.items():
         obj = SimObject(name, store.mesh(name))
-        grasps = store.grasps(name)
+        own = store.grasps(name)
         sub = index.loc[rows]
         for gid, r in sub.groupby("grasp_id").groups.items():
-            resp = grasp_response(obj, grasps[int(gid)], nu, config.squeeze)
+            grasp = own[int(gid)] if grasps is None else grasps.get((str(name), int(gid)))
+            if grasp is None:
+                raise KeyError(f"grasps has no grasp for {name} grasp {gid}")
+            resp = grasp_response(obj, grasp, nu, config.squeeze)
             pos = index.index.get_indexer(r)
             g[pos] = resp.force_n(1.0, squeeze[pos]).mean(axis=1)
     if config.force_labels == "extrapolated" and not mesh_only:

@@ -19,6 +19,7 @@ that outline-following meshes of the pads' grasps follow, :data:`EXTRAPOLATION_O
 """
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 
@@ -343,6 +344,26 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
         result = squeeze(mesh, squeeze_m=squeeze_m, material=material, pads=pads, **squeeze_kwargs, **grasp.squeeze_args())
         sizes.append(size), forces.append(result.force_n), tets.append(mesh.n_tets), seconds.append(time.perf_counter() - t)
     return ExtrapolatedSqueeze(fixed_order_extrapolation(forces[0], forces[1], ratio, order), sizes, forces, tets, seconds, order, result)
+
+
+def extrapolated_force_per_pa(surface, grasp, squeeze, nu: float = 0.3, cache_dir="default") -> float:
+    """g∞ (N/Pa): the mean pad force per pascal of :func:`extrapolated_squeeze` at ``squeeze.squeeze_m`` with the
+    squeeze's pads and friction, at Poisson's ratio ``nu``; cached (``cache_dir`` None: always solved, about 10 s)."""
+    from .fem import Material
+    from .meshes import surface_hash
+    from .store import CACHE_ROOT, cached
+
+    key = hashlib.sha256(surface_hash(surface).encode())
+    for a in (grasp.center_m, grasp.closing, grasp.approach):
+        key.update(np.ascontiguousarray(a, float).tobytes())
+    key.update(repr((squeeze.squeeze_m, squeeze.gripper.pad, squeeze.friction, float(nu), EXTRAPOLATION_ORDER)).encode())
+
+    def make():
+        e = extrapolated_squeeze(surface, grasp, squeeze.squeeze_m, Material(1.0, nu), pads=squeeze.gripper.pad, friction=squeeze.friction)
+        return np.array([e.force_n])
+
+    cache = CACHE_ROOT / "extrapolated" if cache_dir == "default" else cache_dir
+    return float(cached(cache, key.hexdigest()[:24], make, lambda path: np.load(path)["g"], lambda v, path: np.savez(path, g=v))[0])
 
 
 @dataclass
