@@ -779,7 +779,11 @@ def test_24_grasp_from_depth(quick_run):
     ref = r["converged"]  # the true and the estimated grasp squeezed on converged meshes
     assert [(x["object"], x["grasp_id"]) for x in ref] == [(o, k) for o, n in params["REFERENCE_GRASPS"].items() for k in range(n)]
     for x in ref:
+        assert not x["reference_failed"]  # this grasp's estimate meets the box
         assert x["error_pct"] == pytest.approx(100 * (x["g_inf_true_n_per_pa"] / x["g_inf_estimated_n_per_pa"] - 1), rel=1e-12)
         assert abs(x["error_pct"]) < r["target_pct"]  # the box's pose from a 96² image: g within the target on converged meshes
         assert 0.8 < x["mesh_over_g_inf"] < 1.25
-    assert r["converged_within_target"] == sum(abs(x["error_pct"]) <= r["target_pct"] for x in ref)
+    assert r["converged_within_target"] == sum(abs(x["error_pct"]) <= r["target_pct"] for x in ref) and r["converged_no_reference"] == 0
+    summary = {x["object"]: x for x in r["converged_summary"]}
+    assert summary["all"]["grasps"] == len(ref) and summary["all"]["95 % (%)"] == pytest.approx(r["converged_95_pct"])
+    assert summary["all"]["95 % (%)"] <= summary["all"]["largest (%)"] == pytest.approx(max(abs(x["error_pct"]) for x in ref))
