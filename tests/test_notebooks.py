@@ -770,6 +770,7 @@ def test_24_grasp_from_depth(quick_run):
     assert set(mesh) == {(p, o) for p in ("known", "estimated from depth") for o in ("banana", "lemon", "orange", "rectangle", "all")}
     assert all(x["95 %"] < 0.5 for (p, _), x in mesh.items() if p == "known")  # the pose known: the force noise's precision floor
     assert all(math.isfinite(x["95 %"]) and x["68 %"] <= x["95 %"] <= x["99.7 %"] for x in mesh.values())
+    assert mesh[("estimated from depth", "all")]["95 %"] > mesh[("known", "all")]["95 %"]  # the estimated grasps were squeezed
     seeds = {x["seed"]: x for x in r["seeds"]}  # the estimator's seeds on the dataset's mesh, and their spread
     assert set(seeds) == {str(k) for k in params["POSE_SEEDS"]} | {"mean", "min", "max"}
     assert seeds[str(params["POSE_SEEDS"][0])]["all"] == pytest.approx(r["dataset_mesh_95_pct"], rel=1e-12)
@@ -780,6 +781,7 @@ def test_24_grasp_from_depth(quick_run):
     assert [(x["object"], x["grasp_id"]) for x in ref] == [(o, k) for o, n in params["REFERENCE_GRASPS"].items() for k in range(n)]
     for x in ref:
         assert not x["reference_failed"]  # this grasp's estimate meets the box
+        assert x["g_inf_estimated_n_per_pa"] != x["g_inf_true_n_per_pa"]  # two squeezes, not one
         assert x["error_pct"] == pytest.approx(100 * (x["g_inf_true_n_per_pa"] / x["g_inf_estimated_n_per_pa"] - 1), rel=1e-12)
         assert abs(x["error_pct"]) < r["target_pct"]  # the box's pose from a 96² image: g within the target on converged meshes
         assert 0.8 < x["mesh_over_g_inf"] < 1.25

@@ -90,12 +90,13 @@ def test_estimates_are_cached_and_fem_takes_the_grasps(box_dataset, tmp_path):
     again, grasps2 = dataset_grasp_estimates(folder, index, cache_dir=tmp_path, progress=False)
     assert np.array_equal(table.seconds, again.seconds)  # read back, not estimated again
     for k in grasps:
-        assert np.allclose(grasps[k].center_m, grasps2[k].center_m, atol=0) and grasps2[k].index == k[1]
+        assert np.array_equal(grasps[k].center_m, grasps2[k].center_m) and grasps2[k].index == k[1]
     cfg = DatasetFolder(folder).config()
     own = {("rectangle", g): DatasetFolder(folder).grasps("rectangle")[g] for g in (0, 1)}
     assert np.array_equal(fem_force_per_pa(folder, index, cfg.nu, grasps=own), fem_force_per_pa(folder, index, cfg.nu))
     g_est = fem_force_per_pa(folder, index, cfg.nu, grasps=grasps)
     assert np.isfinite(g_est).all() and (g_est > 0).all()
+    assert not np.array_equal(g_est, fem_force_per_pa(folder, index, cfg.nu))  # the estimated grasps are the ones squeezed
     with pytest.raises(KeyError, match="grasp 1"):
         fem_force_per_pa(folder, index, cfg.nu, grasps={("rectangle", 0): own[("rectangle", 0)]})
 

@@ -23,9 +23,10 @@ The method, per image (seconds on one core):
 3. The best few are refined by point-to-plane ICP, with the two contact points held on the surface, and the best of
    those polished on the render-and-compare score (Nelder–Mead over the six pose parameters); the lowest score wins.
 
-Symmetric objects have several equally good poses (the box's, the orange's); they give the same g, so the pose
-error is not what to read: the force per pascal at the estimated grasp against the true one is
-(notebook 24).
+Symmetric objects have several equally good poses (the box's, the orange's), which give nearly the same g, so the pose
+error is not what to read: the force per pascal at the estimated grasp against the true one is (notebook 24). The
+polish does not hold the contacts on the surface, and nothing checks that the final closing axis meets the object: a
+corner grasp can end with its axis just beyond the edge (notebook 24, rectangle grasps 8 and 49).
 """
 from __future__ import annotations
 
@@ -88,7 +89,7 @@ class PoseEstimate:
 
     grasp: Grasp
     score_m: float  # render-and-compare cost: mean |Δ depth| per pixel, capped (m)
-    icp_rms_m: float  # RMS point-to-plane distance of the depth points kept after the refinement (m)
+    icp_rms_m: float  # RMS distance of the kept depth points to their nearest surface sample (m), after the refinement
     hypotheses: int  # (first contact, roll) pairs tried
     seconds: float
     candidates: list = field(default_factory=list)  # (score, Q, p) of every refined candidate
