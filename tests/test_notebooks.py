@@ -786,6 +786,16 @@ def test_24_grasp_from_depth(quick_run):
         assert abs(x["error_pct"]) < r["target_pct"]  # the box's pose from a 96² image: g within the target on converged meshes
         assert 0.8 < x["mesh_over_g_inf"] < 1.25
     assert r["converged_within_target"] == sum(abs(x["error_pct"]) <= r["target_pct"] for x in ref) and r["converged_no_reference"] == 0
+    assert r["converged_with_flat_tets"] == sum(x["flat_tets_true"] + x["flat_tets_estimated"] > 0 for x in ref)
+    half = r["half_turns"]  # the reference against itself: the box's half turn about the closing axis, meshed afresh
+    assert [x["grasp_id"] for x in half] == list(range(params["HALF_TURN_GRASPS"])) and r["half_turn_failed"] == 0
+    true_ref = {x["grasp_id"]: x for x in ref if x["object"] == "rectangle"}
+    for x in half:
+        assert x["g_inf_n_per_pa"] == true_ref[x["grasp_id"]]["g_inf_true_n_per_pa"] != x["g_inf_half_turn_n_per_pa"]  # one grasp, two meshes
+        assert x["disagreement_pct"] == pytest.approx(100 * (x["g_inf_n_per_pa"] / x["g_inf_half_turn_n_per_pa"] - 1), rel=1e-12)
+        assert abs(x["disagreement_pct"]) < 2  # the quick grasp's two mesh realisations: within issue 12's 2 %
+        assert x["estimate_error_pct"] == true_ref[x["grasp_id"]]["error_pct"]
+    assert {x["measure"] for x in r["half_turn_summary"]} == {"reference: true vs half turn", "estimator: true vs estimated (section 3)"}
     summary = {x["object"]: x for x in r["converged_summary"]}
     assert summary["all"]["grasps"] == len(ref) and summary["all"]["95 % (%)"] == pytest.approx(r["converged_95_pct"])
     assert summary["all"]["95 % (%)"] <= summary["all"]["largest (%)"] == pytest.approx(max(abs(x["error_pct"]) for x in ref))

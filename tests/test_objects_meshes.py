@@ -232,3 +232,19 @@ def test_gmsh_object_mesh_is_deterministic_fills_the_surface_and_removes_slivers
         mesh_for("lemon", mesher="tetgen")
     with pytest.raises(ValueError, match="edge_length_r"):
         gmsh_object_mesh(surface, 0.0)
+
+
+def test_a_flat_tetrahedron_is_found_and_left_out():
+    """A tetrahedron on four coplanar nodes (on the top face of a structured box) has no volume: it alone is flat,
+    and the mesh without it is the box's own, node for node; a mesh of flat tetrahedra only is refused."""
+    box = box_tet_mesh((0.02, 0.02, 0.01), (2, 2, 1))
+    quad = np.flatnonzero(np.isclose(box.nodes[:, 2], 0.005))[:4]  # four nodes of the top face
+    with_flat = TetMesh(box.nodes, np.vstack([box.tets, quad]))
+    assert with_flat.flat_tets().tolist() == [len(box.tets)] and len(box.flat_tets()) == 0
+    clean = with_flat.without_flat_tets()
+    assert np.array_equal(clean.tets, box.tets) and np.array_equal(clean.nodes, box.nodes)
+    assert box.without_flat_tets() is box
+    with pytest.raises(ValueError, match="every tetrahedron"):
+        TetMesh(box.nodes, np.array([quad])).without_flat_tets()
+    with pytest.raises(ValueError, match="rel_volume"):
+        box.flat_tets(0.0)

@@ -286,3 +286,98 @@ def test_ten_node_tetrahedra_approach_the_extrapolated_hertz_force_from_below(he
     quadratic = run.force_n / hertz
     assert quadratic < limit < linear[-1]
     assert abs(quadratic / limit - 1) < 0.6 * abs(linear[0] / limit - 1)
+
+
+def test_a_grasp_carried_by_a_symmetry_of_the_mesh_squeezes_the_same_problem():
+    """The structured box mesh is its own point reflection (x → −x maps each hexahedron's 0-6 Kuhn diagonal onto
+    itself), so an off-centre, tilted grasp and its image under −I give the same frictionless force to rounding
+    (with friction 0.7 the stick-slip solve's tangent basis, not reflected, moves it by 1e-5), where 1 mm off moves
+    it by 6 %; the half turn
+    about the closing axis carries the box onto itself too (its contacts the original's, turned), a quarter turn of
+    the non-square box does not, and neither does a matrix that is not orthogonal."""
+    from scipy.spatial.transform import Rotation
+
+    from ymlab.grasps import box_half_turn, grasp_image
+    from ymlab.gripper import PadGeometry
+    from ymlab.meshes import box_tet_mesh
+
+    extents = np.array([0.04, 0.03, 0.02])
+    mesh = box_tet_mesh(extents, (8, 6, 4))
+    c = np.array([1.0, 0.02, -0.01]) / np.linalg.norm([1.0, 0.02, -0.01])
+    a = np.cross(c, [0.3, 1.0, 0.4])
+    grasp = Grasp(np.array([0.0, 0.004, -0.002]), c, a / np.linalg.norm(a))
+    pads = PadGeometry(length_m=0.012, width_m=0.006)
+
+    def force(g, friction=0.0):
+        return squeeze(mesh, squeeze_m=0.001, material=Material(1e5, 0.3), pads=pads, friction=friction, n_steps=2, **g.squeeze_args()).force_n
+
+    image = grasp_image(grasp, -np.eye(3))
+    assert np.allclose(image.center_m, -grasp.center_m) and np.allclose(image.approach, -grasp.approach)
+    f, f_image = force(grasp), force(image)
+    assert f > 0 and f_image == pytest.approx(f, rel=1e-12)
+    assert abs(force(Grasp(grasp.center_m + [0, 1e-3, 0], c, grasp.approach), 0.7) / force(grasp, 0.7) - 1) > 0.03
+    R = Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix()  # any orthogonal map carries every vector of the grasp
+    moved = grasp_image(Grasp(grasp.center_m, c, grasp.approach, np.ones(3), -c, 7), R)
+    assert np.allclose([moved.center_m, moved.closing, moved.approach, moved.contact_m, moved.normal], [R @ v for v in (grasp.center_m, c, grasp.approach, np.ones(3), -c)])
+    assert moved.index == 7
+    box = trimesh.creation.box(extents)
+    turned = grasp_image(grasp, box_half_turn(grasp.closing), box)
+    assert np.allclose(grasp_contacts_m(box, turned), grasp_contacts_m(box, grasp) @ box_half_turn(0).T, atol=1e-9)
+    assert np.allclose(box_half_turn(2) @ box_half_turn(2), np.eye(3)) and np.allclose(box_half_turn([0.1, -0.9, 0.2]), np.diag([-1, 1, -1]))
+    quarter = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    with pytest.raises(ValueError, match="does not carry the surface onto itself"):
+        grasp_image(grasp, quarter, box)
+    with pytest.raises(ValueError, match="orthogonal"):
+        grasp_image(grasp, 2 * np.eye(3))
+    with pytest.raises(ValueError, match="axis"):
+        box_half_turn(3)
+
+
+def test_a_flat_tetrahedron_in_a_reference_mesh_is_left_out_instead_of_failing_the_factorisation():
+    """Notebook 24's rectangle grasp 36 as estimated from its depth image: gmsh's 2 mm outline-following mesh has a
+    tetrahedron flat to round-off, on which the stiffness factorisation fails ("not positive definite"); without it
+    the squeeze solves, within 1.5 % of the same mesh recipe at the true grasp, 0.45 mm and 1° away."""
+    from ymlab.meshes import gmsh_tetrahedralize
+    from ymlab.objects import load_surface
+    from ymlab.references import grasp_size_field, pad_patches
+
+    box = load_surface("rectangle", 1.0)
+    estimated = Grasp(np.array([0.004660604749613112, 1.8892572356090673e-06, -0.005797961228643224]),
+                      np.array([-0.001901908763143833, -0.9999532795646487, 0.009477416892808945]),
+                      np.array([0.14939550665875853, 0.009086948950082269, 0.9887357634620847]))
+    true = Grasp(np.array([0.00511401082399505, 0.0, -0.005809293393148301]), np.array([0.0018685728040175875, 0.9999524285415847, 0.0095733530940426]),
+                 np.array([-0.15017228674661465, -0.009184210423288, 0.988617183024953]))
+
+    def coarse_mesh(grasp):
+        cut, patches = pad_patches(box, grasp)
+        return gmsh_tetrahedralize(cut, grasp_size_field(box, [grasp], 2e-3), patches=patches)
+
+    def force(mesh, grasp):
+        return squeeze(mesh, squeeze_m=0.003, material=Material(1.0, 0.3), friction=0.7, **grasp.squeeze_args()).force_n
+
+    mesh = coarse_mesh(estimated)
+    assert len(mesh.flat_tets()) >= 1 and mesh.volumes[mesh.flat_tets()].max() < 1e-12 * np.median(mesh.volumes)
+    with pytest.raises(ValueError, match="positive definite"):
+        force(mesh, estimated)
+    true_mesh = coarse_mesh(true)
+    assert len(true_mesh.flat_tets()) == 0
+    assert force(mesh.without_flat_tets(), estimated) == pytest.approx(force(true_mesh, true), rel=0.015)
+
+
+def test_the_extrapolated_reference_is_the_two_level_squeeze_cached_with_its_flat_tetrahedra(tmp_path, monkeypatch):
+    """extrapolated_reference gives extrapolated_squeeze's force per pascal bit for bit with each level's count of
+    flat tetrahedra left out, and reads it back from its cache instead of squeezing again; extrapolated_force_per_pa
+    is its g∞."""
+    import ymlab.references as references
+    from ymlab.configs import SqueezeConfig
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=R)
+    grasp = Grasp(np.array([0.0013, -0.0007, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    sq = SqueezeConfig()
+    g, flat = references.extrapolated_reference(ball, grasp, sq, 0.3, cache_dir=tmp_path)
+    direct = references.extrapolated_squeeze(ball, grasp, sq.squeeze_m, Material(1.0, 0.3), pads=sq.gripper.pad, friction=sq.friction)
+    assert g == direct.force_n and flat == direct.flat_tets and len(flat) == 2 and g > 0
+    monkeypatch.setattr(references, "extrapolated_squeeze", lambda *a, **k: pytest.fail("squeezed again instead of read back"))
+    assert references.extrapolated_reference(ball, grasp, sq, 0.3, cache_dir=tmp_path) == (g, flat)
+    assert references.extrapolated_force_per_pa(ball, grasp, sq, 0.3, cache_dir=tmp_path) == g
+    assert len(list(tmp_path.glob("*.npz"))) == 1

@@ -317,7 +317,7 @@ def extrapolated_labels(surface, grasp, response, config: DatasetConfig):
     extrapolation of :func:`ymlab.references.extrapolated_squeeze` on ``surface`` at the dataset's ν, friction and
     pads; so that F = E·g∞ at the squeeze. The displacements (and so the depth images) stay the mesh's. Returns the
     scaled response and the shard attributes that record it (g_mesh_n_per_pa, g_label_n_per_pa, label_over_mesh,
-    the two meshes' sizes, forces and tets, and the conditions outside the order's calibration)."""
+    the two meshes' sizes, forces, tets and flat tetrahedra left out, and the conditions outside the order's calibration)."""
     from .fem import Material
     from .references import extrapolated_squeeze, extrapolation_calibrated
 
@@ -331,7 +331,7 @@ def extrapolated_labels(surface, grasp, response, config: DatasetConfig):
     off = extrapolation_calibrated(squeeze_m=sq.squeeze_m, nu=config.nu, friction=sq.friction)
     attrs = {"force_labels": "extrapolated", "g_mesh_n_per_pa": g_mesh, "g_label_n_per_pa": float(ext.force_n), "label_over_mesh": factor,
              "label_sizes_m": np.asarray(ext.sizes_m, float), "label_forces_n_per_pa": np.asarray(ext.forces_n, float),
-             "label_n_tets": np.asarray(ext.n_tets, np.int64), "label_order": float(ext.order),
+             "label_n_tets": np.asarray(ext.n_tets, np.int64), "label_flat_tets": np.asarray(ext.flat_tets, np.int64), "label_order": float(ext.order),
              "label_uncalibrated": ",".join(off)}
     return scaled, attrs
 
@@ -593,8 +593,8 @@ def write_index(folder: Path, config: DatasetConfig):
 
 def force_label_table(folder: str | Path):
     """One row per grasp of a dataset made with ``force_labels="extrapolated"``: object, grasp_id, g on the dataset's
-    mesh and the label's g (N/Pa, at the configured squeeze), their ratio, the two label meshes' tets and the
-    conditions outside the extrapolation order's calibration (see :func:`extrapolated_labels`)."""
+    mesh and the label's g (N/Pa, at the configured squeeze), their ratio, the two label meshes' tets, the flat
+    tetrahedra left out of them and the conditions outside the extrapolation order's calibration (see :func:`extrapolated_labels`)."""
     import pandas as pd
 
     store = DatasetFolder(folder)
@@ -607,7 +607,9 @@ def force_label_table(folder: str | Path):
             a = f.attrs
             rows.append({"object": t.object_name, "grasp_id": t.grasp_id, "g_mesh_n_per_pa": float(a["g_mesh_n_per_pa"]),
                          "g_label_n_per_pa": float(a["g_label_n_per_pa"]), "label_over_mesh": float(a["label_over_mesh"]),
-                         "label_n_tets": [int(n) for n in a["label_n_tets"]], "label_uncalibrated": str(a["label_uncalibrated"])})
+                         "label_n_tets": [int(n) for n in a["label_n_tets"]],
+                         "label_flat_tets": [int(n) for n in a["label_flat_tets"]] if "label_flat_tets" in a else None,  # None: made before they were counted
+                         "label_uncalibrated": str(a["label_uncalibrated"])})
     return pd.DataFrame(rows)
 
 

@@ -81,6 +81,32 @@ class Grasp:
         return "at centre " + np.array2string(np.asarray(self.center_m), precision=5, separator=",")
 
 
+def grasp_image(grasp: Grasp, rotation, surface: trimesh.Trimesh | None = None, tol_m: float = 1e-6) -> Grasp:
+    """The grasp carried by x → R x, an orthogonal map of the object's frame (``rotation`` R, 3 × 3). Where R maps
+    the surface onto itself (checked with ``surface``: every vertex's image within ``tol_m`` of it, in m), the image
+    squeezes the same elastic problem, so g = F/E is the same in exact arithmetic while a mesh made for it is another
+    realisation: the difference is the mesh's own noise. The contact and normal are carried too."""
+    R = np.asarray(rotation, float)
+    if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-9):
+        raise ValueError(f"grasp_image needs an orthogonal 3 × 3 matrix, got {np.array2string(R, precision=3)}")
+    if surface is not None:
+        _, dist, _ = trimesh.proximity.closest_point(surface, np.asarray(surface.vertices) @ R.T)
+        if float(dist.max()) > tol_m:
+            raise ValueError(f"the map does not carry the surface onto itself: a vertex lands {dist.max():.3g} m off it (tolerance {tol_m:g} m)")
+    move = lambda v: None if v is None else R @ np.asarray(v, float)
+    return Grasp(move(grasp.center_m), move(grasp.closing), move(grasp.approach), move(grasp.contact_m), move(grasp.normal), grasp.index)
+
+
+def box_half_turn(axis) -> np.ndarray:
+    """R = 2 e eᵀ − I: the half turn about the coordinate axis ``axis`` (0, 1, 2; or the one nearest a vector), a
+    symmetry of any box or ellipsoid centred at the origin with its axes along the coordinates (the rectangle)."""
+    k = int(np.argmax(np.abs(axis))) if np.ndim(axis) else int(axis)
+    if not 0 <= k <= 2:
+        raise ValueError(f"axis must be 0, 1, 2 or a 3-vector, got {axis!r}")
+    e = np.eye(3)[k]
+    return 2 * np.outer(e, e) - np.eye(3)
+
+
 @dataclass
 class GraspSet:
     """Grasps on one object (all in m, object frame). Arrays have one row per grasp."""

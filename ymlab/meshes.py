@@ -88,6 +88,23 @@ class TetMesh(_NodalMesh):
         """Smallest of the six dihedral angles of each tetrahedron (degrees)."""
         return np.degrees(_dihedral_angles(self.nodes[self.tets]).min(axis=1))
 
+    def flat_tets(self, rel_volume: float = 1e-9) -> np.ndarray:
+        """Indices of the tetrahedra flat to round-off: volume at most ``rel_volume`` × the median tetrahedron's. A flat
+        tetrahedron's stiffness grows as its faces' area² / its volume, so one of them makes the assembled matrix
+        numerically indefinite (a Cholesky factorisation fails) although every other element is sound."""
+        if not (np.isfinite(rel_volume) and 0 < rel_volume < 1):
+            raise ValueError(f"rel_volume must lie in (0, 1), got {rel_volume}")
+        return np.flatnonzero(self.volumes <= rel_volume * np.median(self.volumes))
+
+    def without_flat_tets(self, rel_volume: float = 1e-9) -> "TetMesh":
+        """The mesh less its :meth:`flat_tets` (and any node left in none). A flat tetrahedron has no volume: without
+        it, the two triangulations of the quadrilateral it spanned meet at its four nodes, a non-conformity of one
+        element's area, where with it the stiffness matrix is numerically indefinite."""
+        flat = self.flat_tets(rel_volume)
+        if len(flat) == len(self.tets):
+            raise ValueError("every tetrahedron of this mesh is flat")
+        return _compact(self.nodes, np.delete(self.tets, flat, axis=0)) if len(flat) else self
+
     def quality(self) -> dict:
         """Summary numbers: counts, volume (m³), dihedral angles (deg), edge lengths (m)."""
         dih = self.min_dihedral_deg()

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -303,7 +304,8 @@ def pad_conforming_mesh(surface, grasp, size, pads=None):
 class ExtrapolatedSqueeze:
     """A squeeze on two outline-following meshes √2 apart and the force extrapolated from them
     (:func:`extrapolated_squeeze`): ``force_n`` (N), each level's ``sizes_m`` near the contacts, ``forces_n``,
-    ``n_tets`` and ``seconds``, the ``order`` used, and the finer level's :class:`ymlab.fem.FEMSqueezeResult`."""
+    ``n_tets`` and ``seconds``, the ``order`` used, the finer level's :class:`ymlab.fem.FEMSqueezeResult` and the
+    flat tetrahedra left out of each level."""
 
     force_n: float
     sizes_m: list
@@ -312,6 +314,7 @@ class ExtrapolatedSqueeze:
     seconds: list
     order: float
     finer: object
+    flat_tets: list = dataclasses.field(default_factory=list)  # per level: flat tetrahedra left out (TetMesh.without_flat_tets)
 
 
 def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m: float = 2e-3, order: float = EXTRAPOLATION_ORDER,
@@ -324,7 +327,9 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
     section 5) at :data:`EXTRAPOLATION_CONDITIONS`: 2 and 1.41 mm, a 3 mm squeeze, ν = 0.3, friction 0.7, the linear
     material and node contact, on the thesis's objects and family members under the standard pads; elsewhere it is an assumption
     (:func:`extrapolation_calibrated` says which). ``squeeze_kwargs`` go to :func:`ymlab.fem.squeeze` (friction,
-    n_steps, …). What ``python -m ymlab squeeze --refine SIZE --extrapolate`` runs."""
+    n_steps, …). A level whose gmsh mesh has flat tetrahedra (:meth:`ymlab.meshes.TetMesh.flat_tets`, with which the
+    stiffness matrix cannot be factorised) is solved without them, and ``flat_tets`` counts them per level; a
+    ValueError where gmsh cannot mesh the cut surface. What ``python -m ymlab squeeze --refine SIZE --extrapolate`` runs."""
     import time
 
     from .fem import squeeze
@@ -337,18 +342,32 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
     field = grasp_size_field(surface, [grasp], size_near_m, pads=pads)
     cut, patches = pad_patches(surface, grasp, pads)
     sizes, forces, tets, seconds, result = [], [], [], [], None
+    flat = []
     for level in (field, field.scaled(ratio ** -1)):
         t = time.perf_counter()
-        mesh = gmsh_tetrahedralize(cut, level, patches=patches)  # as refinement_study meshes: what the order was measured on
+        try:
+            mesh = gmsh_tetrahedralize(cut, level, patches=patches)  # as refinement_study meshes: what the order was measured on
+        except Exception as exc:  # gmsh raises a bare Exception (e.g. "PLC Error: A segment and a facet intersect")
+            raise ValueError(f"grasp {grasp.label}: gmsh could not mesh the surface cut along its pads' outline at "
+                             f"{level.size_near_m:.3g} m ({exc})") from exc
+        flat.append(len(mesh.flat_tets()))
+        mesh = mesh.without_flat_tets() if flat[-1] else mesh  # else no factorisation (Netgen's optimiser crashes on these cut surfaces)
         size = level.size_near_m
         result = squeeze(mesh, squeeze_m=squeeze_m, material=material, pads=pads, **squeeze_kwargs, **grasp.squeeze_args())
         sizes.append(size), forces.append(result.force_n), tets.append(mesh.n_tets), seconds.append(time.perf_counter() - t)
-    return ExtrapolatedSqueeze(fixed_order_extrapolation(forces[0], forces[1], ratio, order), sizes, forces, tets, seconds, order, result)
+    return ExtrapolatedSqueeze(fixed_order_extrapolation(forces[0], forces[1], ratio, order), sizes, forces, tets, seconds, order, result, flat)
 
 
-def extrapolated_force_per_pa(surface, grasp, squeeze, nu: float = 0.3, cache_dir="default") -> float:
-    """g∞ (N/Pa): the mean pad force per pascal of :func:`extrapolated_squeeze` at ``squeeze.squeeze_m`` with the
-    squeeze's pads and friction, at Poisson's ratio ``nu``; cached (``cache_dir`` None: always solved, about 10 s)."""
+#: Changes where :func:`extrapolated_squeeze` gives another value for the same inputs, so that cached values are
+#: made again: 2 since its levels leave flat tetrahedra out (before, a mesh with one either failed to factorise or,
+#: where the factorisation went through, was stiffened by it: notebook 24's rectangle grasp 37 by 4.7 % at 1.41 mm).
+EXTRAPOLATION_VERSION = 2
+
+
+def extrapolated_reference(surface, grasp, squeeze, nu: float = 0.3, cache_dir="default") -> tuple[float, list]:
+    """(g∞ (N/Pa), the flat tetrahedra left out of each level): the mean pad force per pascal of
+    :func:`extrapolated_squeeze` at ``squeeze.squeeze_m`` with the squeeze's pads and friction, at Poisson's ratio
+    ``nu``; cached under ``CACHE_ROOT/extrapolated`` (``cache_dir`` None: always solved, about 10-20 s)."""
     from .fem import Material
     from .meshes import surface_hash
     from .store import CACHE_ROOT, cached
@@ -356,21 +375,27 @@ def extrapolated_force_per_pa(surface, grasp, squeeze, nu: float = 0.3, cache_di
     key = hashlib.sha256(surface_hash(surface).encode())
     for a in (grasp.center_m, grasp.closing, grasp.approach):
         key.update(np.ascontiguousarray(a, float).tobytes())
-    key.update(repr((squeeze.squeeze_m, squeeze.gripper.pad, squeeze.friction, float(nu), EXTRAPOLATION_ORDER)).encode())
+    key.update(repr((squeeze.squeeze_m, squeeze.gripper.pad, squeeze.friction, float(nu), EXTRAPOLATION_ORDER, EXTRAPOLATION_VERSION)).encode())
 
     def make():
         e = extrapolated_squeeze(surface, grasp, squeeze.squeeze_m, Material(1.0, nu), pads=squeeze.gripper.pad, friction=squeeze.friction)
-        return np.array([e.force_n])
+        return np.array([e.force_n, *e.flat_tets], float)
 
     cache = CACHE_ROOT / "extrapolated" if cache_dir == "default" else cache_dir
-    return float(cached(cache, key.hexdigest()[:24], make, lambda path: np.load(path)["g"], lambda v, path: np.savez(path, g=v))[0])
+    v = cached(cache, key.hexdigest()[:24], make, lambda path: np.load(path)["g"], lambda v, path: np.savez(path, g=v))
+    return float(v[0]), [int(k) for k in v[1:]]
+
+
+def extrapolated_force_per_pa(surface, grasp, squeeze, nu: float = 0.3, cache_dir="default") -> float:
+    """g∞ (N/Pa) of :func:`extrapolated_reference`, cached the same way."""
+    return extrapolated_reference(surface, grasp, squeeze, nu, cache_dir)[0]
 
 
 @dataclass
 class RefinementStudy:
     """g = F/E (N/Pa) of one grasp on a sequence of meshes graded around its contacts, finest last, and what the
     sequence says (:class:`Richardson`; None for fewer than three levels). ``rows``: one dict per level (scale,
-    size_near_m, n_tets, g_n_per_pa, seconds)."""
+    size_near_m, n_tets, g_n_per_pa, seconds, flat_tets)."""
 
     rows: list
     estimate: Richardson | None
@@ -407,8 +432,8 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
     (:func:`ymlab.meshes.gmsh_tetrahedralize`); ``progress(row)`` is called after each level; ``contact``: "node" or
     "mortar" (:func:`ymlab.fem.pad_contact_points`); with ``conform`` every level follows the pads' outline (the surface
     cut along :func:`pad_outline_planes`, meshed in patches by ``mesher(surface, size_field, patches=…)``); ``order`` 2
-    squeezes each level's ten-node tetrahedra (:meth:`ymlab.meshes.TetMesh.quadratic`, node contact only)."""
-    import dataclasses
+    squeezes each level's ten-node tetrahedra (:meth:`ymlab.meshes.TetMesh.quadratic`, node contact only). Flat
+    tetrahedra are left out of each level (:meth:`ymlab.meshes.TetMesh.without_flat_tets`; counted in ``flat_tets``)."""
     import time
 
     from .fem import Material, squeeze
@@ -434,10 +459,12 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
         scale = ratio ** -k
         level = field.scaled(scale)
         t = time.perf_counter()
-        mesh = with_order(mesher(surface, level), order)
+        linear = mesher(surface, level)
+        flat = len(linear.flat_tets())
+        mesh = with_order(linear.without_flat_tets() if flat else linear, order)
         r = squeeze(mesh, squeeze_m=squeeze_m, material=Material(E, nu), pads=pads, friction=friction, contact=contact, **grasp.squeeze_args())
         rows.append(dict(scale=scale, size_near_m=level.size_near_m, n_tets=mesh.n_tets, g_n_per_pa=r.force_n / E,
-                         seconds=time.perf_counter() - t))
+                         seconds=time.perf_counter() - t, flat_tets=flat))
         if progress:
             progress(rows[-1])
     if len(rows) < 3:
@@ -475,6 +502,7 @@ def mesh_bias_table(name: str, surface, mesh, grasps, squeeze_m: float, base, le
             row[f"g_level{k}"] = level["g_n_per_pa"]
             row[f"n_tets_level{k}"] = level["n_tets"]
             row[f"seconds_level{k}"] = level["seconds"]
+            row[f"flat_tets_level{k}"] = level["flat_tets"]
         row["mesh_over_finest"] = on_mesh / study.rows[-1]["g_n_per_pa"]
         if study.estimate is not None:
             est = study.estimate  # the extrapolated value only where the sequence is in its asymptotic range
@@ -512,7 +540,7 @@ def sequence_columns(table, levels: int):
 
 #: Part of every :class:`BiasCase` cache key: raise it when a change to the FEM or to the rows' columns should
 #: make cached rows be measured again.
-BIAS_CACHE_VERSION = 1
+BIAS_CACHE_VERSION = 2  # 2: flat tetrahedra left out of every level
 
 
 @dataclass(frozen=True)
@@ -528,7 +556,6 @@ class BiasCase:
 
     def key(self, **settings) -> str:
         """A file name that changes with the case and with every setting of the study."""
-        import dataclasses
         import hashlib
         import json
 

@@ -55,7 +55,7 @@ QUICK_PARAMETERS: dict[str, dict] = {
     "23_cross_validated_grasps": {"EPOCHS": 2, "IMAGE_SIZE": 32, "CAMERA_PX": 96, "GRASPS_PER_OBJECT": 5, "SAMPLES_PER_OBJECT": 15, "FOLDS": 3,
                                   "CONTACT_SIZE_M": 0.004, "NU_GRID_POINTS": 2, "N_BOOT": 200, "WORKERS": 1,  # 18's datasets
                                   "REPLICATION_PREFIX": "dataset_23_four_", "REPLICATION_GRASPS": 3, "REPLICATION_SAMPLES": 6},
-    "24_grasp_from_depth": {"CAMERA_PX": 96, "GRASPS_PER_OBJECT": 2, "SAMPLES_PER_OBJECT": 2, "REFERENCE_GRASPS": {"rectangle": 1}, "POSE_SEEDS": [0, 1],
+    "24_grasp_from_depth": {"CAMERA_PX": 96, "GRASPS_PER_OBJECT": 2, "SAMPLES_PER_OBJECT": 2, "REFERENCE_GRASPS": {"rectangle": 1}, "POSE_SEEDS": [0, 1], "HALF_TURN_GRASPS": 1,
                             "WORKERS": 1},
     "19_tactile_new_shapes": {"EPOCHS": 2, "IMAGE_SIZE": 32, "CAMERA_PX": 96, "FAMILY_SHAPES": 14, "FAMILY_GRASPS": 2, "FAMILY_SAMPLES": 4,
                               "VAL_FRACTION": 0.15, "SEEDS": [0, 1], "THESIS_GRASPS": 2, "THESIS_SAMPLES": 2, "WORKERS": 1},  # 11's datasets, 12's runs
