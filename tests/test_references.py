@@ -333,7 +333,7 @@ def test_a_grasp_carried_by_a_symmetry_of_the_mesh_squeezes_the_same_problem():
         box_half_turn(3)
 
 
-def test_a_flat_tetrahedron_in_a_reference_mesh_is_left_out_instead_of_failing_the_factorisation():
+def test_a_flat_tetrahedron_in_a_reference_mesh_is_left_out_instead_of_failing_the_factorisation(monkeypatch):
     """Notebook 24's rectangle grasp 36 as estimated from its depth image: gmsh's 2 mm outline-following mesh has a
     tetrahedron flat to round-off, on which the stiffness factorisation fails ("not positive definite"); without it
     the squeeze solves, within 1.5 % of the same mesh recipe at the true grasp, 0.45 mm and 1° away."""
@@ -341,6 +341,7 @@ def test_a_flat_tetrahedron_in_a_reference_mesh_is_left_out_instead_of_failing_t
     from ymlab.objects import load_surface
     from ymlab.references import grasp_size_field, pad_patches
 
+    monkeypatch.setenv("YMLAB_SPARSE_SOLVER", "cholmod")  # the Cholesky factorisation is what refuses it (SuperLU's LU would not)
     box = load_surface("rectangle", 1.0)
     estimated = Grasp(np.array([0.004660604749613112, 1.8892572356090673e-06, -0.005797961228643224]),
                       np.array([-0.001901908763143833, -0.9999532795646487, 0.009477416892808945]),

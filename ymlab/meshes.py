@@ -98,8 +98,10 @@ class TetMesh(_NodalMesh):
 
     def without_flat_tets(self, rel_volume: float = 1e-9) -> "TetMesh":
         """The mesh less its :meth:`flat_tets` (and any node left in none). A flat tetrahedron has no volume: without
-        it, the two triangulations of the quadrilateral it spanned meet at its four nodes, a non-conformity of one
-        element's area, where with it the stiffness matrix is numerically indefinite."""
+        it, the faces it shared become boundary faces, a slit whose two sides are tied at its four nodes (they part
+        only where the displacement is not linear across it), where with it the stiffness matrix is numerically
+        indefinite or stiffened. A node of the slit can become a surface node (contact looks for candidates among
+        those; far from the pads, as in the case of notebook 24 that was looked at, it changes nothing)."""
         flat = self.flat_tets(rel_volume)
         if len(flat) == len(self.tets):
             raise ValueError("every tetrahedron of this mesh is flat")

@@ -348,6 +348,8 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
         try:
             mesh = gmsh_tetrahedralize(cut, level, patches=patches)  # as refinement_study meshes: what the order was measured on
         except Exception as exc:  # gmsh raises a bare Exception (e.g. "PLC Error: A segment and a facet intersect")
+            if type(exc) is not Exception:
+                raise
             raise ValueError(f"grasp {grasp.label}: gmsh could not mesh the surface cut along its pads' outline at "
                              f"{level.size_near_m:.3g} m ({exc})") from exc
         flat.append(len(mesh.flat_tets()))
