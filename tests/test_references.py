@@ -382,3 +382,21 @@ def test_the_extrapolated_reference_is_the_two_level_squeeze_cached_with_its_fla
     assert references.extrapolated_reference(ball, grasp, sq, 0.3, cache_dir=tmp_path) == (g, flat)
     assert references.extrapolated_force_per_pa(ball, grasp, sq, 0.3, cache_dir=tmp_path) == g
     assert len(list(tmp_path.glob("*.npz"))) == 1
+
+
+def test_a_refinement_study_solves_each_level_without_its_flat_tetrahedra():
+    """A level with a flat tetrahedron (on four coplanar nodes of the box's top face) gives the clean box's g bit for
+    bit, and its row counts the tetrahedron left out."""
+    from ymlab.meshes import TetMesh, box_tet_mesh
+    from ymlab.references import refinement_study
+
+    extents = (0.04, 0.03, 0.02)
+    box = box_tet_mesh(extents, (8, 6, 4))
+    quad = np.flatnonzero(np.isclose(box.nodes[:, 2], 0.01))[:4]
+    with_flat = TetMesh(box.nodes, np.vstack([box.tets, quad]))
+    grasp = Grasp(np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+    base = SizeField(6e-3, (), 2e-3, 0.011, 0.4)
+    study = refinement_study(trimesh.creation.box(extents), grasp, 1e-3, base, levels=1, mesher=lambda surface, level: with_flat)
+    clean = squeeze(box, squeeze_m=1e-3, material=Material(1e5, 0.3), friction=0.7, **grasp.squeeze_args()).force_n / 1e5
+    assert study.rows[0]["flat_tets"] == 1 and study.rows[0]["n_tets"] == box.n_tets
+    assert study.rows[0]["g_n_per_pa"] == clean > 0
