@@ -352,8 +352,9 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
                 raise
             raise ValueError(f"grasp {grasp.label}: gmsh could not mesh the surface cut along its pads' outline at "
                              f"{level.size_near_m:.3g} m ({exc})") from exc
-        flat.append(len(mesh.flat_tets()))
-        mesh = mesh.without_flat_tets() if flat[-1] else mesh  # else no factorisation (Netgen's optimiser crashes on these cut surfaces)
+        clean = mesh.without_flat_tets()  # else no factorisation (Netgen's optimiser crashes on these cut surfaces)
+        flat.append(mesh.n_tets - clean.n_tets)
+        mesh = clean
         size = level.size_near_m
         result = squeeze(mesh, squeeze_m=squeeze_m, material=material, pads=pads, **squeeze_kwargs, **grasp.squeeze_args())
         sizes.append(size), forces.append(result.force_n), tets.append(mesh.n_tets), seconds.append(time.perf_counter() - t)
@@ -462,8 +463,9 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
         level = field.scaled(scale)
         t = time.perf_counter()
         linear = mesher(surface, level)
-        flat = len(linear.flat_tets())
-        mesh = with_order(linear.without_flat_tets() if flat else linear, order)
+        clean = linear.without_flat_tets()
+        flat = linear.n_tets - clean.n_tets
+        mesh = with_order(clean, order)
         r = squeeze(mesh, squeeze_m=squeeze_m, material=Material(E, nu), pads=pads, friction=friction, contact=contact, **grasp.squeeze_args())
         rows.append(dict(scale=scale, size_near_m=level.size_near_m, n_tets=mesh.n_tets, g_n_per_pa=r.force_n / E,
                          seconds=time.perf_counter() - t, flat_tets=flat))
