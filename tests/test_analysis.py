@@ -437,3 +437,17 @@ def test_grasp_force_per_pa_agrees_with_the_fem_at_the_squeeze(tiny_dataset, tin
                         index=pd.MultiIndex.from_arrays([index.object, index.grasp_id])).groupby(level=[0, 1]).first()
         assert (index.squeeze_final_m < 0.00299).any()  # the samples fall short of 3 mm, so the exponent matters
         assert read.g_n_per_pa.to_numpy() == pytest.approx(fem.reindex(read.index).to_numpy(), rel=RTOL_READ_G[case])
+
+
+def test_markdown_keeps_small_values_and_the_miss_aware_summary_counts_misses_as_infinite():
+    from ymlab.analysis import miss_aware_summary
+
+    md = to_markdown(pd.DataFrame({"g_n_per_pa": [1.8117e-5, 0.0, 2.5], "name": ["a", "b", "c"]}))
+    assert "| 1.812e-05 | a |" in md and "| 0.000 | b |" in md and "| 2.500 | c |" in md  # a force per pascal is not printed as 0.000
+    s = miss_aware_summary([1.0, -2.0, 3.0, np.nan], target_pct=2.5)
+    assert s["grasps"] == 4 and s["no reference"] == 1 and s["95 % (%)"] == np.inf and s["largest (%)"] == np.inf
+    assert s["median abs error (%)"] == 2.5 and s["within 2.5 %"] == 2
+    e = np.arange(1.0, 21.0)  # 20 grasps or fewer: 95 % 'higher' is the largest |error|
+    assert miss_aware_summary(-e, 5.0)["95 % (%)"] == 20.0 and miss_aware_summary(e[:-1], 5.0)["95 % (%)"] == 19.0
+    with pytest.raises(ValueError, match="at least one"):
+        miss_aware_summary([], 5.0)

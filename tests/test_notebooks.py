@@ -799,3 +799,47 @@ def test_24_grasp_from_depth(quick_run):
     summary = {x["object"]: x for x in r["converged_summary"]}
     assert summary["all"]["grasps"] == len(ref) and summary["all"]["95 % (%)"] == pytest.approx(r["converged_95_pct"])
     assert summary["all"]["95 % (%)"] <= summary["all"]["largest (%)"] == pytest.approx(max(abs(x["error_pct"]) for x in ref))
+
+
+def test_25_second_look(quick_run):
+    r = quick_run[0]["25_second_look"]["results"]
+    params = QUICK_PARAMETERS["25_second_look"]
+    n_test = sum(params["REFERENCE_GRASPS"].values())
+    assert r["test_grasps"] == n_test and r["dev_grasps"] == 4 * params["DEV_GRASPS_PER_OBJECT"] and r["attempts"] == params["ATTEMPTS"]
+    choice = {x["threshold_um"]: x for x in r["threshold_choice"]}  # chosen on the development grasps only
+    assert set(choice) == {"none", *params["THRESHOLDS_UM"]} and r["threshold_um"] in params["THRESHOLDS_UM"]
+    candidates = [x for k, x in choice.items() if k != "none"]
+    lowest = min(x["95 % (%)"] for x in candidates)
+    assert choice[r["threshold_um"]]["95 % (%)"] == lowest and choice[r["threshold_um"]]["chosen"]
+    assert r["threshold_um"] == max(x["threshold_um"] for x in candidates if x["95 % (%)"] == lowest)  # ties: fewer second looks
+    assert choice["none"]["mean attempts"] == 1 and all(1 <= x["mean attempts"] <= params["ATTEMPTS"] for x in candidates)
+    assert all(c["mean attempts"] >= d["mean attempts"] for c, d in zip(candidates, candidates[1:]))  # a higher threshold, fewer looks
+    attempts = r["test_attempts"]
+    assert len(attempts) == n_test * len(params["POSE_SEEDS"])
+    for x in attempts:
+        assert 1 <= x["attempts"] <= params["ATTEMPTS"] and 0 <= x["kept"] < x["attempts"]
+        if x["first_score_m"] > 1e-6 * r["threshold_um"]:  # a cost above the threshold is always looked at again
+            assert x["attempts"] > 1
+        if x["attempts"] == 1:  # and one looked at once was accepted: cheap enough, its axis on the object
+            assert x["first_score_m"] <= 1e-6 * r["threshold_um"] and x["axis_meets_object"]
+        if x["kept"] > 0:
+            assert x["score_m"] != x["first_score_m"]
+    seeds = {(x["seed"], x["estimator"]): x for x in r["seeds"]}
+    for est in ("first attempt", "second look"):
+        runs = [seeds[(str(s), est)]["all"] for s in params["POSE_SEEDS"]]
+        assert seeds[("min", est)]["all"] == min(runs) <= seeds[("mean", est)]["all"] <= max(runs) == seeds[("max", est)]["all"]
+        assert all(math.isfinite(v) and v >= 0 for v in runs)
+    ref = r["converged"]
+    assert [(x["object"], x["grasp_id"]) for x in ref] == [(o, k) for o, n in params["REFERENCE_GRASPS"].items() for k in range(n)]
+    for x in ref:
+        assert x["error_pct"] == pytest.approx(100 * (x["g_inf_true_n_per_pa"] / x["g_inf_kept_n_per_pa"] - 1), rel=1e-12)
+        if x["kept"] == 0:  # not looked at again, or the first attempt kept: the same grasp, the same cached reference
+            assert x["g_inf_kept_n_per_pa"] == x["g_inf_first_n_per_pa"] and x["error_pct"] == x["first_error_pct"]
+    summary = {(x["object"], x["estimator"]): x for x in r["converged_summary"]}
+    assert summary[("all", "second look")]["95 % (%)"] == pytest.approx(r["converged_95_pct"])
+    assert summary[("all", "first attempt")]["95 % (%)"] == pytest.approx(r["converged_95_pct_first_attempt"])
+    assert summary[("all", "second look")]["grasps"] == len(ref) and r["converged_looked_at_again"] == sum(x["attempts"] > 1 for x in ref)
+    quick24 = {(x["object"], x["grasp_id"]): x for x in quick_run[0]["24_grasp_from_depth"]["results"]["converged"]}
+    for x in ref:  # notebook 24's estimate is the first attempt: the same converged values
+        y = quick24[(x["object"], x["grasp_id"])]
+        assert x["g_inf_true_n_per_pa"] == y["g_inf_true_n_per_pa"] and x["g_inf_first_n_per_pa"] == y["g_inf_estimated_n_per_pa"]

@@ -128,3 +128,66 @@ def test_gripper_mask_and_input_checks():
         PoseConfig(rolls=0)
     with pytest.raises(ValueError, match="n_polish <= n_refine"):
         PoseConfig(n_polish=5)
+
+
+def test_retry_keeps_the_first_accepted_attempt_and_never_one_whose_axis_misses():
+    from ymlab.grasps import Grasp
+    from ymlab.pose import PoseEstimate, PoseRetry, axis_meets_object, estimate_grasp_retried
+
+    box = make_object("rectangle")  # 80 x 50 x 30 mm, centred at the origin
+    c, a = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    inside = Grasp(center_m=np.zeros(3), closing=c, approach=a, contact_m=np.array([0, -0.025, 0]), normal=-c)
+    beyond = Grasp(center_m=np.array([0.05, 0.0, 0.0]), closing=c, approach=a, contact_m=np.array([0.04, -0.025, 0]), normal=-c)  # past the 40 mm edge
+    assert axis_meets_object(box, inside) and not axis_meets_object(box, beyond)
+
+    def run(costs_grasps, retry):
+        seeds = []
+
+        def attempt(k, cfg):
+            seeds.append(cfg.seed)
+            cost, g = costs_grasps[k]
+            return PoseEstimate(grasp=g, score_m=cost, icp_rms_m=0.0, hypotheses=1, seconds=0.0)
+
+        kept, made = estimate_grasp_retried(box, None, None, None, None, 0.05, config=PoseConfig(seed=2), retry=retry, attempt=attempt)
+        return kept, made, seeds
+
+    retry = PoseRetry(above_m=1e-4, attempts=3, seed_step=1000)
+    kept, made, seeds = run([(5e-5, inside)], retry)  # accepted at once: no second look
+    assert len(made) == 1 and kept is made[0] and seeds == [2]
+    kept, made, seeds = run([(3e-4, inside), (8e-5, inside), (1e-6, inside)], retry)  # the first accepted is kept
+    assert len(made) == 2 and kept is made[1] and seeds == [2, 1002]
+    kept, made, seeds = run([(1e-6, beyond), (5e-4, inside), (2e-4, inside)], retry)  # cheapest, but its axis misses
+    assert len(made) == 3 and kept is made[2] and seeds == [2, 1002, 2002]
+    kept, made, _ = run([(3e-4, beyond), (2e-4, beyond), (4e-4, beyond)], retry)  # none meets: the cheapest
+    assert kept is made[1]
+    with pytest.raises(ValueError, match="above_m"):
+        PoseRetry(above_m=0.0)
+    with pytest.raises(ValueError, match="attempts"):
+        PoseRetry(attempts=0)
+
+
+def test_retried_estimates_start_from_the_plain_estimate_and_are_cached(box_dataset, tmp_path):
+    from ymlab.pose import PoseRetry, dataset_grasp_estimates
+
+    folder, index = box_dataset
+    plain, _ = dataset_grasp_estimates(folder, index, cache_dir=tmp_path, progress=False)
+    every = PoseRetry(above_m=1e-9, attempts=2)  # no image is explained to 1 nm: every grasp is looked at twice
+    table, grasps = dataset_grasp_estimates(folder, index, cache_dir=tmp_path, progress=False, retry=every)
+    assert (table.attempts == 2).all() and np.array_equal(table.first_score_m, plain.score_m)  # attempt 0 is the plain estimate, from the cache
+    assert (table.score_m <= table.first_score_m).all() and table.axis_meets_object.all()
+    assert len(list(tmp_path.glob("*.npz"))) == 4  # one cache entry per (image, attempt)
+    lenient, _ = dataset_grasp_estimates(folder, index, cache_dir=tmp_path, progress=False, retry=PoseRetry(above_m=1.0))
+    assert (lenient.attempts == 1).all() and np.array_equal(lenient.score_m, plain.score_m)
+
+
+def test_retry_replay_matches_the_policy():
+    from ymlab.pose import PoseRetry
+
+    r = PoseRetry(above_m=1e-4, attempts=3)
+    assert r.kept([5e-5, 1e-6, 1e-6], [True, True, True]) == (0, 1)  # accepted at once: later attempts are never made
+    assert r.kept([3e-4, 9e-5, 1e-6], [True, True, True]) == (1, 2)
+    assert r.kept([1e-6, 5e-4, 2e-4], [False, True, True]) == (2, 3)
+    assert r.kept([3e-4, 2e-4, 4e-4], [False, False, False]) == (1, 3)
+    assert PoseRetry(above_m=1e-4, attempts=1).kept([3e-4, 1e-6], [True, True]) == (0, 1)  # only as many as allowed
+    with pytest.raises(ValueError, match="one cost"):
+        r.kept([], [])

@@ -340,10 +340,30 @@ def hypothesis_test(p: pd.DataFrame, split: str = "validation", bound_pct: float
             "samples": int(len(e)), "clusters": int(n_clusters), "resampled": "samples" if cluster is None else "+".join(cluster)}
 
 
+def miss_aware_summary(error_pct, target_pct: float, level: float = 95.0) -> dict:
+    """Per-grasp errors (%) where a grasp without a value (NaN: no reference could be made) counts as a miss, its
+    error infinite: grasps, misses ("no reference"), the median, the ``level`` % quantile (``method="higher"``: the
+    smallest error that ``level`` % of the grasps do not exceed), the largest |error| and how many are within
+    ``target_pct``."""
+    e = np.abs(np.asarray(error_pct, float))
+    e = np.where(np.isnan(e), np.inf, e)
+    if len(e) == 0:
+        raise ValueError("a summary needs at least one grasp")
+    return {"grasps": len(e), "no reference": int(np.isinf(e).sum()), "median abs error (%)": float(np.median(e)),
+            f"{level:g} % (%)": float(np.percentile(e, level, method="higher")), "largest (%)": float(e.max()),
+            f"within {target_pct:g} %": int((e <= target_pct).sum())}
+
+
 def to_markdown(df: pd.DataFrame, floatfmt: str = ".3f") -> str:
-    """A pipe table (no extra dependency)."""
+    """A pipe table (no extra dependency). A float that ``floatfmt`` would print as zero (a force per pascal, 1e-5
+    N/Pa) is printed with four significant digits instead."""
     cols = list(df.columns)
-    fmt = lambda v: (f"{v:{floatfmt}}" if isinstance(v, (float, np.floating)) else str(v))  # noqa: E731
+
+    def fmt(v):
+        if not isinstance(v, (float, np.floating)):
+            return str(v)
+        text = f"{v:{floatfmt}}"
+        return f"{v:.4g}" if np.isfinite(v) and v != 0 and float(text) == 0 else text
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join(" --- " for _ in cols) + "|"]
     lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in df.itertuples(index=False)]
     return "\n".join(lines)

@@ -25,8 +25,12 @@ The method, per image (seconds on one core):
 
 Symmetric objects have several equally good poses (the box's, the orange's), which give nearly the same g, so the pose
 error is not what to read: the force per pascal at the estimated grasp against the true one is (notebook 24). The
-polish does not hold the contacts on the surface, and nothing checks that the final closing axis meets the object: a
-corner grasp can end with its axis just beyond the edge (notebook 24, rectangle grasps 8 and 49).
+polish does not hold the contacts on the surface, and :func:`estimate_grasp` does not check that the final closing axis
+meets the object: a corner grasp can end with its axis just beyond the edge (notebook 24, rectangle grasps 8 and 49).
+
+A second look (:class:`PoseRetry`, :func:`estimate_grasp_retried`; notebook 25): an estimate whose cost is high or whose
+closing axis misses the object is one the robot can see has failed, so the estimate is made again from fresh draws (another
+seed), and the best accepted attempt is kept. The first attempt is :func:`estimate_grasp` unchanged.
 """
 from __future__ import annotations
 
@@ -93,6 +97,58 @@ class PoseEstimate:
     hypotheses: int  # (first contact, roll) pairs tried
     seconds: float
     candidates: list = field(default_factory=list)  # (score, Q, p) of every refined candidate
+
+
+@dataclass(frozen=True)
+class PoseRetry:
+    """When an estimate is made again (:func:`estimate_grasp_retried`). An attempt is *accepted* when its
+    render-and-compare cost is at most ``above_m`` (m) and its closing axis meets the object on both sides; otherwise
+    the next attempt is :func:`estimate_grasp` with ``PoseConfig.seed + k·seed_step`` (fresh surface samples and
+    hypotheses), up to ``attempts`` in all. The first accepted attempt is kept, or, when none is, the cheapest whose axis
+    meets the object (the cheapest of all when none does). Chosen on development grasps (seed 7, notebook 25)."""
+
+    above_m: float = 1e-4
+    attempts: int = 3
+    seed_step: int = 1000  # far from the seeds a study compares (0, 1, 2), so no attempt repeats another seed's first
+
+    def __post_init__(self):
+        if not (np.isfinite(self.above_m) and self.above_m > 0):
+            raise ValueError(f"PoseRetry.above_m must be a positive cost (m), got {self.above_m}")
+        for name in ("attempts", "seed_step"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or int(v) != v or v < 1:
+                raise ValueError(f"PoseRetry.{name} must be a positive whole number, got {v!r}")
+
+    def kept(self, scores_m, meets) -> tuple[int, int]:
+        """(the attempt kept, the attempts made) when attempts with these costs (m) and axis checks come in order:
+        the first accepted, else the cheapest whose axis meets the object, else the cheapest. Replays the policy on
+        attempts made in advance (notebook 25 compares thresholds this way)."""
+        scores, meets = np.asarray(scores_m, float), np.asarray(meets, bool)
+        if len(scores) == 0 or len(scores) != len(meets):
+            raise ValueError("PoseRetry.kept needs one cost and one axis check per attempt")
+        scores, meets = scores[: self.attempts], meets[: self.attempts]
+        ok = meets & (scores <= self.above_m)
+        if ok.any():
+            k = int(np.argmax(ok))
+            return k, k + 1
+        pool = np.flatnonzero(meets) if meets.any() else np.arange(len(scores))
+        return int(pool[np.argmin(scores[pool])]), len(scores)
+
+    def config(self, config: "PoseConfig", attempt: int) -> "PoseConfig":
+        """The settings of attempt ``attempt`` (0: ``config`` itself)."""
+        return config if attempt == 0 else dataclasses.replace(config, seed=config.seed + attempt * self.seed_step)
+
+
+def axis_meets_object(surface: trimesh.Trimesh, grasp: Grasp) -> bool:
+    """Whether the grasp's closing axis, from its centre, leaves the surface on both pads' sides
+    (:func:`ymlab.references.grasp_contacts_m`): a grasp whose axis misses the object is not one a squeeze can make."""
+    from .references import grasp_contacts_m
+
+    try:
+        grasp_contacts_m(surface, grasp)
+    except ValueError:
+        return False
+    return True
 
 
 def camera_rays(camera: CameraConfig) -> np.ndarray:
@@ -338,7 +394,8 @@ def estimate_grasp(surface, depth_m, camera: CameraConfig, R_gc, t_gc, distance_
                    config: PoseConfig = PoseConfig(), model: SurfaceModel | None = None) -> PoseEstimate:
     """The grasp on a known object's ``surface`` (m) from the initial depth image (m, the camera's shape), the
     camera's pose in grasp coordinates (R_gc, t_gc: :func:`camera_in_grasp`) and the tips' initial distance d₀ (m).
-    ``model``: a :class:`SurfaceModel` of the surface to reuse across images. See the module docstring."""
+    ``model``: a :class:`SurfaceModel` of the surface to reuse across images (made with ``config``'s spacing and seed,
+    as it would be made here). See the module docstring."""
     import time
 
     t0 = time.perf_counter()
@@ -371,6 +428,23 @@ def estimate_grasp(surface, depth_m, camera: CameraConfig, R_gc, t_gc, distance_
     rms = float(np.sqrt(np.mean(dist[dist <= config.trim_m] ** 2))) if (dist <= config.trim_m).any() else np.inf
     return PoseEstimate(grasp=grasp_of(Qb, pb, width, surface), score_m=score, icp_rms_m=rms, hypotheses=len(Q),
                         seconds=time.perf_counter() - t0, candidates=candidates)
+
+
+def estimate_grasp_retried(surface, depth_m, camera: CameraConfig, R_gc, t_gc, distance_initial_m: float, squeeze: SqueezeConfig = SqueezeConfig(),
+                           config: PoseConfig = PoseConfig(), retry: PoseRetry = PoseRetry(), model: SurfaceModel | None = None,
+                           attempt=None) -> tuple[PoseEstimate, list[PoseEstimate]]:
+    """:func:`estimate_grasp` with a second look (:class:`PoseRetry`): (the estimate kept, every attempt made, in order).
+    ``attempt(k, config_k)``, when given, makes attempt k instead (e.g. read from a cache); by default it is
+    :func:`estimate_grasp` with ``retry.config(config, k)``."""
+    if attempt is None:  # model serves the first attempt; each later one samples the surface with its own seed
+        attempt = lambda k, cfg: estimate_grasp(surface, depth_m, camera, R_gc, t_gc, distance_initial_m, squeeze, cfg, model if k == 0 else None)  # noqa: E731
+    made, meets = [], []
+    while len(made) < retry.attempts and not (made and meets[-1] and made[-1].score_m <= retry.above_m):
+        made.append(attempt(len(made), retry.config(config, len(made))))
+        meets.append(axis_meets_object(surface, made[-1].grasp))
+    kept, n = retry.kept([e.score_m for e in made], meets)
+    assert n == len(made)
+    return made[kept], made
 
 
 def grasp_pose_error(estimated: Grasp, true: Grasp) -> dict:
@@ -409,13 +483,17 @@ def _load_estimate(path) -> PoseEstimate:
                             [(float(s), None, None) for s in f["candidate_scores"]])
 
 
-def dataset_grasp_estimates(folder, index, config: PoseConfig = PoseConfig(), cache_dir="default", progress: bool = True):
+def dataset_grasp_estimates(folder, index, config: PoseConfig = PoseConfig(), cache_dir="default", progress: bool = True,
+                            retry: PoseRetry | None = None):
     """The grasp of every (object, grasp_id) in ``index`` estimated from its first sample's initial depth image and
     initial tip distance (with ideal depth all of a grasp's samples start from the same image), on the object's own
     surface (``objects.load_surface``: the analytic or the user's surface, not the dataset's FEM mesh the images were
-    rendered from). Cached per image unless ``cache_dir`` is None. Returns (table, grasps): one row per grasp
-    (object, grasp_id, sample, score_m, icp_rms_m, hypotheses, seconds and :func:`grasp_pose_error`'s columns
-    against the dataset's grasp), and {(object, grasp_id): the estimated Grasp}."""
+    rendered from). Cached per image and attempt unless ``cache_dir`` is None. With ``retry``, each estimate is
+    :func:`estimate_grasp_retried`'s (its first attempt is the estimate without it, read from the same cache entry).
+    Returns (table, grasps): one row per grasp (object, grasp_id, sample, score_m, icp_rms_m, hypotheses, seconds and
+    :func:`grasp_pose_error`'s columns against the dataset's grasp; with ``retry`` also ``attempts`` made, ``kept``
+    (the attempt kept, from 0), ``first_score_m`` and ``axis_meets_object``, and seconds summed over the attempts),
+    and {(object, grasp_id): the estimated Grasp}."""
     import pandas as pd
     from tqdm.auto import tqdm
 
@@ -439,9 +517,19 @@ def dataset_grasp_estimates(folder, index, config: PoseConfig = PoseConfig(), ca
         depth, _ = store.depth_pair_m(int(r["sample"]), index)
         R, t = camera_in_grasp(true, cam)
         d0 = float(r.distance_initial_m)
-        key = _pose_key(surface, depth, cam, R, t, d0, sq, config)
-        est = cached(cache, key, lambda: estimate_grasp(surface, depth, cam, R, t, d0, sq, config, model), _load_estimate, _save_estimate)
+
+        def attempt(k, cfg_k):  # a later attempt samples the surface afresh with its own seed, as estimate_grasp would
+            return cached(cache, _pose_key(surface, depth, cam, R, t, d0, sq, cfg_k),
+                          lambda: estimate_grasp(surface, depth, cam, R, t, d0, sq, cfg_k, model if k == 0 else None), _load_estimate, _save_estimate)
+
+        if retry is None:
+            est, made = attempt(0, config), None
+        else:
+            est, made = estimate_grasp_retried(surface, depth, cam, R, t, d0, sq, config, retry, model, attempt=attempt)
         grasps[(name, gid)] = dataclasses.replace(est.grasp, index=gid)
+        extra = {} if made is None else {"attempts": len(made), "kept": next(k for k, e in enumerate(made) if e is est), "first_score_m": made[0].score_m,
+                                         "axis_meets_object": axis_meets_object(surface, est.grasp)}
         rows.append({"object": name, "grasp_id": gid, "sample": int(r["sample"]), "score_m": est.score_m, "icp_rms_m": est.icp_rms_m,
-                     "hypotheses": est.hypotheses, "seconds": est.seconds, **grasp_pose_error(est.grasp, true)})
+                     "hypotheses": est.hypotheses, "seconds": float(sum(e.seconds for e in (made or [est]))), **extra,
+                     **grasp_pose_error(est.grasp, true)})
     return pd.DataFrame(rows), grasps

@@ -389,6 +389,17 @@ def extrapolated_reference(surface, grasp, squeeze, nu: float = 0.3, cache_dir="
     return float(v[0]), [int(k) for k in v[1:]]
 
 
+def reference_or_failure(surface, grasp, squeeze, nu: float = 0.3, cache_dir="default") -> tuple[float, float, str]:
+    """(g∞ (N/Pa), flat tetrahedra over the levels, "") of :func:`extrapolated_reference`, or (nan, nan, the reason)
+    where the grasp has no converged value: its closing axis misses the surface (the size field is centred where it
+    meets it), or gmsh cannot mesh the surface cut along the pads' outline."""
+    try:
+        g, flat = extrapolated_reference(surface, grasp, squeeze, nu, cache_dir)
+    except ValueError as exc:
+        return float("nan"), float("nan"), str(exc)
+    return g, float(sum(flat)), ""
+
+
 def extrapolated_force_per_pa(surface, grasp, squeeze, nu: float = 0.3, cache_dir="default") -> float:
     """g∞ (N/Pa) of :func:`extrapolated_reference`, cached the same way."""
     return extrapolated_reference(surface, grasp, squeeze, nu, cache_dir)[0]
