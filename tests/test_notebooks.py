@@ -831,10 +831,11 @@ def test_25_second_look(quick_run):
         assert all(math.isfinite(v) and v >= 0 for v in runs)
     ref = r["converged"]
     assert [(x["object"], x["grasp_id"]) for x in ref] == [(o, k) for o, n in params["REFERENCE_GRASPS"].items() for k in range(n)]
+    same = lambda a, b: np.array_equal([a], [b], equal_nan=True)  # noqa: E731  (a grasp without a reference is NaN in both)
     for x in ref:
-        assert x["error_pct"] == pytest.approx(100 * (x["g_inf_true_n_per_pa"] / x["g_inf_kept_n_per_pa"] - 1), rel=1e-12)
+        assert x["error_pct"] == pytest.approx(100 * (x["g_inf_true_n_per_pa"] / x["g_inf_kept_n_per_pa"] - 1), rel=1e-12, nan_ok=True)
         if x["kept"] == 0:  # not looked at again, or the first attempt kept: the same grasp, the same cached reference
-            assert x["g_inf_kept_n_per_pa"] == x["g_inf_first_n_per_pa"] and x["error_pct"] == x["first_error_pct"]
+            assert same(x["g_inf_kept_n_per_pa"], x["g_inf_first_n_per_pa"]) and same(x["error_pct"], x["first_error_pct"])
     summary = {(x["object"], x["estimator"]): x for x in r["converged_summary"]}
     assert summary[("all", "second look")]["95 % (%)"] == pytest.approx(r["converged_95_pct"])
     assert summary[("all", "first attempt")]["95 % (%)"] == pytest.approx(r["converged_95_pct_first_attempt"])
@@ -842,4 +843,4 @@ def test_25_second_look(quick_run):
     quick24 = {(x["object"], x["grasp_id"]): x for x in quick_run[0]["24_grasp_from_depth"]["results"]["converged"]}
     for x in ref:  # notebook 24's estimate is the first attempt: the same converged values
         y = quick24[(x["object"], x["grasp_id"])]
-        assert x["g_inf_true_n_per_pa"] == y["g_inf_true_n_per_pa"] and x["g_inf_first_n_per_pa"] == y["g_inf_estimated_n_per_pa"]
+        assert same(x["g_inf_true_n_per_pa"], y["g_inf_true_n_per_pa"]) and same(x["g_inf_first_n_per_pa"], y["g_inf_estimated_n_per_pa"])

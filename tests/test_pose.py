@@ -164,6 +164,7 @@ def test_retry_keeps_the_first_accepted_attempt_and_never_one_whose_axis_misses(
         PoseRetry(above_m=0.0)
     with pytest.raises(ValueError, match="attempts"):
         PoseRetry(attempts=0)
+    assert PoseRetry(attempts=3.0).attempts == 3 and isinstance(PoseRetry(seed_step=10.0).seed_step, int)
 
 
 def test_retried_estimates_start_from_the_plain_estimate_and_are_cached(box_dataset, tmp_path):
@@ -176,6 +177,8 @@ def test_retried_estimates_start_from_the_plain_estimate_and_are_cached(box_data
     assert (table.attempts == 2).all() and np.array_equal(table.first_score_m, plain.score_m)  # attempt 0 is the plain estimate, from the cache
     assert (table.score_m <= table.first_score_m).all() and table.axis_meets_object.all()
     assert len(list(tmp_path.glob("*.npz"))) == 4  # one cache entry per (image, attempt)
+    second, _ = dataset_grasp_estimates(folder, index, PoseConfig(seed=every.seed_step), cache_dir=tmp_path / "fresh", progress=False)
+    assert np.array_equal(table.score_m, np.minimum(plain.score_m, second.score_m))  # attempt 1 is the plain estimate at seed 1000, made afresh
     lenient, _ = dataset_grasp_estimates(folder, index, cache_dir=tmp_path, progress=False, retry=PoseRetry(above_m=1.0))
     assert (lenient.attempts == 1).all() and np.array_equal(lenient.score_m, plain.score_m)
 

@@ -118,6 +118,7 @@ class PoseRetry:
             v = getattr(self, name)
             if isinstance(v, bool) or int(v) != v or v < 1:
                 raise ValueError(f"PoseRetry.{name} must be a positive whole number, got {v!r}")
+            object.__setattr__(self, name, int(v))  # 3.0 is 3: a count and a seed step stay whole numbers
 
     def kept(self, scores_m, meets) -> tuple[int, int]:
         """(the attempt kept, the attempts made) when attempts with these costs (m) and axis checks come in order:
@@ -505,7 +506,7 @@ def dataset_grasp_estimates(folder, index, config: PoseConfig = PoseConfig(), ca
     sq, cam = cfg.squeeze, cfg.squeeze.camera
     cache = CACHE_ROOT / "poses" if cache_dir == "default" else cache_dir  # one entry per (image, camera, d0, surface, settings)
     first = index.sort_values("sample").groupby(["object", "grasp_id"], observed=True, sort=True).head(1)
-    rows, grasps, models = [], {}, {}
+    rows, grasps, models, later_models = [], {}, {}, {}
     for _, r in tqdm(list(first.iterrows()), desc="grasps from depth", unit="grasp", disable=not progress):
         name, gid = str(r.object), int(r.grasp_id)
         spec = next(o for o in cfg.objects if object_key(o) == name)
@@ -518,9 +519,18 @@ def dataset_grasp_estimates(folder, index, config: PoseConfig = PoseConfig(), ca
         R, t = camera_in_grasp(true, cam)
         d0 = float(r.distance_initial_m)
 
-        def attempt(k, cfg_k):  # a later attempt samples the surface afresh with its own seed, as estimate_grasp would
+        def model_for(k, cfg_k, name=name, surface=surface, model=model):
+            """Attempt 0's model is the object's; a later attempt's samples the surface with its own seed, as
+            estimate_grasp would without one (made once per object and seed)."""
+            if k == 0:
+                return model
+            if (name, cfg_k.seed) not in later_models:
+                later_models[(name, cfg_k.seed)] = SurfaceModel(surface, cfg_k.surface_spacing_m, cfg_k.seed)
+            return later_models[(name, cfg_k.seed)]
+
+        def attempt(k, cfg_k):
             return cached(cache, _pose_key(surface, depth, cam, R, t, d0, sq, cfg_k),
-                          lambda: estimate_grasp(surface, depth, cam, R, t, d0, sq, cfg_k, model if k == 0 else None), _load_estimate, _save_estimate)
+                          lambda: estimate_grasp(surface, depth, cam, R, t, d0, sq, cfg_k, model_for(k, cfg_k)), _load_estimate, _save_estimate)
 
         if retry is None:
             est, made = attempt(0, config), None
