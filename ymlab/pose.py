@@ -120,6 +120,10 @@ class PoseRetry:
                 raise ValueError(f"PoseRetry.{name} must be a positive whole number, got {v!r}")
             object.__setattr__(self, name, int(v))  # 3.0 is 3: a count and a seed step stay whole numbers
 
+    def accepts(self, score_m, meets):
+        """Whether an attempt of this cost (m) and axis check is accepted (elementwise on arrays)."""
+        return np.logical_and(meets, np.asarray(score_m) <= self.above_m)
+
     def kept(self, scores_m, meets) -> tuple[int, int]:
         """(the attempt kept, the attempts made) when attempts with these costs (m) and axis checks come in order:
         the first accepted, else the cheapest whose axis meets the object, else the cheapest. Replays the policy on
@@ -128,7 +132,7 @@ class PoseRetry:
         if len(scores) == 0 or len(scores) != len(meets):
             raise ValueError("PoseRetry.kept needs one cost and one axis check per attempt")
         scores, meets = scores[: self.attempts], meets[: self.attempts]
-        ok = meets & (scores <= self.above_m)
+        ok = self.accepts(scores, meets)
         if ok.any():
             k = int(np.argmax(ok))
             return k, k + 1
@@ -440,7 +444,7 @@ def estimate_grasp_retried(surface, depth_m, camera: CameraConfig, R_gc, t_gc, d
     if attempt is None:  # model serves the first attempt; each later one samples the surface with its own seed
         attempt = lambda k, cfg: estimate_grasp(surface, depth_m, camera, R_gc, t_gc, distance_initial_m, squeeze, cfg, model if k == 0 else None)  # noqa: E731
     made, meets = [], []
-    while len(made) < retry.attempts and not (made and meets[-1] and made[-1].score_m <= retry.above_m):
+    while len(made) < retry.attempts and not (made and retry.accepts(made[-1].score_m, meets[-1])):
         made.append(attempt(len(made), retry.config(config, len(made))))
         meets.append(axis_meets_object(surface, made[-1].grasp))
     kept, n = retry.kept([e.score_m for e in made], meets)
