@@ -451,3 +451,26 @@ def test_markdown_keeps_small_values_and_the_miss_aware_summary_counts_misses_as
     assert miss_aware_summary(-e, 5.0)["95 % (%)"] == 20.0 and miss_aware_summary(e[:-1], 5.0)["95 % (%)"] == 19.0
     with pytest.raises(ValueError, match="at least one"):
         miss_aware_summary([], 5.0)
+
+
+def test_the_miss_aware_interval_covers_the_quantile_and_a_table_summarises_every_group():
+    from ymlab.analysis import miss_aware_interval, miss_aware_summary, miss_aware_table
+
+    rng = np.random.default_rng(3)
+    true_q = 1.959964  # the 95 % quantile of |N(0, 1)|
+    small = [miss_aware_interval(rng.normal(size=80), seed=k, n_boot=500) for k in range(40)]
+    covered = np.mean([lo <= true_q <= hi for lo, hi in small])
+    assert covered >= 0.6  # a percentile bootstrap of an upper quantile undercovers, but not wildly at n = 80
+    wide = np.median([hi - lo for lo, hi in small])
+    big = miss_aware_interval(rng.normal(size=3000), n_boot=500)
+    assert big[0] <= true_q <= big[1] and big[1] - big[0] < wide / 3  # narrower with more grasps (~1/sqrt(n))
+    e = np.r_[np.arange(1.0, 17.0), [np.nan] * 4]  # 4 misses in 20: the 95 % level is a miss on most draws
+    lo, hi = miss_aware_interval(e, n_boot=500)
+    assert hi == np.inf and lo >= 15.0
+    with pytest.raises(ValueError, match="confidence"):
+        miss_aware_interval([1.0], confidence=100)
+    table = pd.DataFrame({"object": ["a", "a", "b"], "x": [1.0, -3.0, np.nan], "y": [0.5, 0.5, 2.0]})
+    t = miss_aware_table(table, {"X": "x", "Y": "y"}, 2.0).set_index(["object", "estimator"])
+    assert list(t.index) == [("a", "X"), ("a", "Y"), ("b", "X"), ("b", "Y"), ("all", "X"), ("all", "Y")]
+    assert t.loc[("all", "X")].to_dict() == miss_aware_summary(table.x, 2.0) and t.loc[("a", "X"), "95 % (%)"] == 3.0
+    assert t.loc[("b", "X"), "no reference"] == 1 and t.loc[("all", "Y"), "within 2 %"] == 3

@@ -801,21 +801,10 @@ def test_24_grasp_from_depth(quick_run):
     assert summary["all"]["95 % (%)"] <= summary["all"]["largest (%)"] == pytest.approx(max(abs(x["error_pct"]) for x in ref))
 
 
-def test_25_second_look(quick_run):
-    r = quick_run[0]["25_second_look"]["results"]
-    params = QUICK_PARAMETERS["25_second_look"]
-    n_test = sum(params["REFERENCE_GRASPS"].values())
-    assert r["test_grasps"] == n_test and r["dev_grasps"] == 4 * params["DEV_GRASPS_PER_OBJECT"] and r["attempts"] == params["ATTEMPTS"]
-    choice = {x["threshold_um"]: x for x in r["threshold_choice"]}  # chosen on the development grasps only
-    assert set(choice) == {"none", *params["THRESHOLDS_UM"]} and r["threshold_um"] in params["THRESHOLDS_UM"]
-    candidates = [x for k, x in choice.items() if k != "none"]
-    lowest = min(x["95 % (%)"] for x in candidates)
-    assert choice[r["threshold_um"]]["95 % (%)"] == lowest and choice[r["threshold_um"]]["chosen"]
-    assert r["threshold_um"] == max(x["threshold_um"] for x in candidates if x["95 % (%)"] == lowest)  # ties: fewer second looks
-    assert choice["none"]["mean attempts"] == 1 and all(1 <= x["mean attempts"] <= params["ATTEMPTS"] for x in candidates)
-    assert all(c["mean attempts"] >= d["mean attempts"] for c, d in zip(candidates, candidates[1:]))  # a higher threshold, fewer looks
+def _check_second_look_attempts(r, params):
+    """Notebooks 25 and 26: every test grasp's attempts follow the policy, and the seeds' spread rows are theirs."""
     attempts = r["test_attempts"]
-    assert len(attempts) == n_test * len(params["POSE_SEEDS"])
+    assert len(attempts) == sum(params["REFERENCE_GRASPS"].values()) * len(params["POSE_SEEDS"])
     for x in attempts:
         assert 1 <= x["attempts"] <= params["ATTEMPTS"] and 0 <= x["kept"] < x["attempts"]
         if x["first_score_m"] > 1e-6 * r["threshold_um"]:  # a cost above the threshold is always looked at again
@@ -829,6 +818,22 @@ def test_25_second_look(quick_run):
         runs = [seeds[(str(s), est)]["all"] for s in params["POSE_SEEDS"]]
         assert seeds[("min", est)]["all"] == min(runs) <= seeds[("mean", est)]["all"] <= max(runs) == seeds[("max", est)]["all"]
         assert all(math.isfinite(v) and v >= 0 for v in runs)
+
+
+def test_25_second_look(quick_run):
+    r = quick_run[0]["25_second_look"]["results"]
+    params = QUICK_PARAMETERS["25_second_look"]
+    n_test = sum(params["REFERENCE_GRASPS"].values())
+    assert r["test_grasps"] == n_test and r["dev_grasps"] == 4 * params["DEV_GRASPS_PER_OBJECT"] and r["attempts"] == params["ATTEMPTS"]
+    choice = {x["threshold_um"]: x for x in r["threshold_choice"]}  # chosen on the development grasps only
+    assert set(choice) == {"none", *params["THRESHOLDS_UM"]} and r["threshold_um"] in params["THRESHOLDS_UM"]
+    candidates = [x for k, x in choice.items() if k != "none"]
+    lowest = min(x["95 % (%)"] for x in candidates)
+    assert choice[r["threshold_um"]]["95 % (%)"] == lowest and choice[r["threshold_um"]]["chosen"]
+    assert r["threshold_um"] == max(x["threshold_um"] for x in candidates if x["95 % (%)"] == lowest)  # ties: fewer second looks
+    assert choice["none"]["mean attempts"] == 1 and all(1 <= x["mean attempts"] <= params["ATTEMPTS"] for x in candidates)
+    assert all(c["mean attempts"] >= d["mean attempts"] for c, d in zip(candidates, candidates[1:]))  # a higher threshold, fewer looks
+    _check_second_look_attempts(r, params)
     ref = r["converged"]
     assert [(x["object"], x["grasp_id"]) for x in ref] == [(o, k) for o, n in params["REFERENCE_GRASPS"].items() for k in range(n)]
     same = lambda a, b: np.array_equal([a], [b], equal_nan=True)  # noqa: E731  (a grasp without a reference is NaN in both)
@@ -844,3 +849,33 @@ def test_25_second_look(quick_run):
     for x in ref:  # notebook 24's estimate is the first attempt: the same converged values
         y = quick24[(x["object"], x["grasp_id"])]
         assert same(x["g_inf_true_n_per_pa"], y["g_inf_true_n_per_pa"]) and same(x["g_inf_first_n_per_pa"], y["g_inf_estimated_n_per_pa"])
+
+
+def test_26_blind_test(quick_run):
+    r = quick_run[0]["26_blind_test"]["results"]
+    params = QUICK_PARAMETERS["26_blind_test"]
+    assert r["test_grasps"] == sum(params["REFERENCE_GRASPS"].values()) and r["attempts"] == params["ATTEMPTS"]
+    assert r["blind_seed"] not in (0, 7)  # neither notebook 24's test grasps nor notebook 25's development ones
+    _check_second_look_attempts(r, params)
+    ref = r["converged"]
+    assert [(x["object"], x["grasp_id"]) for x in ref] == [(o, k) for o, n in params["REFERENCE_GRASPS"].items() for k in range(n)]
+    same = lambda a, b: np.array_equal([a], [b], equal_nan=True)  # noqa: E731
+    for x in ref:
+        for est in ("first", "kept"):
+            assert x[f"{est}_error_pct"] == pytest.approx(100 * (x["g_inf_true_n_per_pa"] / x[f"g_inf_{est}_n_per_pa"] - 1), rel=1e-12, nan_ok=True)
+        if x["kept"] == 0:
+            assert same(x["g_inf_kept_n_per_pa"], x["g_inf_first_n_per_pa"])
+    quick24 = {(x["object"], x["grasp_id"]): x for x in quick_run[0]["24_grasp_from_depth"]["results"]["converged"]}
+    for x in ref:  # fresh grasps: another sampler seed gives another grasp, so another converged g at the true grasp
+        if (x["object"], x["grasp_id"]) in quick24:
+            assert x["g_inf_true_n_per_pa"] != quick24[(x["object"], x["grasp_id"])]["g_inf_true_n_per_pa"]
+    summary = {(x["object"], x["estimator"]): x for x in r["converged_summary"]}
+    errors = np.abs(np.nan_to_num([x["kept_error_pct"] for x in ref], nan=np.inf))
+    assert summary[("all", "second look")]["95 % (%)"] == r["converged_95_pct"] == float(np.percentile(errors, 95, method="higher"))
+    assert r["converged_within_target"] == int((errors <= r["target_pct"]).sum())
+    low, high = r["converged_95_pct_interval"]
+    assert low <= high and min(errors) <= low and high <= max(errors)  # a bootstrap quantile is one of the grasps' errors
+    beside = {(x["grasps_from"], x["estimator"]): x for x in r["beside_25"]}  # notebook 25 ran first in this run
+    r25 = quick_run[0]["25_second_look"]["results"]
+    assert beside[("notebook 25's test grasps", "second look")]["95 % (%)"] == pytest.approx(r25["converged_95_pct"])
+    assert beside[("fresh grasps (blind)", "first attempt")]["95 % (%)"] == pytest.approx(r["converged_95_pct_first_attempt"])

@@ -89,8 +89,10 @@ def test_estimates_are_cached_and_fem_takes_the_grasps(box_dataset, tmp_path):
     assert sorted(grasps) == [("rectangle", 0), ("rectangle", 1)] and len(table) == 2
     again, grasps2 = dataset_grasp_estimates(folder, index, cache_dir=tmp_path, progress=False)
     assert np.array_equal(table.seconds, again.seconds)  # read back, not estimated again
-    for k in grasps:
-        assert np.array_equal(grasps[k].center_m, grasps2[k].center_m) and grasps2[k].index == k[1]
+    for k in grasps:  # a grasp read back is the grasp made, bit for bit: a reference meshed at either is the same
+        for attr in ("center_m", "closing", "approach", "contact_m", "normal"):
+            assert np.array_equal(getattr(grasps[k], attr), getattr(grasps2[k], attr)), attr
+        assert grasps2[k].index == k[1]
     cfg = DatasetFolder(folder).config()
     own = {("rectangle", g): DatasetFolder(folder).grasps("rectangle")[g] for g in (0, 1)}
     assert np.array_equal(fem_force_per_pa(folder, index, cfg.nu, grasps=own), fem_force_per_pa(folder, index, cfg.nu))
@@ -194,3 +196,4 @@ def test_retry_replay_matches_the_policy():
     assert PoseRetry(above_m=1e-4, attempts=1).kept([3e-4, 1e-6], [True, True]) == (0, 1)  # only as many as allowed
     with pytest.raises(ValueError, match="one cost"):
         r.kept([], [])
+

@@ -400,3 +400,22 @@ def test_a_refinement_study_solves_each_level_without_its_flat_tetrahedra():
     clean = squeeze(box, squeeze_m=1e-3, material=Material(1e5, 0.3), friction=0.7, **grasp.squeeze_args()).force_n / 1e5
     assert study.rows[0]["flat_tets"] == 1 and study.rows[0]["n_tets"] == box.n_tets
     assert study.rows[0]["g_n_per_pa"] == clean > 0
+
+
+def test_converged_grasp_errors_scores_each_estimate_and_gives_a_miss_its_reason(tmp_path):
+    """The same grasp as an estimate errs by exactly 0 (one cached reference); an estimate whose axis misses the
+    ball has no converged value: NaN, and its reason under its name."""
+    from ymlab.configs import SqueezeConfig
+    from ymlab.references import converged_grasp_errors, extrapolated_reference
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=R)
+    true = Grasp(np.array([0.0013, -0.0007, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    off = Grasp(np.array([0.0, 2.0 * R, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))  # the axis passes beside the ball
+    sq = SqueezeConfig()
+    row = converged_grasp_errors(ball, true, {"same": true, "off": off}, sq, 0.3, cache_dir=tmp_path)
+    g, flat = extrapolated_reference(ball, true, sq, 0.3, cache_dir=tmp_path)
+    assert row["g_inf_true_n_per_pa"] == row["g_inf_same_n_per_pa"] == g > 0 and row["same_error_pct"] == 0.0
+    assert row["flat_tets_same"] == sum(flat)
+    assert np.isnan(row["g_inf_off_n_per_pa"]) and np.isnan(row["off_error_pct"]) and row["failed"].startswith("off: ")
+    assert "true" not in row["failed"] and "same" not in row["failed"]
+    assert len(list(tmp_path.glob("*.npz"))) == 1

@@ -354,6 +354,31 @@ def miss_aware_summary(error_pct, target_pct: float, level: float = 95.0) -> dic
             f"within {target_pct:g} %": int((e <= target_pct).sum())}
 
 
+def miss_aware_interval(error_pct, level: float = 95.0, confidence: float = 90.0, n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """A bootstrap interval over grasps of :func:`miss_aware_summary`'s ``level`` % quantile (misses infinite,
+    ``method="higher"``): the grasps resampled ``n_boot`` times, the central ``confidence`` % of the resampled
+    quantiles. What the quantile of this many grasps could have been on another draw of them (an upper end of inf:
+    misses are frequent enough to decide it)."""
+    e = np.abs(np.asarray(error_pct, float))
+    e = np.where(np.isnan(e), np.inf, e)
+    if len(e) == 0:
+        raise ValueError("an interval needs at least one grasp")
+    if not 0 < confidence < 100:
+        raise ValueError(f"confidence must lie in (0, 100) %, got {confidence}")
+    rng = np.random.default_rng(seed)
+    boots = np.sort(np.percentile(e[rng.integers(0, len(e), (n_boot, len(e)))], level, axis=1, method="higher"))
+    tail = (100 - confidence) / 2
+    return float(np.percentile(boots, tail, method="lower")), float(np.percentile(boots, 100 - tail, method="higher"))
+
+
+def miss_aware_table(table: pd.DataFrame, columns: dict, target_pct: float, by: str = "object", level: float = 95.0) -> pd.DataFrame:
+    """:func:`miss_aware_summary` of each estimator's per-grasp error column (``columns``: {estimator: column}) in
+    every group of ``by`` and over all rows (group "all"): one row per (group, estimator)."""
+    rows = [{by: group, "estimator": estimator, **miss_aware_summary(r[column], target_pct, level)}
+            for group, r in [*table.groupby(by), ("all", table)] for estimator, column in columns.items()]
+    return pd.DataFrame(rows)
+
+
 def to_markdown(df: pd.DataFrame, floatfmt: str = ".3f") -> str:
     """A pipe table (no extra dependency). A float that ``floatfmt`` would print as zero (a force per pascal, 1e-5
     N/Pa) is printed with four significant digits instead."""
@@ -588,6 +613,40 @@ def fem_force_per_pa(folder: str | Path, index, nu: float, squeeze_m=None, mesh_
         factor = force_label_table(folder).set_index(["object", "grasp_id"]).label_over_mesh
         g *= factor.reindex(pd.MultiIndex.from_arrays([index.object, index.grasp_id])).to_numpy()
     return g
+
+
+def estimated_grasp_errors(folder: str | Path, index: pd.DataFrame, nu: float, grasps: dict, split: str = "test") -> pd.DataFrame:
+    """Per sample: the model-based E = F / g with g the FEM's on the dataset's own mesh at ``grasps`` ({(object,
+    grasp_id): Grasp}, e.g. estimated from the depth images; :func:`fem_force_per_pa`), and its error (%)."""
+    return with_errors(model_based_predictions(index, g_per_pa=fem_force_per_pa(folder, index, nu, grasps=grasps)).assign(split=split))
+
+
+def second_look_seeds(folder: str | Path, index: pd.DataFrame, seeds, retry, nu: float, surfaces: dict):
+    """The grasps of ``index`` estimated from depth at each pose seed, by the first attempt alone
+    (:func:`ymlab.pose.dataset_grasp_estimates`) and with ``retry``'s second look, scored on the dataset's own mesh
+    (:func:`estimated_grasp_errors`). Returns (a table: per seed and estimator the 95 % |E error| (%) per object and
+    over all samples, the mean attempts, the estimates whose axis misses ``surfaces``' object; then mean, min and max
+    rows over the seeds; the retried estimates' per-grasp table with a ``seed`` column; {seed: (first attempts'
+    grasps, the retried table, the retried grasps)})."""
+    from .pose import PoseConfig, axis_meets_object, dataset_grasp_estimates
+
+    objects = sorted(index.object.unique())
+    rows, per_grasp, estimates = [], [], {}
+    for seed in seeds:
+        plain_table, plain = dataset_grasp_estimates(folder, index, PoseConfig(seed=seed))
+        look_table, look = dataset_grasp_estimates(folder, index, PoseConfig(seed=seed), retry=retry)
+        estimates[seed] = (plain, look_table, look)
+        for name, est, table in (("first attempt", plain, plain_table), ("second look", look, look_table)):
+            e = estimated_grasp_errors(folder, index, nu, est).error_pct.abs()
+            obj = index.object.to_numpy()
+            rows.append({"seed": str(seed), "estimator": name, **{o: float(np.percentile(e[obj == o], 95)) for o in objects},
+                         "all": float(np.percentile(e, 95)), "mean attempts": float(table.attempts.mean()) if "attempts" in table else 1.0,
+                         "axis misses": int(sum(not axis_meets_object(surfaces[o], g) for (o, _), g in est.items()))})
+        per_grasp.append(look_table.assign(seed=seed))
+    table = pd.DataFrame(rows)
+    cols = [*objects, "all", "mean attempts", "axis misses"]
+    spread = pd.concat([table.groupby("estimator")[cols].agg(stat).reset_index().assign(seed=stat) for stat in ("mean", "min", "max")])
+    return pd.concat([table, spread], ignore_index=True)[["seed", "estimator", *cols]], pd.concat(per_grasp, ignore_index=True), estimates
 
 
 def _grasp_power_law(key, r: pd.DataFrame, squeeze_m: float, nu, p: float | None = None) -> dict | None:

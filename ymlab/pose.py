@@ -477,13 +477,16 @@ def _pose_key(surface, depth, camera, R, t, d0, squeeze, config) -> str:
 
 def _save_estimate(e: PoseEstimate, path) -> None:
     Q, p = pose_of(e.grasp)
-    np.savez(path, Q=Q, p=p, contact=e.grasp.contact_m, normal=e.grasp.normal, score=e.score_m, rms=e.icp_rms_m, hypotheses=e.hypotheses,
-             seconds=e.seconds, candidate_scores=np.array([c[0] for c in e.candidates]))
+    np.savez(path, Q=Q, p=p, closing=e.grasp.closing, approach=e.grasp.approach, contact=e.grasp.contact_m, normal=e.grasp.normal,
+             score=e.score_m, rms=e.icp_rms_m, hypotheses=e.hypotheses, seconds=e.seconds, candidate_scores=np.array([c[0] for c in e.candidates]))
 
 
 def _load_estimate(path) -> PoseEstimate:
+    """The estimate as :func:`_save_estimate` wrote it: its grasp's closing and approach as made, bit for bit (an
+    entry written before they were stored gives its frame's columns, which can differ in the last bit)."""
     with np.load(path) as f:
-        g = Grasp(center_m=f["p"], closing=f["Q"][:, 0], approach=f["Q"][:, 1], contact_m=f["contact"], normal=f["normal"])
+        closing, approach = (f["closing"], f["approach"]) if "closing" in f else (f["Q"][:, 0], f["Q"][:, 1])
+        g = Grasp(center_m=f["p"], closing=closing, approach=approach, contact_m=f["contact"], normal=f["normal"])
         return PoseEstimate(g, float(f["score"]), float(f["rms"]), int(f["hypotheses"]), float(f["seconds"]),
                             [(float(s), None, None) for s in f["candidate_scores"]])
 

@@ -400,6 +400,20 @@ def reference_or_failure(surface, grasp, squeeze, nu: float = 0.3, cache_dir="de
     return g, float(sum(flat)), ""
 
 
+def converged_grasp_errors(surface, true_grasp, estimates: dict, squeeze, nu: float = 0.3, cache_dir="default") -> dict:
+    """g∞ (N/Pa, :func:`reference_or_failure`) at the true grasp and at each of ``estimates`` ({name: Grasp}), and
+    each estimate's error in E when F = E·g∞(true) is divided by g∞(estimate): 100·(g∞(true)/g∞(estimate) − 1) (%).
+    Returns {"g_inf_true_n_per_pa", "g_inf_<name>_n_per_pa", "<name>_error_pct", "flat_tets_<name>" (over the
+    levels), "failed"}: a grasp without a converged value gives NaN, its reason in "failed" ("true: …; <name>: …")."""
+    g_true, _, fail_true = reference_or_failure(surface, true_grasp, squeeze, nu, cache_dir)
+    row, failed = {"g_inf_true_n_per_pa": g_true}, [f"true: {fail_true}"] if fail_true else []
+    for name, grasp in estimates.items():
+        g, flat, fail = reference_or_failure(surface, grasp, squeeze, nu, cache_dir)
+        row.update({f"g_inf_{name}_n_per_pa": g, f"{name}_error_pct": 100 * (g_true / g - 1), f"flat_tets_{name}": flat})
+        failed += [f"{name}: {fail}"] if fail else []
+    return {**row, "failed": "; ".join(failed)}
+
+
 def extrapolated_force_per_pa(surface, grasp, squeeze, nu: float = 0.3, cache_dir="default") -> float:
     """g∞ (N/Pa) of :func:`extrapolated_reference`, cached the same way."""
     return extrapolated_reference(surface, grasp, squeeze, nu, cache_dir)[0]
