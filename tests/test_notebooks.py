@@ -801,9 +801,10 @@ def test_24_grasp_from_depth(quick_run):
     assert summary["all"]["95 % (%)"] <= summary["all"]["largest (%)"] == pytest.approx(max(abs(x["error_pct"]) for x in ref))
 
 
-def _check_second_look_attempts(r, params):
-    """Notebooks 25 and 26: every test grasp's attempts follow the policy, and the seeds' spread rows are theirs."""
-    attempts = r["test_attempts"]
+def _check_second_look_attempts(r, params, blind_seed=None):
+    """Notebooks 25 and 26 (one draw of grasps, ``blind_seed``): every test grasp's attempts follow the policy, and the
+    seeds' spread rows are theirs."""
+    attempts = [x for x in r["test_attempts"] if blind_seed is None or x["blind_seed"] == blind_seed]
     assert len(attempts) == sum(params["REFERENCE_GRASPS"].values()) * len(params["POSE_SEEDS"])
     for x in attempts:
         assert 1 <= x["attempts"] <= params["ATTEMPTS"] and 0 <= x["kept"] < x["attempts"]
@@ -813,7 +814,8 @@ def _check_second_look_attempts(r, params):
             assert x["first_score_m"] <= 1e-6 * r["threshold_um"] and x["axis_meets_object"]
         if x["kept"] > 0:
             assert x["score_m"] != x["first_score_m"]
-    seeds = {(x["seed"], x["estimator"]): x for x in r["seeds"]}
+    seeds = {(x["seed"], x["estimator"]): x for x in r["seeds"] if blind_seed is None or x["blind_seed"] == blind_seed}
+    assert len(seeds) == 2 * (len(params["POSE_SEEDS"]) + 3)
     for est in ("first attempt", "second look"):
         runs = [seeds[(str(s), est)]["all"] for s in params["POSE_SEEDS"]]
         assert seeds[("min", est)]["all"] == min(runs) <= seeds[("mean", est)]["all"] <= max(runs) == seeds[("max", est)]["all"]
@@ -854,28 +856,34 @@ def test_25_second_look(quick_run):
 def test_26_blind_test(quick_run):
     r = quick_run[0]["26_blind_test"]["results"]
     params = QUICK_PARAMETERS["26_blind_test"]
-    assert r["test_grasps"] == sum(params["REFERENCE_GRASPS"].values()) and r["attempts"] == params["ATTEMPTS"]
-    assert r["blind_seed"] not in (0, 7)  # neither notebook 24's test grasps nor notebook 25's development ones
-    _check_second_look_attempts(r, params)
+    draws = params["BLIND_SEEDS"]
+    n_draw = sum(params["REFERENCE_GRASPS"].values())
+    assert len(draws) == 2 and r["test_grasps"] == {str(s): n_draw for s in draws} and r["attempts"] == params["ATTEMPTS"]
+    assert not {0, 7} & set(r["blind_seeds"])  # neither notebook 24's test grasps nor notebook 25's development ones
+    for s in draws:
+        _check_second_look_attempts(r, params, blind_seed=s)
     ref = r["converged"]
-    assert [(x["object"], x["grasp_id"]) for x in ref] == [(o, k) for o, n in params["REFERENCE_GRASPS"].items() for k in range(n)]
+    assert [(x["blind_seed"], x["object"], x["grasp_id"]) for x in ref] == [(s, o, k) for s in draws for o, n in params["REFERENCE_GRASPS"].items() for k in range(n)]
     same = lambda a, b: np.array_equal([a], [b], equal_nan=True)  # noqa: E731
     for x in ref:
         for est in ("first", "kept"):
             assert x[f"{est}_error_pct"] == pytest.approx(100 * (x["g_inf_true_n_per_pa"] / x[f"g_inf_{est}_n_per_pa"] - 1), rel=1e-12, nan_ok=True)
-        if x["kept"] == 0:
+        if x["kept"] == 0:  # the first attempt kept: the same grasp bit for bit (made, or read back), the same reference
             assert same(x["g_inf_kept_n_per_pa"], x["g_inf_first_n_per_pa"])
-    quick24 = {(x["object"], x["grasp_id"]): x for x in quick_run[0]["24_grasp_from_depth"]["results"]["converged"]}
-    for x in ref:  # fresh grasps: another sampler seed gives another grasp, so another converged g at the true grasp
-        if (x["object"], x["grasp_id"]) in quick24:
-            assert x["g_inf_true_n_per_pa"] != quick24[(x["object"], x["grasp_id"])]["g_inf_true_n_per_pa"]
-    summary = {(x["object"], x["estimator"]): x for x in r["converged_summary"]}
+    true_g = {s: [x["g_inf_true_n_per_pa"] for x in ref if x["blind_seed"] == s] for s in draws}
+    quick24 = [x["g_inf_true_n_per_pa"] for x in quick_run[0]["24_grasp_from_depth"]["results"]["converged"]]
+    assert not set(true_g[draws[0]]) & set(true_g[draws[1]]) and not set(quick24) & {*true_g[draws[0]], *true_g[draws[1]]}  # fresh grasps
+    summary = {(x["draw"], x["object"], x["estimator"]): x for x in r["converged_summary"]}
     errors = np.abs(np.nan_to_num([x["kept_error_pct"] for x in ref], nan=np.inf))
-    assert summary[("all", "second look")]["95 % (%)"] == r["converged_95_pct"] == float(np.percentile(errors, 95, method="higher"))
+    assert summary[("both", "all", "second look")]["95 % (%)"] == r["converged_95_pct"] == float(np.percentile(errors, 95, method="higher"))
+    assert summary[("both", "all", "second look")]["grasps"] == 2 * n_draw
+    for s in draws:
+        e = np.abs(np.nan_to_num([x["kept_error_pct"] for x in ref if x["blind_seed"] == s], nan=np.inf))
+        assert r["converged_95_pct_by_draw"][str(s)] == float(np.percentile(e, 95, method="higher"))
     assert r["converged_within_target"] == int((errors <= r["target_pct"]).sum())
     low, high = r["converged_95_pct_interval"]
-    assert low <= high and min(errors) <= low and high <= max(errors)  # a bootstrap quantile is one of the grasps' errors
+    assert min(errors) <= low <= high <= max(errors)  # a bootstrap quantile is one of the grasps' errors
     beside = {(x["grasps_from"], x["estimator"]): x for x in r["beside_25"]}  # notebook 25 ran first in this run
     r25 = quick_run[0]["25_second_look"]["results"]
     assert beside[("notebook 25's test grasps", "second look")]["95 % (%)"] == pytest.approx(r25["converged_95_pct"])
-    assert beside[("fresh grasps (blind)", "first attempt")]["95 % (%)"] == pytest.approx(r["converged_95_pct_first_attempt"])
+    assert beside[("fresh grasps (blind), draw both", "first attempt")]["95 % (%)"] == pytest.approx(r["converged_95_pct_first_attempt"])

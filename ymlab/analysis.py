@@ -649,6 +649,28 @@ def second_look_seeds(folder: str | Path, index: pd.DataFrame, seeds, retry, nu:
     return pd.concat([table, spread], ignore_index=True)[["seed", "estimator", *cols]], pd.concat(per_grasp, ignore_index=True), estimates
 
 
+def second_look_references(folder: str | Path, ids: dict, surfaces: dict, first: dict, retried_table: pd.DataFrame, retried: dict, squeeze,
+                           nu: float) -> pd.DataFrame:
+    """Per grasp of ``ids`` ({object: grasp ids}), in that order: the second look's attempts, the attempt kept, the
+    first and the kept costs (µm) and whether the kept axis meets the object (from ``retried_table``, the retried
+    :func:`ymlab.pose.dataset_grasp_estimates`'s table), then :func:`ymlab.references.converged_grasp_errors` at the
+    dataset's true grasp with the estimates ``first`` (the first attempt alone) and ``retried`` (the kept one) as
+    "first" and "kept"."""
+    from .references import converged_grasp_errors
+    from .store import DatasetFolder
+
+    store, kept = DatasetFolder(folder), retried_table.set_index(["object", "grasp_id"])
+    rows = []
+    for name, gids in ids.items():
+        true_grasps = store.grasps(name)
+        for gid in gids:
+            k = kept.loc[(name, gid)]
+            rows.append({"object": name, "grasp_id": gid, "attempts": int(k.attempts), "kept": int(k.kept), "first_cost_um": 1e6 * k.first_score_m,
+                         "cost_um": 1e6 * k.score_m, "axis_meets_object": bool(k.axis_meets_object),
+                         **converged_grasp_errors(surfaces[name], true_grasps[gid], {"first": first[(name, gid)], "kept": retried[(name, gid)]}, squeeze, nu)})
+    return pd.DataFrame(rows)
+
+
 def _grasp_power_law(key, r: pd.DataFrame, squeeze_m: float, nu, p: float | None = None) -> dict | None:
     """:func:`grasp_force_per_pa`'s fit for one grasp's rows ``r`` (``p`` given: the exponent held at it); None where
     the squeezes vary too little to read g at ``squeeze_m`` with the grasp's own exponent."""

@@ -59,8 +59,8 @@ QUICK_PARAMETERS: dict[str, dict] = {
                             "WORKERS": 1},
     "25_second_look": {"CAMERA_PX": 96, "GRASPS_PER_OBJECT": 2, "SAMPLES_PER_OBJECT": 2, "DEV_GRASPS_PER_OBJECT": 1, "DEV_SAMPLES_PER_OBJECT": 1,
                        "REFERENCE_GRASPS": {"rectangle": 1}, "POSE_SEEDS": [0, 1], "ATTEMPTS": 2, "THRESHOLDS_UM": [100, 1000], "WORKERS": 1},  # 24's datasets
-    "26_blind_test": {"CAMERA_PX": 96, "GRASPS_PER_OBJECT": 2, "SAMPLES_PER_OBJECT": 2, "REFERENCE_GRASPS": {"lemon": 1, "rectangle": 1},
-                      "POSE_SEEDS": [0, 1], "ATTEMPTS": 2, "N_BOOT": 200, "WORKERS": 1},
+    "26_blind_test": {"CAMERA_PX": 96, "GRASPS_PER_OBJECT": 2, "SAMPLES_PER_OBJECT": 2, "BLIND_SEEDS": [11, 13],
+                      "REFERENCE_GRASPS": {"lemon": 1, "rectangle": 1}, "POSE_SEEDS": [0, 1], "ATTEMPTS": 2, "N_BOOT": 200, "WORKERS": 1},
     "19_tactile_new_shapes": {"EPOCHS": 2, "IMAGE_SIZE": 32, "CAMERA_PX": 96, "FAMILY_SHAPES": 14, "FAMILY_GRASPS": 2, "FAMILY_SAMPLES": 4,
                               "VAL_FRACTION": 0.15, "SEEDS": [0, 1], "THESIS_GRASPS": 2, "THESIS_SAMPLES": 2, "WORKERS": 1},  # 11's datasets, 12's runs
     "17_family_meshes": {"CAMERA_PX": 96, "FAMILY_SHAPES": 14, "FAMILY_GRASPS": 2, "FAMILY_SAMPLES": 4, "MEMBERS_PER_KIND": 1, "LEVELS": 3,
