@@ -887,3 +887,15 @@ def test_26_blind_test(quick_run):
     r25 = quick_run[0]["25_second_look"]["results"]
     assert beside[("notebook 25's test grasps", "second look")]["95 % (%)"] == pytest.approx(r25["converged_95_pct"])
     assert beside[("fresh grasps (blind), draw both", "first attempt")]["95 % (%)"] == pytest.approx(r["converged_95_pct_first_attempt"])
+    scoreable = [x for x in ref if math.isfinite(x["g_inf_true_n_per_pa"])]  # post hoc: a failure at the true grasp left out
+    assert r["scoreable_grasps"] == len(scoreable)
+    if scoreable:
+        e = np.abs(np.nan_to_num([x["kept_error_pct"] for x in scoreable], nan=np.inf))
+        assert r["scoreable_95_pct"] == float(np.percentile(e, 95, method="higher"))
+        lo, hi = r["scoreable_95_pct_interval"]
+        assert min(e) <= lo <= hi <= max(e)
+    by_grasp = {(x["blind_seed"], x["object"], x["grasp_id"]): x for x in ref}
+    for f in r["reference_failures"]:  # each listed failure is a missing value where it says
+        x = by_grasp[(f["blind_seed"], f["object"], f["grasp_id"])]
+        assert math.isnan(x["g_inf_true_n_per_pa" if f["at"] == "true" else f"g_inf_{f['at']}_n_per_pa"])
+    assert len({(f["blind_seed"], f["object"], f["grasp_id"]) for f in r["reference_failures"]}) == sum(bool(x["failed"]) for x in ref)
