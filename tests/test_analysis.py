@@ -464,12 +464,17 @@ def test_the_miss_aware_interval_covers_the_quantile_and_a_table_summarises_ever
     wide = np.median([hi - lo for lo, hi in small])
     big = miss_aware_interval(rng.normal(size=3000), n_boot=500)
     assert big[0] <= true_q <= big[1] and big[1] - big[0] < wide / 3  # narrower with more grasps (~1/sqrt(n))
-    e = np.r_[np.arange(1.0, 17.0), [np.nan] * 4]  # 4 misses in 20: the 95 % level is a miss on most draws
-    lo, hi = miss_aware_interval(e, n_boot=500)
-    assert hi == np.inf and lo >= 15.0
+    e = np.r_[np.arange(1.0, 17.0), [np.nan] * 4]  # 4 misses in 20: the 95 % level of 20 is the largest, a miss unless none is drawn (1.2 %)
+    assert miss_aware_interval(e, n_boot=500) == (np.inf, np.inf)
+    one_miss = np.r_[np.arange(1.0, 100.0), np.nan]  # 1 miss in 100: the 95 % level is the 5th largest, a miss only with 5 drawn
+    lo, hi = miss_aware_interval(one_miss, n_boot=500)
+    assert 90.0 <= lo <= 96.0 <= hi < np.inf
+    assert miss_aware_interval(np.full(30, 2.5)) == (2.5, 2.5)
     with pytest.raises(ValueError, match="confidence"):
         miss_aware_interval([1.0], confidence=100)
-    table = pd.DataFrame({"object": ["a", "a", "b"], "x": [1.0, -3.0, np.nan], "y": [0.5, 0.5, 2.0]})
+    with pytest.raises(ValueError, match="level"):
+        miss_aware_interval([1.0], level=0)
+    table = pd.DataFrame({"object": pd.Categorical(["a", "a", "b"], categories=["a", "b", "c"]), "x": [1.0, -3.0, np.nan], "y": [0.5, 0.5, 2.0]})
     t = miss_aware_table(table, {"X": "x", "Y": "y"}, 2.0).set_index(["object", "estimator"])
     assert list(t.index) == [("a", "X"), ("a", "Y"), ("b", "X"), ("b", "Y"), ("all", "X"), ("all", "Y")]
     assert t.loc[("all", "X")].to_dict() == miss_aware_summary(table.x, 2.0) and t.loc[("a", "X"), "95 % (%)"] == 3.0

@@ -881,8 +881,9 @@ def test_26_blind_test(quick_run):
         e = np.abs(np.nan_to_num([x["kept_error_pct"] for x in ref if x["blind_seed"] == s], nan=np.inf))
         assert r["converged_95_pct_by_draw"][str(s)] == float(np.percentile(e, 95, method="higher"))
     assert r["converged_within_target"] == int((errors <= r["target_pct"]).sum())
-    low, high = r["converged_95_pct_interval"]
-    assert min(errors) <= low <= high <= max(errors)  # a bootstrap quantile is one of the grasps' errors
+    from ymlab.analysis import miss_aware_interval
+
+    assert tuple(r["converged_95_pct_interval"]) == miss_aware_interval(errors, n_boot=params["N_BOOT"])
     beside = {(x["grasps_from"], x["estimator"]): x for x in r["beside_25"]}  # notebook 25 ran first in this run
     r25 = quick_run[0]["25_second_look"]["results"]
     assert beside[("notebook 25's test grasps", "second look")]["95 % (%)"] == pytest.approx(r25["converged_95_pct"])
@@ -892,8 +893,7 @@ def test_26_blind_test(quick_run):
     if scoreable:
         e = np.abs(np.nan_to_num([x["kept_error_pct"] for x in scoreable], nan=np.inf))
         assert r["scoreable_95_pct"] == float(np.percentile(e, 95, method="higher"))
-        lo, hi = r["scoreable_95_pct_interval"]
-        assert min(e) <= lo <= hi <= max(e)
+        assert tuple(r["scoreable_95_pct_interval"]) == miss_aware_interval(e, n_boot=params["N_BOOT"])
     by_grasp = {(x["blind_seed"], x["object"], x["grasp_id"]): x for x in ref}
     for f in r["reference_failures"]:  # each listed failure is a missing value where it says
         x = by_grasp[(f["blind_seed"], f["object"], f["grasp_id"])]

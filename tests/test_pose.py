@@ -197,3 +197,28 @@ def test_retry_replay_matches_the_policy():
     with pytest.raises(ValueError, match="one cost"):
         r.kept([], [])
 
+
+
+def test_an_estimate_read_back_is_the_estimate_made(tmp_path):
+    """The pose cache keeps the grasp's closing and approach vectors as made (a frame made from them can differ in the
+    last bit, and a reference meshed at the two grasps can differ by per cent); an entry of the older format, with
+    the frame only, is still read, as its frame's columns."""
+    from ymlab.grasps import Grasp
+    from ymlab.pose import PoseEstimate, _load_estimate, _save_estimate
+
+    closing = np.array([0.6, 0.8, 1e-9]) * (1 + 3e-16)  # a hair off unit length, as a rotated frame's columns are
+    approach = np.array([-0.8, 0.6, 2e-9])
+    e = PoseEstimate(Grasp(np.array([1e-3, 2e-3, 3e-3]), closing, approach, contact_m=np.array([0.0, 1e-3, 0.0]), normal=np.array([0.0, -1.0, 0.0])),
+                     score_m=5e-6, icp_rms_m=2e-4, hypotheses=4800, seconds=1.5, candidates=[(5e-6, None, None), (7e-6, None, None)])
+    Q, _ = pose_of(e.grasp)
+    assert not np.array_equal(Q[:, 0], closing)  # the frame alone would not give the grasp back
+    _save_estimate(e, tmp_path / "new.npz")
+    back = _load_estimate(tmp_path / "new.npz")
+    for attr in ("center_m", "closing", "approach", "contact_m", "normal"):
+        assert np.array_equal(getattr(back.grasp, attr), getattr(e.grasp, attr)), attr
+    assert (back.score_m, back.hypotheses, [c[0] for c in back.candidates]) == (5e-6, 4800, [5e-6, 7e-6])
+    with np.load(tmp_path / "new.npz") as f:
+        old = {k: f[k] for k in f.files if k not in ("closing", "approach")}
+    np.savez(tmp_path / "old.npz", **old)
+    legacy = _load_estimate(tmp_path / "old.npz")
+    assert np.array_equal(legacy.grasp.closing, Q[:, 0]) and np.array_equal(legacy.grasp.approach, Q[:, 1])

@@ -419,3 +419,5 @@ def test_converged_grasp_errors_scores_each_estimate_and_gives_a_miss_its_reason
     assert np.isnan(row["g_inf_off_n_per_pa"]) and np.isnan(row["off_error_pct"]) and row["failed"].startswith("off: ")
     assert "true" not in row["failed"] and "same" not in row["failed"]
     assert len(list(tmp_path.glob("*.npz"))) == 1
+    with pytest.raises(ValueError, match="true"):
+        converged_grasp_errors(ball, true, {"true": off}, sq, 0.3, cache_dir=tmp_path)

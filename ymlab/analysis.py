@@ -363,10 +363,10 @@ def miss_aware_interval(error_pct, level: float = 95.0, confidence: float = 90.0
     e = np.where(np.isnan(e), np.inf, e)
     if len(e) == 0:
         raise ValueError("an interval needs at least one grasp")
-    if not 0 < confidence < 100:
-        raise ValueError(f"confidence must lie in (0, 100) %, got {confidence}")
+    if not 0 < confidence < 100 or not 0 < level < 100:
+        raise ValueError(f"level and confidence must lie in (0, 100) %, got {level} and {confidence}")
     rng = np.random.default_rng(seed)
-    boots = np.sort(np.percentile(e[rng.integers(0, len(e), (n_boot, len(e)))], level, axis=1, method="higher"))
+    boots = np.percentile(e[rng.integers(0, len(e), (n_boot, len(e)))], level, axis=1, method="higher")
     tail = (100 - confidence) / 2
     return float(np.percentile(boots, tail, method="lower")), float(np.percentile(boots, 100 - tail, method="higher"))
 
@@ -375,7 +375,7 @@ def miss_aware_table(table: pd.DataFrame, columns: dict, target_pct: float, by: 
     """:func:`miss_aware_summary` of each estimator's per-grasp error column (``columns``: {estimator: column}) in
     every group of ``by`` and over all rows (group "all"): one row per (group, estimator)."""
     rows = [{by: group, "estimator": estimator, **miss_aware_summary(r[column], target_pct, level)}
-            for group, r in [*table.groupby(by), ("all", table)] for estimator, column in columns.items()]
+            for group, r in [*table.groupby(by, observed=True), ("all", table)] for estimator, column in columns.items()]
     return pd.DataFrame(rows)
 
 
@@ -637,8 +637,8 @@ def second_look_seeds(folder: str | Path, index: pd.DataFrame, seeds, retry, nu:
         look_table, look = dataset_grasp_estimates(folder, index, PoseConfig(seed=seed), retry=retry)
         estimates[seed] = (plain, look_table, look)
         for name, est, table in (("first attempt", plain, plain_table), ("second look", look, look_table)):
-            e = estimated_grasp_errors(folder, index, nu, est).error_pct.abs()
-            obj = index.object.to_numpy()
+            p = estimated_grasp_errors(folder, index, nu, est)
+            e, obj = p.error_pct.abs().to_numpy(), p.object.to_numpy()
             rows.append({"seed": str(seed), "estimator": name, **{o: float(np.percentile(e[obj == o], 95)) for o in objects},
                          "all": float(np.percentile(e, 95)), "mean attempts": float(table.attempts.mean()) if "attempts" in table else 1.0,
                          "axis misses": int(sum(not axis_meets_object(surfaces[o], g) for (o, _), g in est.items()))})
@@ -660,6 +660,8 @@ def second_look_references(folder: str | Path, ids: dict, surfaces: dict, first:
     from .store import DatasetFolder
 
     store, kept = DatasetFolder(folder), retried_table.set_index(["object", "grasp_id"])
+    if not kept.index.is_unique:
+        raise ValueError("retried_table needs one row per (object, grasp_id)")
     rows = []
     for name, gids in ids.items():
         true_grasps = store.grasps(name)

@@ -405,6 +405,8 @@ def converged_grasp_errors(surface, true_grasp, estimates: dict, squeeze, nu: fl
     each estimate's error in E when F = E·g∞(true) is divided by g∞(estimate): 100·(g∞(true)/g∞(estimate) − 1) (%).
     Returns {"g_inf_true_n_per_pa", "g_inf_<name>_n_per_pa", "<name>_error_pct", "flat_tets_<name>" (over the
     levels), "failed"}: a grasp without a converged value gives NaN, its reason in "failed" ("true: …; <name>: …")."""
+    if "true" in estimates:
+        raise ValueError('converged_grasp_errors: "true" names the true grasp; give the estimates other names')
     g_true, _, fail_true = reference_or_failure(surface, true_grasp, squeeze, nu, cache_dir)
     row, failed = {"g_inf_true_n_per_pa": g_true}, [f"true: {fail_true}"] if fail_true else []
     for name, grasp in estimates.items():
