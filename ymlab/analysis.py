@@ -340,13 +340,18 @@ def hypothesis_test(p: pd.DataFrame, split: str = "validation", bound_pct: float
             "samples": int(len(e)), "clusters": int(n_clusters), "resampled": "samples" if cluster is None else "+".join(cluster)}
 
 
+def _misses_as_infinite(error_pct) -> np.ndarray:
+    """|error| (%) per grasp, a missing value (NaN: no reference could be made) as infinite."""
+    e = np.abs(np.asarray(error_pct, float))
+    return np.where(np.isnan(e), np.inf, e)
+
+
 def miss_aware_summary(error_pct, target_pct: float, level: float = 95.0) -> dict:
     """Per-grasp errors (%) where a grasp without a value (NaN: no reference could be made) counts as a miss, its
     error infinite: grasps, misses ("no reference"), the median, the ``level`` % quantile (``method="higher"``: the
     smallest error that ``level`` % of the grasps do not exceed), the largest |error| and how many are within
     ``target_pct``."""
-    e = np.abs(np.asarray(error_pct, float))
-    e = np.where(np.isnan(e), np.inf, e)
+    e = _misses_as_infinite(error_pct)
     if len(e) == 0:
         raise ValueError("a summary needs at least one grasp")
     return {"grasps": len(e), "no reference": int(np.isinf(e).sum()), "median abs error (%)": float(np.median(e)),
@@ -359,8 +364,7 @@ def miss_aware_interval(error_pct, level: float = 95.0, confidence: float = 90.0
     ``method="higher"``): the grasps resampled ``n_boot`` times, the central ``confidence`` % of the resampled
     quantiles. What the quantile of this many grasps could have been on another draw of them (an upper end of inf:
     misses are frequent enough to decide it)."""
-    e = np.abs(np.asarray(error_pct, float))
-    e = np.where(np.isnan(e), np.inf, e)
+    e = _misses_as_infinite(error_pct)
     if len(e) == 0:
         raise ValueError("an interval needs at least one grasp")
     if not 0 < confidence < 100 or not 0 < level < 100:
