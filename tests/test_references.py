@@ -333,24 +333,30 @@ def test_a_grasp_carried_by_a_symmetry_of_the_mesh_squeezes_the_same_problem():
         box_half_turn(3)
 
 
+#: Notebook 24's rectangle grasp 36 as estimated from its depth image, and the true grasp.
+RECTANGLE_36_ESTIMATED = Grasp(np.array([0.004660604749613112, 1.8892572356090673e-06, -0.005797961228643224]),
+                               np.array([-0.001901908763143833, -0.9999532795646487, 0.009477416892808945]),
+                               np.array([0.14939550665875853, 0.009086948950082269, 0.9887357634620847]))
+RECTANGLE_36_TRUE = Grasp(np.array([0.00511401082399505, 0.0, -0.005809293393148301]),
+                          np.array([0.0018685728040175875, 0.9999524285415847, 0.0095733530940426]),
+                          np.array([-0.15017228674661465, -0.009184210423288, 0.988617183024953]))
+
+
 def test_a_flat_tetrahedron_in_a_reference_mesh_is_left_out_instead_of_failing_the_factorisation(monkeypatch):
     """Notebook 24's rectangle grasp 36 as estimated from its depth image: gmsh's 2 mm outline-following mesh has a
     tetrahedron flat to round-off, on which the stiffness factorisation fails ("not positive definite"); without it
-    the squeeze solves, within 1.5 % of the same mesh recipe at the true grasp, 0.45 mm and 1° away."""
+    the squeeze solves, within 1.5 % of the same mesh recipe at the true grasp, 0.45 mm and 1° away. The recipe is
+    notebook 24's, the patches of the outline's planes alone (``crease_deg=None``: before the box's edges bounded them)."""
     from ymlab.meshes import gmsh_tetrahedralize
     from ymlab.objects import load_surface
     from ymlab.references import grasp_size_field, pad_patches
 
     monkeypatch.setenv("YMLAB_SPARSE_SOLVER", "cholmod")  # the Cholesky factorisation is what refuses it (SuperLU's LU would not)
     box = load_surface("rectangle", 1.0)
-    estimated = Grasp(np.array([0.004660604749613112, 1.8892572356090673e-06, -0.005797961228643224]),
-                      np.array([-0.001901908763143833, -0.9999532795646487, 0.009477416892808945]),
-                      np.array([0.14939550665875853, 0.009086948950082269, 0.9887357634620847]))
-    true = Grasp(np.array([0.00511401082399505, 0.0, -0.005809293393148301]), np.array([0.0018685728040175875, 0.9999524285415847, 0.0095733530940426]),
-                 np.array([-0.15017228674661465, -0.009184210423288, 0.988617183024953]))
+    estimated, true = RECTANGLE_36_ESTIMATED, RECTANGLE_36_TRUE
 
     def coarse_mesh(grasp):
-        cut, patches = pad_patches(box, grasp)
+        cut, patches = pad_patches(box, grasp, crease_deg=None)
         return gmsh_tetrahedralize(cut, grasp_size_field(box, [grasp], 2e-3), patches=patches)
 
     def force(mesh, grasp):
@@ -421,3 +427,86 @@ def test_converged_grasp_errors_scores_each_estimate_and_gives_a_miss_its_reason
     assert len(list(tmp_path.glob("*.npz"))) == 1
     with pytest.raises(ValueError, match="true"):
         converged_grasp_errors(ball, true, {"true": off}, sq, 0.3, cache_dir=tmp_path)
+
+
+def test_flat_tet_counts_mesh_what_the_studies_squeeze_and_find_the_flat_tetrahedron_of_notebook_24s_grasp_36():
+    """Meshing only: each row's mesh is the one refinement_study squeezes at that scale (the same number of
+    tetrahedra, on the ball at 4 mm, outline-following and plain), and at notebook 24's estimated rectangle grasp
+    36 (the factorisation test above, its recipe: ``crease_deg=None``) the 2 mm outline-following level has the flat
+    tetrahedron, where the true grasp's has none; a flat tetrahedron is smaller than 1e-9 of the median volume, a
+    sound mesh's smallest is not."""
+    from ymlab.objects import load_surface
+    from ymlab.references import flat_tet_counts, grasp_size_field, refinement_study
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=R)
+    grasp = Grasp(np.array([0.0013, -0.0007, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    base = SizeField(8e-3, (), 4e-3, 0.011, 0.4)
+    for conform in (True, False):
+        (row,) = flat_tet_counts(ball, grasp, base, [1.0], conform=conform)
+        study = refinement_study(ball, grasp, 1e-3, base, levels=1, conform=conform)
+        assert row["n_tets"] == study.rows[0]["n_tets"] > 1000 and row["flat_tets"] == study.rows[0]["flat_tets"] == 0
+        assert row["error"] == "" and row["size_near_m"] == 4e-3
+    box = load_surface("rectangle", 1.0)
+    estimated, true = RECTANGLE_36_ESTIMATED, RECTANGLE_36_TRUE
+    (bad,), (good,) = (flat_tet_counts(box, g, grasp_size_field(box, [g], 2e-3), [1.0], crease_deg=None) for g in (estimated, true))
+    assert bad["flat_tets"] >= 1 and bad["min_over_median_volume"] < 1e-9
+    assert good["flat_tets"] == 0 and good["min_over_median_volume"] > 1e-6
+
+
+def test_outline_following_box_meshes_keep_the_edges_and_mesh_an_edge_grasp_that_failed_without_them():
+    """Notebook 26's rectangle grasp 38 of draw 13 (a grasp at a vertical edge of the 80 x 50 x 30 mm box): with
+    the patches of the pads' outline planes alone, gmsh cannot mesh the cut surface at 2 mm ("overlapping facets")
+    and, where it can (grasp 17 of draw 11 at 2 mm, measured), chamfers the box's edges (1.2 % of the volume lost at
+    2 mm); with the box's 90° edges bounding the patches (CREASE_DEG), both levels mesh and hold the box's volume to
+    1e-9. The curved objects have no crease, so their patches (and meshes, and cached references) are the planes'."""
+    from ymlab.meshes import cut_surface, gmsh_tetrahedralize
+    from ymlab.objects import load_surface, make_object
+    from ymlab.references import CREASE_DEG, extrapolation_version, grasp_size_field, pad_outline_planes, pad_patches, surface_has_creases
+
+    box = load_surface("rectangle", 1.0)
+    grasp = Grasp(np.array([0.03438836475491663, -0.02493389002335314, 0.0]),
+                  np.array([0.0009368895636489016, 0.0033343901285740607, -0.9999940020222201]),
+                  np.array([0.6767386165242072, 0.7362168863261038, 0.0030888821924417442]))
+    field = grasp_size_field(box, [grasp], 2e-3)
+    cut, planes_only = pad_patches(box, grasp, crease_deg=None)
+    with pytest.raises(Exception, match="overlapping facets|intersect"):
+        gmsh_tetrahedralize(cut, field, patches=planes_only)
+    cut, patches = pad_patches(box, grasp)
+    assert patches.max() + 1 > planes_only.max() + 1
+    for level in (field, field.scaled(2 ** -0.5)):
+        mesh = gmsh_tetrahedralize(cut, level, patches=patches)
+        assert mesh.volumes.sum() == pytest.approx(box.volume, rel=1e-9) and len(mesh.flat_tets()) == 0
+    assert surface_has_creases(box) and extrapolation_version(box) == 3
+    for name in ("banana", "lemon", "orange"):
+        s = make_object(name)
+        assert not surface_has_creases(s) and extrapolation_version(s) == 2
+        c1, p1 = pad_patches(s, Grasp(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])))
+        c0, p0 = cut_surface(s, pad_outline_planes(Grasp(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))))
+        assert (p1 == p0).all() and np.array_equal(c1.vertices, c0.vertices)
+    with pytest.raises(ValueError, match="crease_deg"):
+        cut_surface(box, [], crease_deg=0.0)
+    assert 65 < CREASE_DEG < 90
+
+
+def test_a_tilted_pad_touching_at_one_corner_node_in_the_first_load_step_does_not_fail_the_squeeze():
+    """Notebook 26's rectangle grasp 24 of draw 11: its closing axis is 0.56° off the box's faces, so at the first
+    of 20 load steps one pad of the 2 mm outline-following mesh carries no force (it touches at one corner node);
+    from the second step on both hold. The squeeze is not refused for that first step (it was, as "cannot hold
+    the object", until the check started at the first step that holds), and its g lies within 3 % of the same level
+    meshed without the box's edges (where the first step held; measured 1.5 %)."""
+    from ymlab.objects import load_surface
+    from ymlab.references import grasp_size_field, level_mesher
+
+    box = load_surface("rectangle", 1.0)
+    grasp = Grasp(np.array([0.0035038130845163606, -0.016050304651362465, 0.0]),
+                  np.array([-0.006709146653621989, -0.007179309046013216, -0.9999517212709833]),
+                  np.array([0.1878288809910179, 0.9821665971767511, -0.008311850329727144]))
+    field = grasp_size_field(box, [grasp], 2e-3)
+    g = {}
+    for crease in (None, 70.0):
+        mesh = level_mesher(box, grasp, crease_deg=crease)(field).without_flat_tets()
+        r = squeeze(mesh, squeeze_m=0.003, material=Material(1e5, 0.3), friction=0.7, **grasp.squeeze_args())
+        g[crease] = r.force_n / 1e5
+        first, rest = r.steps[0].normal_force_n.min(), min(s.normal_force_n.min() for s in r.steps[1:])
+        assert rest > 0.05 and (first < 1e-9 if crease else first > 1e-3)
+    assert g[70.0] == pytest.approx(g[None], rel=0.03)

@@ -742,7 +742,9 @@ def squeeze(
     ``math.inf``: bonded). ``contact`` is how non-penetration is imposed (:data:`CONTACTS`, :func:`pad_contact_points`):
     "node" at the surface nodes inside the pad's footprint, "mortar" as the gap's weighted averages over the
     pad's exact rectangle. Raises TypeError if ``material`` is not a :class:`Material`, ValueError for a squeeze
-    past the object's width, pads that touch nothing, a bad frame or a grasp that cannot hold the object, and
+    past the object's width, pads that touch nothing, a bad frame or a grasp that cannot hold the object (a pad
+    without force at a load step after the first that held: steps before it, as a tilted pad touching at one
+    corner node, do not count), and
     :class:`ContactConvergenceError` (naming the load step) if the contact iteration does not converge. BLAS runs on ``$YMLAB_BLAS_THREADS`` threads (1 by default; :mod:`ymlab.threads`).
     """
     t0 = time.perf_counter()
@@ -779,8 +781,8 @@ def squeeze(
     steps = problem.run_linear() if material.model == "linear" else problem.run_neohookean()
     f_ref = material.E_pa * squeeze_m * min(pads.length_m, pads.width_m)
     held = [s.normal_force_n.min() > 1e-6 * f_ref for s in steps]
-    if contact == "mortar" and any(held):  # its first steps may end with no point touching, or the body turning onto two
-        held = held[held.index(True):]
+    if any(held):  # held from the first step that holds to the last: the first steps may end with a pad carrying no
+        held = held[held.index(True):]  # force (mortar: no point touching; node: a tilted pad on one corner node)
     if not all(held):
         raise ValueError(
             "the grasp cannot hold the object: it turns or slides out of the pads with (almost) no force "

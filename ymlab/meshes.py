@@ -692,11 +692,14 @@ def _add_patch_entities(gmsh, V, F, patches):
         gmsh.model.mesh.addElementsByType(tag, 2, [], (mine + 1).ravel())
 
 
-def cut_surface(surface: trimesh.Trimesh, planes) -> tuple[trimesh.Trimesh, np.ndarray]:
+def cut_surface(surface: trimesh.Trimesh, planes, crease_deg: float | None = None) -> tuple[trimesh.Trimesh, np.ndarray]:
     """``surface`` with its triangles split where each plane (normal, point; m) crosses them, so every plane's
     trace on it is a line of edges, and a patch label per face: faces in the same connected region between the
     planes and on the same side of every plane share one. :func:`gmsh_tetrahedralize` with these ``patches``
-    keeps the traces as lines of mesh edges (a pad's outline, for :func:`ymlab.references.graded_mesh`)."""
+    keeps the traces as lines of mesh edges (a pad's outline, for :func:`ymlab.references.graded_mesh`). With
+    ``crease_deg``, an edge whose faces' normals differ by more than that (degrees; a box's 90° edges) bounds the
+    patches too: gmsh remeshes each patch as one smooth surface, so a crease inside a patch is cut off (a box's
+    edges chamfered, and its patches' new triangles can overlap near the corners, which gmsh then cannot mesh)."""
     mesh = trimesh.Trimesh(surface.vertices, surface.faces, process=False)
     planes = [(np.asarray(n, float) / np.linalg.norm(n), np.asarray(o, float)) for n, o in planes]
     for n, o in planes:
@@ -720,6 +723,10 @@ def cut_surface(surface: trimesh.Trimesh, planes) -> tuple[trimesh.Trimesh, np.n
     for k, (n, o) in enumerate(planes):
         side |= ((centroid - o) @ n > 0).astype(np.int64) << k
     same = side[mesh.face_adjacency[:, 0]] == side[mesh.face_adjacency[:, 1]]
+    if crease_deg is not None:
+        if not 0 < crease_deg < 180:
+            raise ValueError(f"crease_deg must lie in (0, 180) degrees, got {crease_deg}")
+        same &= mesh.face_adjacency_angles <= np.radians(crease_deg)
     regions = trimesh.graph.connected_component_labels(mesh.face_adjacency[same], node_count=len(mesh.faces))
     return mesh, regions
 

@@ -282,12 +282,28 @@ def pad_outline_planes(grasp, pads=None) -> list:
     return [(n, centre + s * h * n) for n, h in ((a, pads.length_m / 2), (b, pads.width_m / 2)) for s in (1.0, -1.0)]
 
 
-def pad_patches(surface, grasp, pads=None):
-    """``surface`` cut along :func:`pad_outline_planes` and its patches (:func:`ymlab.meshes.cut_surface`): what a
-    mesh that follows the grasp's pads' outline is made from."""
+#: Dihedral angle (degrees) above which an edge of the surface bounds an outline-following mesh's patches
+#: (:func:`pad_patches`), so that gmsh keeps it: the thesis's box has 90° edges, its curved objects none above
+#: 12.2° (the banana), and the family's members none above 65° (its rounded boxes; 33° for the other kinds), so
+#: their patches are those of the planes alone, as before the creases were kept.
+CREASE_DEG = 70.0
+
+
+def surface_has_creases(surface, crease_deg: float | None = CREASE_DEG) -> bool:
+    """Whether any edge of ``surface`` is sharper than ``crease_deg`` (degrees): where it is not, :func:`pad_patches`
+    gives the patches of the planes alone (the meshes made before creases were kept)."""
+    return crease_deg is not None and bool(np.any(surface.face_adjacency_angles > np.radians(crease_deg)))
+
+
+def pad_patches(surface, grasp, pads=None, crease_deg: float | None = CREASE_DEG):
+    """``surface`` cut along :func:`pad_outline_planes` and its patches (:func:`ymlab.meshes.cut_surface`), split
+    also along the surface's edges sharper than ``crease_deg`` (degrees; None: the planes' patches alone, the
+    recipe of references made before :data:`EXTRAPOLATION_VERSION` 3): what a mesh that follows the grasp's pads'
+    outline is made from. Without the creases, gmsh chamfered the box's edges (an outline-following box mesh held
+    1.1-1.6 % too little volume at 2 mm) and could not mesh some grasps ("overlapping facets")."""
     from .meshes import cut_surface
 
-    return cut_surface(surface, pad_outline_planes(grasp, pads))
+    return cut_surface(surface, pad_outline_planes(grasp, pads), crease_deg=crease_deg)
 
 
 def pad_conforming_mesh(surface, grasp, size, pads=None):
@@ -318,7 +334,7 @@ class ExtrapolatedSqueeze:
 
 
 def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m: float = 2e-3, order: float = EXTRAPOLATION_ORDER,
-                         ratio: float = math.sqrt(2.0), pads=None, **squeeze_kwargs) -> ExtrapolatedSqueeze:
+                         ratio: float = math.sqrt(2.0), pads=None, crease_deg: float | None = CREASE_DEG, **squeeze_kwargs) -> ExtrapolatedSqueeze:
     """Squeeze ``grasp`` by ``squeeze_m`` (m) on two meshes that follow the pads' outline (:func:`pad_patches`):
     :func:`graded_mesh`'s size field at ``size_near_m`` (m) near the contacts, and the same field scaled by 1 / ``ratio``
     everywhere (the grade too), meshed as :func:`refinement_study` meshes them (gmsh without the Netgen retry of
@@ -329,24 +345,24 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
     (:func:`extrapolation_calibrated` says which). ``squeeze_kwargs`` go to :func:`ymlab.fem.squeeze` (friction,
     n_steps, …). A level whose gmsh mesh has flat tetrahedra (:meth:`ymlab.meshes.TetMesh.flat_tets`, with which the
     stiffness matrix cannot be factorised) is solved without them, and ``flat_tets`` counts them per level; a
-    ValueError where gmsh cannot mesh the cut surface. What ``python -m ymlab squeeze --refine SIZE --extrapolate`` runs."""
+    ValueError where gmsh cannot mesh the cut surface. ``crease_deg``: :func:`pad_patches`'s (None: the recipe before
+    :data:`EXTRAPOLATION_VERSION` 3). What ``python -m ymlab squeeze --refine SIZE --extrapolate`` runs."""
     import time
 
     from .fem import squeeze
     from .gripper import PadGeometry
-    from .meshes import gmsh_tetrahedralize
 
     pads = pads or PadGeometry()
     if squeeze_kwargs.get("contact", "node") != "node":
         raise ValueError("the extrapolation's order was measured with node contact; squeeze with contact='node'")
     field = grasp_size_field(surface, [grasp], size_near_m, pads=pads)
-    cut, patches = pad_patches(surface, grasp, pads)
+    mesh_level = level_mesher(surface, grasp, pads, crease_deg=crease_deg)
     sizes, forces, tets, seconds, result = [], [], [], [], None
     flat = []
     for level in (field, field.scaled(ratio ** -1)):
         t = time.perf_counter()
         try:
-            mesh = gmsh_tetrahedralize(cut, level, patches=patches)  # as refinement_study meshes: what the order was measured on
+            mesh = mesh_level(level)  # as refinement_study meshes: what the order was measured on
         except Exception as exc:  # gmsh raises a bare Exception (e.g. "PLC Error: A segment and a facet intersect")
             if type(exc) is not Exception:
                 raise
@@ -362,9 +378,17 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
 
 
 #: Changes where :func:`extrapolated_squeeze` gives another value for the same inputs, so that cached values are
-#: made again: 2 since its levels leave flat tetrahedra out (before, a mesh with one either failed to factorise or,
+#: made again: 3 since the patches of an outline-following mesh keep the surface's creases (:data:`CREASE_DEG`;
+#: the box's values, see :func:`extrapolation_version`); 2 since its levels leave flat tetrahedra out (before, a mesh with one either failed to factorise or,
 #: where the factorisation went through, was stiffened by it: notebook 24's rectangle grasp 37 by 4.7 % at 1.41 mm).
-EXTRAPOLATION_VERSION = 2
+EXTRAPOLATION_VERSION = 3
+
+
+def extrapolation_version(surface) -> int:
+    """The :data:`EXTRAPOLATION_VERSION` that :func:`extrapolated_reference` keys ``surface``'s values with: 3 where
+    it has creases (:func:`surface_has_creases`, whose patches 3 changed), else 2 (the same meshes as 2 made, so the
+    values cached then stay valid)."""
+    return EXTRAPOLATION_VERSION if surface_has_creases(surface) else 2
 
 
 def extrapolated_reference(surface, grasp, squeeze, nu: float = 0.3, cache_dir="default") -> tuple[float, list]:
@@ -378,7 +402,7 @@ def extrapolated_reference(surface, grasp, squeeze, nu: float = 0.3, cache_dir="
     key = hashlib.sha256(surface_hash(surface).encode())
     for a in (grasp.center_m, grasp.closing, grasp.approach):
         key.update(np.ascontiguousarray(a, float).tobytes())
-    key.update(repr((squeeze.squeeze_m, squeeze.gripper.pad, squeeze.friction, float(nu), EXTRAPOLATION_ORDER, EXTRAPOLATION_VERSION)).encode())
+    key.update(repr((squeeze.squeeze_m, squeeze.gripper.pad, squeeze.friction, float(nu), EXTRAPOLATION_ORDER, extrapolation_version(surface))).encode())
 
     def make():
         e = extrapolated_squeeze(surface, grasp, squeeze.squeeze_m, Material(1.0, nu), pads=squeeze.gripper.pad, friction=squeeze.friction)
@@ -404,15 +428,16 @@ def converged_grasp_errors(surface, true_grasp, estimates: dict, squeeze, nu: fl
     """g∞ (N/Pa, :func:`reference_or_failure`) at the true grasp and at each of ``estimates`` ({name: Grasp}), and
     each estimate's error in E when F = E·g∞(true) is divided by g∞(estimate): 100·(g∞(true)/g∞(estimate) − 1) (%).
     Returns {"g_inf_true_n_per_pa", "g_inf_<name>_n_per_pa", "<name>_error_pct", "flat_tets_<name>" (over the
-    levels), "failed"}: a grasp without a converged value gives NaN, its reason in "failed" ("true: …; <name>: …")."""
+    levels), "failed"}: a grasp without a converged value gives NaN, its reason in "failed" ("true: …; <name>: …"; a
+    reason's own "; " written ", ", so the parts split on "; ")."""
     if "true" in estimates:
         raise ValueError('converged_grasp_errors: "true" names the true grasp; give the estimates other names')
     g_true, _, fail_true = reference_or_failure(surface, true_grasp, squeeze, nu, cache_dir)
-    row, failed = {"g_inf_true_n_per_pa": g_true}, [f"true: {fail_true}"] if fail_true else []
+    row, failed = {"g_inf_true_n_per_pa": g_true}, [f"true: {fail_true.replace('; ', ', ')}"] if fail_true else []
     for name, grasp in estimates.items():
         g, flat, fail = reference_or_failure(surface, grasp, squeeze, nu, cache_dir)
         row.update({f"g_inf_{name}_n_per_pa": g, f"{name}_error_pct": 100 * (g_true / g - 1), f"flat_tets_{name}": flat})
-        failed += [f"{name}: {fail}"] if fail else []
+        failed += [f"{name}: {fail.replace('; ', ', ')}"] if fail else []
     return {**row, "failed": "; ".join(failed)}
 
 
@@ -453,6 +478,54 @@ def with_order(mesh, order: int):
     return mesh if _check_order(order) == 1 else mesh.quadratic()
 
 
+def level_mesher(surface, grasp, pads=None, conform: bool = True, mesher=None, crease_deg: float | None = CREASE_DEG):
+    """``mesh(level)``: the tetrahedral mesh of ``surface`` for a :class:`ymlab.meshes.SizeField` ``level``, by
+    ``mesher(surface, size_field)`` (default gmsh, :func:`ymlab.meshes.gmsh_tetrahedralize`); with ``conform``, of the
+    surface cut along the grasp's pads' outline (and its edges sharper than ``crease_deg``) and meshed in its patches
+    (:func:`pad_patches`), cut once for all levels. What :func:`refinement_study` and :func:`extrapolated_squeeze`
+    mesh each level with."""
+    from .gripper import PadGeometry
+    from .meshes import gmsh_tetrahedralize
+
+    mesher = mesher or gmsh_tetrahedralize
+    if not conform:
+        return lambda level: mesher(surface, level)
+    cut, patches = pad_patches(surface, grasp, pads or PadGeometry(), crease_deg)
+    return lambda level: mesher(cut, level, patches=patches)
+
+
+def flat_tet_counts(surface, grasp, base, scales, pads=None, conform: bool = True, rel_volume: float = 1e-9,
+                    crease_deg: float | None = CREASE_DEG) -> list[dict]:
+    """Meshing only, no squeeze: for each of ``scales``, the mesh that :func:`refinement_study` squeezes at that
+    scale of ``base`` (re-centred on the grasp's contacts; with ``base`` = :func:`grasp_size_field`'s at scales 1 and
+    1/√2, :func:`extrapolated_squeeze`'s two levels), as a row of scale, size_near_m (m), n_tets, flat_tets
+    (:meth:`ymlab.meshes.TetMesh.flat_tets` at ``rel_volume``), the smallest volume over the median one, and
+    ``error``: gmsh's message where it could not mesh the level (counts NaN). Tells whether a value made before
+    flat tetrahedra were left out (``EXTRAPOLATION_VERSION`` 1) can have carried one: where every level has none,
+    the code of today makes the same meshes and the same value (``crease_deg`` None: the patches such a value was
+    made with, on a surface with creases)."""
+    from .gripper import PadGeometry
+
+    pads = pads or PadGeometry()
+    mesh_level = level_mesher(surface, grasp, pads, conform, crease_deg=crease_deg)
+    field = dataclasses.replace(base, points_m=tuple(map(tuple, grasp_contacts_m(surface, grasp))))
+    rows = []
+    for scale in scales:
+        level = field.scaled(scale)
+        row = dict(scale=float(scale), size_near_m=level.size_near_m, n_tets=np.nan, flat_tets=np.nan, min_over_median_volume=np.nan, error="")
+        try:
+            mesh = mesh_level(level)
+        except Exception as exc:  # gmsh raises a bare Exception (e.g. "PLC Error: A segment and a facet intersect")
+            if type(exc) is not Exception:
+                raise
+            row["error"] = str(exc)
+        else:
+            v = mesh.volumes
+            row.update(n_tets=mesh.n_tets, flat_tets=len(mesh.flat_tets(rel_volume)), min_over_median_volume=float(v.min() / np.median(v)))
+        rows.append(row)
+    return rows
+
+
 def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ratio: float = math.sqrt(2.0), nu: float = 0.3,
                      friction: float = 0.7, pads=None, mesher=None, progress=None, first_level: int = 0, contact: str = "node",
                      conform: bool = False, order: int = 1) -> RefinementStudy:
@@ -466,20 +539,13 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
     tetrahedra are left out of each level (:meth:`ymlab.meshes.TetMesh.without_flat_tets`; counted in ``flat_tets``)."""
     import time
 
-    from .fem import Material, squeeze
+    from .fem import CONTACTS, Material, squeeze
     from .gripper import PadGeometry
-    from .meshes import gmsh_tetrahedralize
-
-    from .fem import CONTACTS
 
     if contact not in CONTACTS:
         raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
-    mesher = mesher or gmsh_tetrahedralize
     pads = pads or PadGeometry()
-    if conform:
-        cut, patches = pad_patches(surface, grasp, pads)
-        plain = mesher
-        mesher = lambda _, level: plain(cut, level, patches=patches)  # noqa: E731
+    mesh_level = level_mesher(surface, grasp, pads, conform, mesher)
     field = dataclasses.replace(base, points_m=tuple(map(tuple, grasp_contacts_m(surface, grasp))))
     E = 1e5
     rows = []
@@ -489,7 +555,7 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
         scale = ratio ** -k
         level = field.scaled(scale)
         t = time.perf_counter()
-        linear = mesher(surface, level)
+        linear = mesh_level(level)
         clean = linear.without_flat_tets()
         flat = linear.n_tets - clean.n_tets
         mesh = with_order(clean, order)
@@ -571,7 +637,7 @@ def sequence_columns(table, levels: int):
 
 #: Part of every :class:`BiasCase` cache key: raise it when a change to the FEM or to the rows' columns should
 #: make cached rows be measured again.
-BIAS_CACHE_VERSION = 2  # 2: flat tetrahedra left out of every level
+BIAS_CACHE_VERSION = 2  # 2: flat tetrahedra left out of every level; a surface with creases adds them to its key
 
 
 @dataclass(frozen=True)
@@ -590,6 +656,10 @@ class BiasCase:
         import hashlib
         import json
 
+        from .objects import make_object
+
+        if settings.get("conform") and surface_has_creases(make_object(self.name)):  # its patches keep them (CREASE_DEG)
+            settings["creases_deg"] = CREASE_DEG
         text = json.dumps(dict(case=dataclasses.asdict(self), version=BIAS_CACHE_VERSION, **settings), sort_keys=True, default=repr)
         return f"{self.name}_{self.mesher}_{self.index}_{hashlib.sha256(text.encode()).hexdigest()[:12]}"
 
