@@ -408,7 +408,7 @@ def test_a_refinement_study_solves_each_level_without_its_flat_tetrahedra():
     assert study.rows[0]["g_n_per_pa"] == clean > 0
 
 
-def test_converged_grasp_errors_scores_each_estimate_and_gives_a_miss_its_reason(tmp_path):
+def test_converged_grasp_errors_scores_each_estimate_and_gives_a_miss_its_reason(tmp_path, monkeypatch):
     """The same grasp as an estimate errs by exactly 0 (one cached reference); an estimate whose axis misses the
     ball has no converged value: NaN, and its reason under its name."""
     from ymlab.configs import SqueezeConfig
@@ -427,6 +427,11 @@ def test_converged_grasp_errors_scores_each_estimate_and_gives_a_miss_its_reason
     assert len(list(tmp_path.glob("*.npz"))) == 1
     with pytest.raises(ValueError, match="true"):
         converged_grasp_errors(ball, true, {"true": off}, sq, 0.3, cache_dir=tmp_path)
+    import ymlab.references as references  # a reason with its own "; " (the FEM's hold message had one) stays one part
+
+    monkeypatch.setattr(references, "reference_or_failure", lambda *a, **k: (float("nan"), float("nan"), "it slid; use more friction"))
+    failed = converged_grasp_errors(ball, true, {"off": off}, sq, 0.3, cache_dir=tmp_path)["failed"]
+    assert failed.split("; ") == ["true: it slid, use more friction", "off: it slid, use more friction"]
 
 
 def test_flat_tet_counts_mesh_what_the_studies_squeeze_and_find_the_flat_tetrahedron_of_notebook_24s_grasp_36():
@@ -461,7 +466,8 @@ def test_outline_following_box_meshes_keep_the_edges_and_mesh_an_edge_grasp_that
     1e-9. The curved objects have no crease, so their patches (and meshes, and cached references) are the planes'."""
     from ymlab.meshes import cut_surface, gmsh_tetrahedralize
     from ymlab.objects import load_surface, make_object
-    from ymlab.references import CREASE_DEG, extrapolation_version, grasp_size_field, pad_outline_planes, pad_patches, surface_has_creases
+    from ymlab.references import (CREASE_DEG, EXTRAPOLATION_VERSION, extrapolation_version, grasp_size_field, pad_outline_planes, pad_patches,
+                                  surface_has_creases)
 
     box = load_surface("rectangle", 1.0)
     grasp = Grasp(np.array([0.03438836475491663, -0.02493389002335314, 0.0]),
@@ -485,7 +491,10 @@ def test_outline_following_box_meshes_keep_the_edges_and_mesh_an_edge_grasp_that
         assert (p1 == p0).all() and np.array_equal(c1.vertices, c0.vertices)
     with pytest.raises(ValueError, match="crease_deg"):
         cut_surface(box, [], crease_deg=0.0)
-    assert 65 < CREASE_DEG < 90
+    for name in ("box-0", "box-1", "box-2", "box-3"):  # the family's rounded boxes stay below the threshold
+        assert not surface_has_creases(make_object(name)) and extrapolation_version(make_object(name)) == 2
+    # another threshold makes other meshes of the box under the same cache key: change both together
+    assert (CREASE_DEG, EXTRAPOLATION_VERSION) == (70.0, 3), "a new CREASE_DEG needs a new EXTRAPOLATION_VERSION"
 
 
 def test_a_tilted_pad_touching_at_one_corner_node_in_the_first_load_step_does_not_fail_the_squeeze():

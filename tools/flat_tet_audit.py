@@ -1,7 +1,8 @@
 """Which of the values made before flat tetrahedra were left out (``references.EXTRAPOLATION_VERSION`` 1) could have
 carried one: the meshes of notebook 05's extrapolated labels (200 grasps, two outline-following levels) and of
-notebook 20's four-level studies (22 grasps: the outline-following and the plain levels, and section 5's coarse
-levels, which notebook 21 also meshes), made again with today's code and counted by ``TetMesh.flat_tets``, meshing
+notebook 20's four-level studies (22 grasps: the outline-following and the plain levels, and section 5's four
+levels on the package's size field, 4 to 1.41 mm, whose 2 and 1.41 mm pair chose the order and whose 4 and 2.83 mm
+notebook 21 also meshes), made again with today's code and counted by ``TetMesh.flat_tets``, meshing
 only (``references.flat_tet_counts``; gmsh is deterministic). One row per (notebook, grasp, level) to
 ``figures/flat_tet_audit.csv``, each row written as it is made (a rerun skips the rows there), and one JSON line.
 Usage: python tools/flat_tet_audit.py [--only 05 20] [--workers 1]
@@ -64,6 +65,7 @@ def jobs(only):
     if "20" in only:
         g20 = notebook20_grasps()
         out += [("20", "section 5 (and 21): coarse", n, k, g, PAD_FIELD, (r ** 2, r), True) for n, k, g in g20]
+        out += [("20", "section 5: the package's pair", n, k, g, PAD_FIELD, (1.0, 1 / r), True) for n, k, g in g20]  # the order's
         out += [("20", "outline-following", n, k, g, "20", tuple(r ** -j for j in range(4)), True) for n, k, g in g20]
         out += [("20", "plain", n, k, g, "20", tuple(r ** -j for j in range(4)), False) for n, k, g in g20]
     return out

@@ -697,8 +697,8 @@ def cut_surface(surface: trimesh.Trimesh, planes, crease_deg: float | None = Non
     trace on it is a line of edges, and a patch label per face: faces in the same connected region between the
     planes and on the same side of every plane share one. :func:`gmsh_tetrahedralize` with these ``patches``
     keeps the traces as lines of mesh edges (a pad's outline, for :func:`ymlab.references.graded_mesh`). With
-    ``crease_deg``, an edge whose faces' normals differ by more than that (degrees; a box's 90° edges) bounds the
-    patches too: gmsh remeshes each patch as one smooth surface, so a crease inside a patch is cut off (a box's
+    ``crease_deg``, an edge whose faces' normals differ by more than that (degrees; a box's 90° edges; between faces
+    of nonzero area, on a surface that has such an edge before the cut) bounds the patches too: gmsh remeshes each patch as one smooth surface, so a crease inside a patch is cut off (a box's
     edges chamfered, and its patches' new triangles can overlap near the corners, which gmsh then cannot mesh)."""
     mesh = trimesh.Trimesh(surface.vertices, surface.faces, process=False)
     planes = [(np.asarray(n, float) / np.linalg.norm(n), np.asarray(o, float)) for n, o in planes]
@@ -726,7 +726,11 @@ def cut_surface(surface: trimesh.Trimesh, planes, crease_deg: float | None = Non
     if crease_deg is not None:
         if not 0 < crease_deg < 180:
             raise ValueError(f"crease_deg must lie in (0, 180) degrees, got {crease_deg}")
-        same &= mesh.face_adjacency_angles <= np.radians(crease_deg)
+        limit = np.radians(crease_deg)
+        if np.any(surface.face_adjacency_angles > limit):  # a surface without creases keeps the planes' patches exactly
+            area = mesh.area_faces[mesh.face_adjacency]  # a face of no area has no normal (trimesh gives 0): no crease
+            sound = (area > 1e-12 * np.median(mesh.area_faces)).all(axis=1)
+            same &= ~(sound & (mesh.face_adjacency_angles > limit))
     regions = trimesh.graph.connected_component_labels(mesh.face_adjacency[same], node_count=len(mesh.faces))
     return mesh, regions
 

@@ -528,7 +528,7 @@ def flat_tet_counts(surface, grasp, base, scales, pads=None, conform: bool = Tru
 
 def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ratio: float = math.sqrt(2.0), nu: float = 0.3,
                      friction: float = 0.7, pads=None, mesher=None, progress=None, first_level: int = 0, contact: str = "node",
-                     conform: bool = False, order: int = 1) -> RefinementStudy:
+                     conform: bool = False, order: int = 1, crease_deg: float | None = CREASE_DEG) -> RefinementStudy:
     """Squeeze ``grasp`` by ``squeeze_m`` (m) on ``levels`` gmsh meshes of ``surface`` whose size field is ``base``
     (a :class:`ymlab.meshes.SizeField`, re-centred on the grasp's contacts) scaled by 1, 1/ratio, 1/ratio², …,
     and extrapolate g = F/E (N/Pa) from three levels or more; ``first_level`` skips the coarsest. ``mesher(surface, size_field)`` defaults to gmsh
@@ -536,7 +536,8 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
     "mortar" (:func:`ymlab.fem.pad_contact_points`); with ``conform`` every level follows the pads' outline (the surface
     cut along :func:`pad_outline_planes`, meshed in patches by ``mesher(surface, size_field, patches=…)``); ``order`` 2
     squeezes each level's ten-node tetrahedra (:meth:`ymlab.meshes.TetMesh.quadratic`, node contact only). Flat
-    tetrahedra are left out of each level (:meth:`ymlab.meshes.TetMesh.without_flat_tets`; counted in ``flat_tets``)."""
+    tetrahedra are left out of each level (:meth:`ymlab.meshes.TetMesh.without_flat_tets`; counted in ``flat_tets``).
+    ``crease_deg``: :func:`pad_patches`'s with ``conform`` (None: the recipe of notebook 20's committed run)."""
     import time
 
     from .fem import CONTACTS, Material, squeeze
@@ -545,7 +546,7 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
     if contact not in CONTACTS:
         raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
     pads = pads or PadGeometry()
-    mesh_level = level_mesher(surface, grasp, pads, conform, mesher)
+    mesh_level = level_mesher(surface, grasp, pads, conform, mesher, crease_deg)
     field = dataclasses.replace(base, points_m=tuple(map(tuple, grasp_contacts_m(surface, grasp))))
     E = 1e5
     rows = []
