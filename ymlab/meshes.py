@@ -692,6 +692,11 @@ def _add_patch_entities(gmsh, V, F, patches):
         gmsh.model.mesh.addElementsByType(tag, 2, [], (mine + 1).ravel())
 
 
+def has_creases(surface: trimesh.Trimesh, crease_deg: float | None) -> bool:
+    """Whether any edge of ``surface`` is sharper than ``crease_deg`` (degrees; None: never)."""
+    return crease_deg is not None and bool(np.any(surface.face_adjacency_angles > np.radians(crease_deg)))
+
+
 def cut_surface(surface: trimesh.Trimesh, planes, crease_deg: float | None = None) -> tuple[trimesh.Trimesh, np.ndarray]:
     """``surface`` with its triangles split where each plane (normal, point; m) crosses them, so every plane's
     trace on it is a line of edges, and a patch label per face: faces in the same connected region between the
@@ -727,7 +732,7 @@ def cut_surface(surface: trimesh.Trimesh, planes, crease_deg: float | None = Non
         if not 0 < crease_deg < 180:
             raise ValueError(f"crease_deg must lie in (0, 180) degrees, got {crease_deg}")
         limit = np.radians(crease_deg)
-        if np.any(surface.face_adjacency_angles > limit):  # a surface without creases keeps the planes' patches exactly
+        if has_creases(surface, crease_deg):  # a surface without creases keeps the planes' patches exactly
             area = mesh.area_faces[mesh.face_adjacency]  # a face of no area has no normal (trimesh gives 0): no crease
             sound = (area > 1e-12 * np.median(mesh.area_faces)).all(axis=1)
             same &= ~(sound & (mesh.face_adjacency_angles > limit))

@@ -292,7 +292,9 @@ CREASE_DEG = 70.0
 def surface_has_creases(surface, crease_deg: float | None = CREASE_DEG) -> bool:
     """Whether any edge of ``surface`` is sharper than ``crease_deg`` (degrees): where it is not, :func:`pad_patches`
     gives the patches of the planes alone (the meshes made before creases were kept)."""
-    return crease_deg is not None and bool(np.any(surface.face_adjacency_angles > np.radians(crease_deg)))
+    from .meshes import has_creases
+
+    return has_creases(surface, crease_deg)
 
 
 def pad_patches(surface, grasp, pads=None, crease_deg: float | None = CREASE_DEG):
