@@ -627,3 +627,19 @@ def test_extrapolated_labels_scale_each_grasps_forces_to_the_two_mesh_value(tmp_
     assert fem_force_per_pa(tmp_path / "extrapolated", index, 0.3, mesh_only=True) == pytest.approx(g_labels / row.label_over_mesh, rel=1e-12)
     d_plain, d_label = DatasetFolder(tmp_path / "mesh").depth_pair_m(0, plain), store.depth_pair_m(0, index)
     assert np.array_equal(d_plain[0], d_label[0])  # the initial image: the same mesh before any force
+    # the shard records the reference's version its labels were made with; resuming after that changed is refused
+    import h5py
+
+    from ymlab.references import EXTRAPOLATION_VERSION
+
+    assert row.label_version == EXTRAPOLATION_VERSION == 3  # the box has creases: its labels are version 3's
+    generate(tmp_path / "extrapolated", labelled, workers=1, progress=False)  # resumes: nothing to do, nothing refused
+    shard = store.shard_path(index.shard[0])
+    for older in (2, None):  # None: a shard made before the attribute, on the meshes that chamfered the box's edges
+        with h5py.File(shard, "r+") as f:
+            if older is None:
+                del f.attrs["label_version"]
+            else:
+                f.attrs["label_version"] = older
+        with pytest.raises(ValueError, match=f"extrapolation version {'1-2' if older is None else older}.*makes version 3 for rectangle"):
+            generate(tmp_path / "extrapolated", labelled, workers=1, progress=False)

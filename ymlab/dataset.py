@@ -319,7 +319,7 @@ def extrapolated_labels(surface, grasp, response, config: DatasetConfig):
     scaled response and the shard attributes that record it (g_mesh_n_per_pa, g_label_n_per_pa, label_over_mesh,
     the two meshes' sizes, forces, tets and flat tetrahedra left out, and the conditions outside the order's calibration)."""
     from .fem import Material
-    from .references import extrapolated_squeeze, extrapolation_calibrated
+    from .references import extrapolated_squeeze, extrapolation_calibrated, extrapolation_version
 
     sq = config.squeeze
     ext = extrapolated_squeeze(surface, grasp, sq.squeeze_m, Material(1.0, config.nu), pads=sq.gripper.pad, friction=sq.friction)
@@ -332,15 +332,40 @@ def extrapolated_labels(surface, grasp, response, config: DatasetConfig):
     attrs = {"force_labels": "extrapolated", "g_mesh_n_per_pa": g_mesh, "g_label_n_per_pa": float(ext.force_n), "label_over_mesh": factor,
              "label_sizes_m": np.asarray(ext.sizes_m, float), "label_forces_n_per_pa": np.asarray(ext.forces_n, float),
              "label_n_tets": np.asarray(ext.n_tets, np.int64), "label_flat_tets": np.asarray(ext.flat_tets, np.int64), "label_order": float(ext.order),
-             "label_uncalibrated": ",".join(off)}
+             "label_uncalibrated": ",".join(off), "label_version": extrapolation_version(surface)}
     return scaled, attrs
+
+
+def label_versions(config: DatasetConfig) -> dict | None:
+    """{object: the extrapolation version (:func:`ymlab.references.extrapolation_version`) its labels are made with
+    now}, for a dataset with ``force_labels="extrapolated"``; None otherwise. A shard records its own
+    (``label_version``), so that resuming a dataset after the reference's meshes changed is refused rather than mixing
+    labels made both ways."""
+    if config.force_labels != "extrapolated":
+        return None
+    from .objects import load_surface
+    from .references import extrapolation_version
+
+    return {n: extrapolation_version(load_surface(spec, config.object_scale)) for n, spec in zip(config.object_names, config.objects)}
+
+
+def _check_label_version(path: Path, attrs, current: int) -> None:
+    """Raise ValueError unless the shard's extrapolated labels were made with extrapolation version ``current``. A
+    shard without the attribute predates it (versions 1-2): accepted where ``current`` is 2, where version 3 changed
+    nothing, refused where the surface has creases (its labels were made on meshes that chamfered them)."""
+    made = attrs.get("label_version")
+    if (int(made) if made is not None else 2) != current:
+        raise ValueError(f"{path}: its force labels were made with the reference's extrapolation version "
+                         f"{'1-2 (no label_version)' if made is None else int(made)}, this ymlab makes version {current} for "
+                         f"{attrs.get('object')}; the dataset cannot mix them: move its shards away (or choose another folder) to relabel")
 
 
 # --------------------------------------------------------------------------------------------- driver
 
-def _check_shard(path: Path, config: DatasetConfig, task: ShardTask, hashes: dict | None = None) -> None:
+def _check_shard(path: Path, config: DatasetConfig, task: ShardTask, hashes: dict | None = None, label_version: int | None = None) -> None:
     """Raise ValueError naming ``path`` unless it is a complete shard of this dataset for ``task`` (made on the
-    folder's mesh and grasps, when ``hashes`` of :func:`content_hashes` are given and the shard records them)."""
+    folder's mesh and grasps, when ``hashes`` of :func:`content_hashes` are given and the shard records them; its
+    extrapolated labels with ``label_version``, when given: :func:`label_versions`)."""
     try:
         with DatasetFolder(path.parent.parent).open_shard(path.name) as f:
             ok = f.attrs.get("format") == SHARD_FORMAT and bool(f.attrs.get("complete", False))
@@ -353,6 +378,8 @@ def _check_shard(path: Path, config: DatasetConfig, task: ShardTask, hashes: dic
                     what, where = ("mesh", "meshes") if key == "mesh_sha256" else (f"grasp {task.grasp_id}", "grasps")
                     raise ValueError(f"{path}: made on another {what} of {task.object_name} than the folder's "
                                      f"{where}/ copy (was it removed and remade?); the dataset cannot mix them")
+            if label_version is not None:
+                _check_label_version(path, f.attrs, label_version)
             samples = f["sample"][()]
             if tuple(samples) != task.samples:
                 raise ValueError(f"{path}: holds samples {samples[:3]}… but this dataset expects {task.samples[:3]}…")
@@ -447,6 +474,7 @@ def _pending(folder: Path, config: DatasetConfig, tasks: list[ShardTask]) -> lis
     store = DatasetFolder(folder)
     shards = folder / "shards"
     hashes = {n: content_hashes(store, n) for n in config.object_names}
+    versions = label_versions(config) or {}
     recorded = store.recorded_checksums()
     expected = {t.name + ".h5": t for t in tasks}
     for p in sorted(shards.iterdir()):
@@ -459,7 +487,7 @@ def _pending(folder: Path, config: DatasetConfig, tasks: list[ShardTask]) -> lis
     for name, task in expected.items():
         path = shards / name
         if path.exists():
-            _check_shard(path, config, task, hashes[task.object_name])
+            _check_shard(path, config, task, hashes[task.object_name], versions.get(task.object_name))
             if not store.check_checksum(name, recorded):
                 store.record_checksum(name)  # written by a worker whose parent died before recording it
         else:
@@ -594,7 +622,8 @@ def write_index(folder: Path, config: DatasetConfig):
 def force_label_table(folder: str | Path):
     """One row per grasp of a dataset made with ``force_labels="extrapolated"``: object, grasp_id, g on the dataset's
     mesh and the label's g (N/Pa, at the configured squeeze), their ratio, the two label meshes' tets, the flat
-    tetrahedra left out of them and the conditions outside the extrapolation order's calibration (see :func:`extrapolated_labels`)."""
+    tetrahedra left out of them, the conditions outside the extrapolation order's calibration and the reference's
+    extrapolation version (see :func:`extrapolated_labels`)."""
     import pandas as pd
 
     store = DatasetFolder(folder)
@@ -609,7 +638,8 @@ def force_label_table(folder: str | Path):
                          "g_label_n_per_pa": float(a["g_label_n_per_pa"]), "label_over_mesh": float(a["label_over_mesh"]),
                          "label_n_tets": [int(n) for n in a["label_n_tets"]],
                          "label_flat_tets": [int(n) for n in a["label_flat_tets"]] if "label_flat_tets" in a else None,  # None: made before they were counted
-                         "label_uncalibrated": str(a["label_uncalibrated"])})
+                         "label_uncalibrated": str(a["label_uncalibrated"]),
+                         "label_version": int(a["label_version"]) if "label_version" in a else None})  # None: made before it was recorded
     return pd.DataFrame(rows)
 
 
