@@ -627,19 +627,65 @@ def test_extrapolated_labels_scale_each_grasps_forces_to_the_two_mesh_value(tmp_
     assert fem_force_per_pa(tmp_path / "extrapolated", index, 0.3, mesh_only=True) == pytest.approx(g_labels / row.label_over_mesh, rel=1e-12)
     d_plain, d_label = DatasetFolder(tmp_path / "mesh").depth_pair_m(0, plain), store.depth_pair_m(0, index)
     assert np.array_equal(d_plain[0], d_label[0])  # the initial image: the same mesh before any force
-    # the shard records the reference's version its labels were made with; resuming after that changed is refused
+    # the shard records the reference's version its labels were made with (the box has creases: version 3's)
     import h5py
 
     from ymlab.references import EXTRAPOLATION_VERSION
 
-    assert row.label_version == EXTRAPOLATION_VERSION == 3  # the box has creases: its labels are version 3's
-    generate(tmp_path / "extrapolated", labelled, workers=1, progress=False)  # resumes: nothing to do, nothing refused
-    shard = store.shard_path(index.shard[0])
-    for older in (2, None):  # None: a shard made before the attribute, on the meshes that chamfered the box's edges
+    assert row.label_version == EXTRAPOLATION_VERSION == 3
+    with h5py.File(store.shard_path(index.shard[0]), "r+") as f:
+        f.attrs["label_version"] = 2
+    store.record_checksum(index.shard[0])  # as if made so: a valid shard of an older ymlab
+    # a finished dataset is not relabelled, so nothing is mixed: resuming it is accepted (the check guards new shards)
+    assert generate(tmp_path / "extrapolated", labelled, workers=1, progress=False) is not None
+    assert force_label_table(tmp_path / "extrapolated").label_version.tolist() == [2]
+
+
+def test_resuming_is_refused_where_new_labels_would_sit_beside_labels_of_another_reference_version(tmp_path):
+    """An extrapolated-label dataset stopped after one of a rectangle's two shards: resuming it adds a shard labelled
+    with today's reference (version 3, the box's edges kept), so a shard made with another version is refused,
+    counted and named; one without ``label_version`` is version 2 if it records its flat tetrahedra, else 1."""
+    import h5py
+
+    from ymlab.dataset import shard_label_version
+
+    config = DatasetConfig(objects=("rectangle",), samples_per_object=2, grasps_per_object=2, force_labels="extrapolated",
+                           squeeze=SqueezeConfig(camera=CameraConfig(width_px=32, height_px=32)), seed=5)
+    folder = tmp_path / "stopped"
+    assert generate(folder, config, workers=1, progress=False, max_shards=1) is None
+    shard = next((folder / "shards").iterdir())
+    for edit, version in (({"label_version": 2}, 2), ({"label_version": None}, 2), ({"label_flat_tets": None}, 1)):
         with h5py.File(shard, "r+") as f:
-            if older is None:
-                del f.attrs["label_version"]
-            else:
-                f.attrs["label_version"] = older
-        with pytest.raises(ValueError, match=f"extrapolation version {'1-2' if older is None else older}.*makes version 3 for rectangle"):
-            generate(tmp_path / "extrapolated", labelled, workers=1, progress=False)
+            for k, v in edit.items():
+                if v is None:
+                    del f.attrs[k]
+                else:
+                    f.attrs[k] = v
+            assert shard_label_version(f.attrs) == version
+        DatasetFolder(folder).record_checksum(shard.name)  # as if made so: a valid shard of an older ymlab
+        with pytest.raises(ValueError, match=rf"1 of rectangle's shards \(e\.g\. {shard.name}\) have force labels made with the "
+                                             rf"reference's extrapolation version {version},.* version 3"):
+            generate(folder, config, workers=1, progress=False)
+    with h5py.File(shard, "r+") as f:
+        f.attrs["label_version"] = 3
+    DatasetFolder(folder).record_checksum(shard.name)
+    assert generate(folder, config, workers=1, progress=False, max_shards=0) is None  # today's version: accepted
+    assert shard_label_version({"force_labels": "mesh"}) is None
+
+
+def test_label_versions_by_surface_keyed_by_the_datasets_object_names(tmp_path):
+    """A surface with creases (the box; a user's box mesh file, keyed by its stem) is labelled with version 3, a
+    smooth one (the lemon) with version 2, whose values the crease change left as they were; a mesh file that is
+    gone is named."""
+    import trimesh
+
+    from ymlab.dataset import label_versions
+
+    trimesh.creation.box(extents=(40.0, 30.0, 20.0)).export(tmp_path / "my_box.obj")
+    config = DatasetConfig(objects=(str(tmp_path / "my_box.obj"), "lemon"), object_scale=1e-3, force_labels="extrapolated")
+    assert label_versions(config) == {"my_box": 3, "lemon": 2}
+    assert label_versions(config, ["lemon"]) == {"lemon": 2}
+    assert label_versions(config.replace(force_labels="mesh")) == {}
+    (tmp_path / "my_box.obj").unlink()
+    with pytest.raises(ValueError, match="my_box: its surface .*my_box.obj.* is needed"):
+        label_versions(config)

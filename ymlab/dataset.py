@@ -336,36 +336,46 @@ def extrapolated_labels(surface, grasp, response, config: DatasetConfig):
     return scaled, attrs
 
 
-def label_versions(config: DatasetConfig) -> dict | None:
+def label_versions(config: DatasetConfig, objects=None) -> dict:
     """{object: the extrapolation version (:func:`ymlab.references.extrapolation_version`) its labels are made with
-    now}, for a dataset with ``force_labels="extrapolated"``; None otherwise. A shard records its own
-    (``label_version``), so that resuming a dataset after the reference's meshes changed is refused rather than mixing
-    labels made both ways."""
+    now}, for ``objects`` (default: all) of a dataset with ``force_labels="extrapolated"``; {} otherwise. Reads each
+    object's surface (a user's mesh file must still be where the configuration says). A shard records its own
+    (:func:`shard_label_version`), so that resuming a dataset after the reference's meshes changed is refused rather
+    than mixing labels made both ways."""
     if config.force_labels != "extrapolated":
-        return None
+        return {}
     from .objects import load_surface
     from .references import extrapolation_version
 
-    return {n: extrapolation_version(load_surface(spec, config.object_scale)) for n, spec in zip(config.object_names, config.objects)}
+    specs = dict(zip(config.object_names, config.objects))
+    versions = {}
+    for name in config.object_names if objects is None else objects:
+        try:
+            surface = load_surface(specs[name], config.object_scale)
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{name}: its surface ({specs[name]}) is needed to label its missing shards and to check the "
+                             f"labels of those made: {exc}") from exc
+        versions[name] = extrapolation_version(surface)
+    return versions
 
 
-def _check_label_version(path: Path, attrs, current: int) -> None:
-    """Raise ValueError unless the shard's extrapolated labels were made with extrapolation version ``current``. A
-    shard without the attribute predates it (versions 1-2): accepted where ``current`` is 2, where version 3 changed
-    nothing, refused where the surface has creases (its labels were made on meshes that chamfered them)."""
-    made = attrs.get("label_version")
-    if (int(made) if made is not None else 2) != current:
-        raise ValueError(f"{path}: its force labels were made with the reference's extrapolation version "
-                         f"{'1-2 (no label_version)' if made is None else int(made)}, this ymlab makes version {current} for "
-                         f"{attrs.get('object')}; the dataset cannot mix them: move its shards away (or choose another folder) to relabel")
+def shard_label_version(attrs) -> int | None:
+    """The extrapolation version a shard's extrapolated labels were made with: its ``label_version``; a shard made
+    before that was recorded is version 2 where it records the flat tetrahedra left out (``label_flat_tets``, counted
+    since version 2), else 1. None for a shard with the mesh's labels."""
+    if attrs.get("force_labels") != "extrapolated":
+        return None
+    if "label_version" in attrs:
+        return int(attrs["label_version"])
+    return 2 if "label_flat_tets" in attrs else 1
 
 
 # --------------------------------------------------------------------------------------------- driver
 
-def _check_shard(path: Path, config: DatasetConfig, task: ShardTask, hashes: dict | None = None, label_version: int | None = None) -> None:
+def _check_shard(path: Path, config: DatasetConfig, task: ShardTask, hashes: dict | None = None) -> int | None:
     """Raise ValueError naming ``path`` unless it is a complete shard of this dataset for ``task`` (made on the
-    folder's mesh and grasps, when ``hashes`` of :func:`content_hashes` are given and the shard records them; its
-    extrapolated labels with ``label_version``, when given: :func:`label_versions`)."""
+    folder's mesh and grasps, when ``hashes`` of :func:`content_hashes` are given and the shard records them);
+    returns its labels' extrapolation version (:func:`shard_label_version`)."""
     try:
         with DatasetFolder(path.parent.parent).open_shard(path.name) as f:
             ok = f.attrs.get("format") == SHARD_FORMAT and bool(f.attrs.get("complete", False))
@@ -378,14 +388,13 @@ def _check_shard(path: Path, config: DatasetConfig, task: ShardTask, hashes: dic
                     what, where = ("mesh", "meshes") if key == "mesh_sha256" else (f"grasp {task.grasp_id}", "grasps")
                     raise ValueError(f"{path}: made on another {what} of {task.object_name} than the folder's "
                                      f"{where}/ copy (was it removed and remade?); the dataset cannot mix them")
-            if label_version is not None:
-                _check_label_version(path, f.attrs, label_version)
             samples = f["sample"][()]
             if tuple(samples) != task.samples:
                 raise ValueError(f"{path}: holds samples {samples[:3]}… but this dataset expects {task.samples[:3]}…")
             for k in ("depth_initial", "depth_final"):
                 if f[k].shape[0] != len(samples):
                     raise ValueError(f"{path}: dataset {k!r} has {f[k].shape[0]} images for {len(samples)} samples")
+            return shard_label_version(f.attrs)
     except OSError as exc:
         raise ValueError(f"{path}: corrupt or truncated shard ({exc}); move it away to regenerate it") from exc
 
@@ -470,11 +479,12 @@ def _prepare_object(folder: str, config_json: str, o: int, spec: str) -> None:
 
 def _pending(folder: Path, config: DatasetConfig, tasks: list[ShardTask]) -> list[ShardTask]:
     """The tasks whose shard is missing; every shard present is checked (structure, configuration, mesh and
-    grasps, checksum) and a valid one without a recorded checksum gets one."""
+    grasps, checksum) and a valid one without a recorded checksum gets one. Where an object of an extrapolated-label
+    dataset has shards both made and missing, those made must carry the labels' version of today (else ValueError:
+    the new ones would be labelled otherwise)."""
     store = DatasetFolder(folder)
     shards = folder / "shards"
     hashes = {n: content_hashes(store, n) for n in config.object_names}
-    versions = label_versions(config) or {}
     recorded = store.recorded_checksums()
     expected = {t.name + ".h5": t for t in tasks}
     for p in sorted(shards.iterdir()):
@@ -483,15 +493,26 @@ def _pending(folder: Path, config: DatasetConfig, tasks: list[ShardTask]) -> lis
             continue
         if p.name not in expected:
             raise ValueError(f"{p}: a file that does not belong to this dataset")
-    todo = []
+    todo, made = [], {}  # made: object -> {label version: [shard names]}
     for name, task in expected.items():
         path = shards / name
         if path.exists():
-            _check_shard(path, config, task, hashes[task.object_name], versions.get(task.object_name))
+            version = _check_shard(path, config, task, hashes[task.object_name])
+            made.setdefault(task.object_name, {}).setdefault(version, []).append(name)
             if not store.check_checksum(name, recorded):
                 store.record_checksum(name)  # written by a worker whose parent died before recording it
         else:
             todo.append(task)
+    mixed = sorted({t.object_name for t in todo} & set(made))  # only there would new labels sit beside old ones
+    for obj, current in label_versions(config, mixed).items():
+        other = {v: names for v, names in made[obj].items() if v != current}
+        if other:
+            n = sum(len(names) for names in other.values())
+            first = next(iter(other.values()))[0]
+            raise ValueError(f"{folder / 'shards'}: {n} of {obj}'s shards (e.g. {first}) have force labels made with the reference's "
+                             f"extrapolation version {'/'.join(map(str, sorted(other)))}, and its missing shards would be labelled with "
+                             f"version {current}; the dataset cannot mix them: move {obj}'s shards (shards/{obj}_g*.h5) away to relabel "
+                             "them all, or choose another folder")
     return todo
 
 
@@ -639,7 +660,7 @@ def force_label_table(folder: str | Path):
                          "label_n_tets": [int(n) for n in a["label_n_tets"]],
                          "label_flat_tets": [int(n) for n in a["label_flat_tets"]] if "label_flat_tets" in a else None,  # None: made before they were counted
                          "label_uncalibrated": str(a["label_uncalibrated"]),
-                         "label_version": int(a["label_version"]) if "label_version" in a else None})  # None: made before it was recorded
+                         "label_version": shard_label_version(a)})
     return pd.DataFrame(rows)
 
 
