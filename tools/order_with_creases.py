@@ -15,23 +15,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ymlab.configs import SqueezeConfig
-from ymlab.dataset import family_dataset_config, max_grasp_width_m
-from ymlab.grasps import GraspSamplerConfig
 from ymlab.gripper import PadGeometry
 from ymlab.meshes import SizeField
-from ymlab.references import (EXTRAPOLATION_ORDER, BiasCase, best_extrapolation_order, fixed_order_extrapolation,
-                              held_out_extrapolation_errors, mesh_bias_cases, sequence_columns)
+from ymlab.references import (EXTRAPOLATION_ORDER, best_extrapolation_order, fixed_order_extrapolation, held_out_extrapolation_errors,
+                              mesh_bias_cases, sequence_columns, thesis_and_family_cases)
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / "data" / "20_four_levels"  # the notebook's: a later rerun reads these back
 S = dict(squeeze_m=0.003, friction=0.7, workers=2, cache_dir=CACHE, conform=True)  # notebook 20's parameters
 if __name__ == "__main__":
     t0 = time.perf_counter()
-    thesis = GraspSamplerConfig(n_grasps=3, seed=1)
-    family = GraspSamplerConfig(n_grasps=1, mu=0.3, seed=1, max_width_m=max_grasp_width_m(SqueezeConfig()))
-    cases = ([BiasCase(n, "ftetwild", thesis, k) for n in ("banana", "lemon", "orange", "rectangle") for k in range(3)]
-             + [BiasCase(n, "gmsh", family, 0) for n in family_dataset_config(10).objects])
+    cases = thesis_and_family_cases()  # notebook 20's 22 grasps at its full-scale parameters
     box = [c for c in cases if c.name == "rectangle"]
     field = SizeField(6e-3, (), 2e-3, 11e-3, 0.4)
     pads = PadGeometry()

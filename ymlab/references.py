@@ -667,6 +667,21 @@ class BiasCase:
         return f"{self.name}_{self.mesher}_{self.index}_{hashlib.sha256(text.encode()).hexdigest()[:12]}"
 
 
+def thesis_and_family_cases(thesis_objects=("banana", "lemon", "orange", "rectangle"), thesis_grasps: int = 3,
+                            family_members: int = 10, family_mu: float = 0.3, seed: int = 1) -> list[BiasCase]:
+    """Notebook 20's grasps: the first ``thesis_grasps`` of the thesis's sampler (μ 0.01, ``seed``) on each of
+    ``thesis_objects`` (fTetWild dataset meshes), then grasp 0 of a broad sampler (``family_mu``, ``seed``, the
+    gripper's widest opening) on each of the family dataset's first ``family_members`` (gmsh)."""
+    from .configs import SqueezeConfig
+    from .dataset import family_dataset_config, max_grasp_width_m
+    from .grasps import GraspSamplerConfig
+
+    thesis = GraspSamplerConfig(n_grasps=thesis_grasps, seed=seed)
+    family = GraspSamplerConfig(n_grasps=1, mu=family_mu, seed=seed, max_width_m=max_grasp_width_m(SqueezeConfig()))
+    members = list(family_dataset_config(family_members).objects) if family_members else []
+    return ([BiasCase(name, "ftetwild", thesis, k) for name in thesis_objects for k in range(thesis_grasps)]
+            + [BiasCase(name, "gmsh", family, 0) for name in members])
+
 def _bias_case_row(case: BiasCase, squeeze_m: float, base, levels: int, friction: float, first_level: int, contact: str = "node",
                    conform: bool = False, order: int = 1) -> dict:
     """:func:`mesh_bias_table`'s row for one :class:`BiasCase`, with the case's mesher and sampler seed."""
