@@ -444,6 +444,8 @@ def test_markdown_keeps_small_values_and_the_miss_aware_summary_counts_misses_as
 
     md = to_markdown(pd.DataFrame({"g_n_per_pa": [1.8117e-5, 0.0, 2.5], "name": ["a", "b", "c"]}))
     assert "| 1.812e-05 | a |" in md and "| 0.000 | b |" in md and "| 2.500 | c |" in md  # a force per pascal is not printed as 0.000
+    md = to_markdown(pd.DataFrame({"within 2%": [13.0, np.nan, 6.0], "share": [1.0, np.nan, 0.5]}))  # counts with a gap
+    assert "| 13 | 1.000 |" in md and "| nan | nan |" in md and "| 6 | 0.500 |" in md
     s = miss_aware_summary([1.0, -2.0, 3.0, np.nan], target_pct=2.5)
     assert s["grasps"] == 4 and s["no reference"] == 1 and s["95 % (%)"] == np.inf and s["largest (%)"] == np.inf
     assert s["median abs error (%)"] == 2.5 and s["within 2.5 %"] == 2

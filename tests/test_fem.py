@@ -641,3 +641,26 @@ def test_reduced_contact_system_in_the_neohookean_newton_steps(cube_mesh, monkey
             forces[reduced], iters[reduced] = r.normal_forces_n, [s.iterations for s in r.steps]
         assert iters[True] == iters[False]
         assert forces[True] == pytest.approx(forces[False], rel=1e-10)
+
+
+def test_a_box_squeezed_corner_to_corner_is_refused_where_friction_cannot_hold_it():
+    """A 40 mm cube turned 30° about the approach axis: each pad first touches an edge, and the two edges lie on a
+    line 15° off the closing axis, so a rigid cube would need Coulomb's μ ≥ tan 15° ≈ 0.27 at the edges to take the
+    couple of the two normal forces. Frictionless (and at μ = 0.1) it turns out of the pads and the squeeze is
+    refused; at μ = 0.3 both pads carry force at every load step (the FEM holds it at μ = 0.2 already: the edges
+    indent and spread the contact, which a rigid cube cannot). Faces flush with the pads hold without friction."""
+    from ymlab.meshes import box_tet_mesh
+
+    mesh = box_tet_mesh((0.04, 0.04, 0.04), (8, 8, 8))
+    turned = [math.cos(math.radians(30)), math.sin(math.radians(30)), 0.0]
+
+    def squeezed(closing, mu):
+        return squeeze(mesh, [0, 0, 0], closing, [0, 0, 1], 0.002, Material(1e5, 0.3), friction=mu)
+
+    for mu in (0.0, 0.1):
+        with pytest.raises(ValueError, match="cannot hold the object"):
+            squeezed(turned, mu)
+    held = squeezed(turned, 0.3)
+    assert min(s.normal_force_n.min() for s in held.steps) > 0.05  # N: the first step's is 0.072 N
+    flush = squeezed([1, 0, 0], 0.0)
+    assert flush.force_n > held.force_n > 0.3 * flush.force_n  # the edges indent more easily than the faces (1.47 and 3.40 N)

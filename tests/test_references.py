@@ -519,3 +519,19 @@ def test_a_tilted_pad_touching_at_one_corner_node_in_the_first_load_step_does_no
         first, rest = r.steps[0].normal_force_n.min(), min(s.normal_force_n.min() for s in r.steps[1:])
         assert rest > 0.05 and (first < 1e-9 if crease else first > 1e-3)
     assert g[70.0] == pytest.approx(g[None], rel=0.03)
+
+
+def test_gmsh_mesh_or_error_turns_only_gmshs_bare_exception_into_a_message():
+    from ymlab.references import gmsh_mesh_or_error
+
+    def mesher(kind):
+        def mesh_level(level):
+            if kind is None:
+                return ("mesh at", level)
+            raise kind("PLC Error: A segment and a facet intersect")
+        return mesh_level
+
+    assert gmsh_mesh_or_error(mesher(None), 2e-3) == (("mesh at", 2e-3), "")
+    assert gmsh_mesh_or_error(mesher(Exception), 2e-3) == (None, "PLC Error: A segment and a facet intersect")
+    with pytest.raises(RuntimeError):  # a bug of ours is not a mesh that gmsh refused
+        gmsh_mesh_or_error(mesher(RuntimeError), 2e-3)

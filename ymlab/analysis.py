@@ -385,16 +385,21 @@ def miss_aware_table(table: pd.DataFrame, columns: dict, target_pct: float, by: 
 
 def to_markdown(df: pd.DataFrame, floatfmt: str = ".3f") -> str:
     """A pipe table (no extra dependency). A float that ``floatfmt`` would print as zero (a force per pascal, 1e-5
-    N/Pa) is printed with four significant digits instead."""
+    N/Pa) is printed with four significant digits instead. A column of counts with gaps (pandas makes it float,
+    whole numbers and NaN) is printed as whole numbers."""
     cols = list(df.columns)
+    counts = [df[c].dtype.kind == "f" and df[c].isna().any() and df[c].notna().any()
+              and bool((df[c].dropna() == np.round(df[c].dropna())).all()) for c in cols]
 
-    def fmt(v):
+    def fmt(v, count):
         if not isinstance(v, (float, np.floating)):
             return str(v)
+        if count and np.isfinite(v):
+            return str(int(v))
         text = f"{v:{floatfmt}}"
         return f"{v:.4g}" if np.isfinite(v) and v != 0 and float(text) == 0 else text
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join(" --- " for _ in cols) + "|"]
-    lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    lines += ["| " + " | ".join(fmt(v, n) for v, n in zip(row, counts)) + " |" for row in df.itertuples(index=False)]
     return "\n".join(lines)
 
 

@@ -335,6 +335,17 @@ class ExtrapolatedSqueeze:
     flat_tets: list = dataclasses.field(default_factory=list)  # per level: flat tetrahedra left out (TetMesh.without_flat_tets)
 
 
+def gmsh_mesh_or_error(mesh_level, level):
+    """``(mesh_level(level), "")``, or ``(None, message)`` where gmsh cannot mesh it: gmsh raises a bare Exception
+    (e.g. "PLC Error: A segment and a facet intersect"); any other error is raised."""
+    try:
+        return mesh_level(level), ""
+    except Exception as exc:
+        if type(exc) is not Exception:
+            raise
+        return None, str(exc)
+
+
 def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m: float = 2e-3, order: float = EXTRAPOLATION_ORDER,
                          ratio: float = math.sqrt(2.0), pads=None, crease_deg: float | None = CREASE_DEG, **squeeze_kwargs) -> ExtrapolatedSqueeze:
     """Squeeze ``grasp`` by ``squeeze_m`` (m) on two meshes that follow the pads' outline (:func:`pad_patches`):
@@ -363,13 +374,10 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
     flat = []
     for level in (field, field.scaled(ratio ** -1)):
         t = time.perf_counter()
-        try:
-            mesh = mesh_level(level)  # as refinement_study meshes: what the order was measured on
-        except Exception as exc:  # gmsh raises a bare Exception (e.g. "PLC Error: A segment and a facet intersect")
-            if type(exc) is not Exception:
-                raise
+        mesh, error = gmsh_mesh_or_error(mesh_level, level)  # as refinement_study meshes: what the order was measured on
+        if error:
             raise ValueError(f"grasp {grasp.label}: gmsh could not mesh the surface cut along its pads' outline at "
-                             f"{level.size_near_m:.3g} m ({exc})") from exc
+                             f"{level.size_near_m:.3g} m ({error})")
         clean = mesh.without_flat_tets()  # else no factorisation (Netgen's optimiser crashes on these cut surfaces)
         flat.append(mesh.n_tets - clean.n_tets)
         mesh = clean
@@ -515,13 +523,8 @@ def flat_tet_counts(surface, grasp, base, scales, pads=None, conform: bool = Tru
     for scale in scales:
         level = field.scaled(scale)
         row = dict(scale=float(scale), size_near_m=level.size_near_m, n_tets=np.nan, flat_tets=np.nan, min_over_median_volume=np.nan, error="")
-        try:
-            mesh = mesh_level(level)
-        except Exception as exc:  # gmsh raises a bare Exception (e.g. "PLC Error: A segment and a facet intersect")
-            if type(exc) is not Exception:
-                raise
-            row["error"] = str(exc)
-        else:
+        mesh, row["error"] = gmsh_mesh_or_error(mesh_level, level)
+        if mesh is not None:
             v = mesh.volumes
             row.update(n_tets=mesh.n_tets, flat_tets=len(mesh.flat_tets(rel_volume)), min_over_median_volume=float(v.min() / np.median(v)))
         rows.append(row)
