@@ -36,9 +36,9 @@ PARAMETERS = {"BLIND_SEEDS": SEEDS, "POSE_SEEDS": [0]}
 
 if __name__ == "__main__":
     figures = ROOT / "figures" / "26_confirmation"
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()  # at the start
     t0 = time.perf_counter()
     run_notebooks(ROOT / "data" / "26_confirmation", only=["26"], figures_dir=figures, extra_parameters={"26_blind_test": PARAMETERS})
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     record = {"what": "python tools/blind_confirmation.py: notebook 26 with " + json.dumps(PARAMETERS), "commit": commit,
               "date": date.today().isoformat(), "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
               "wall_seconds": round(time.perf_counter() - t0, 1)}
