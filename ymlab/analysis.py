@@ -388,8 +388,11 @@ def to_markdown(df: pd.DataFrame, floatfmt: str = ".3f") -> str:
     N/Pa) is printed with four significant digits instead. A column of counts with gaps (pandas makes it float,
     whole numbers and NaN) is printed as whole numbers."""
     cols = list(df.columns)
-    counts = [df[c].dtype.kind == "f" and df[c].isna().any() and df[c].notna().any()
-              and bool((df[c].dropna() == np.round(df[c].dropna())).all()) for c in cols]
+    def is_count(col):
+        x = col.dropna()
+        return col.dtype.kind == "f" and 0 < len(x) < len(col) and bool((x == np.round(x)).all())
+
+    counts = [is_count(df[c]) for c in cols]
 
     def fmt(v, count):
         if not isinstance(v, (float, np.floating)):

@@ -685,6 +685,7 @@ def thesis_and_family_cases(thesis_objects=("banana", "lemon", "orange", "rectan
     return ([BiasCase(name, "ftetwild", thesis, k) for name in thesis_objects for k in range(thesis_grasps)]
             + [BiasCase(name, "gmsh", family, 0) for name in members])
 
+
 def _bias_case_row(case: BiasCase, squeeze_m: float, base, levels: int, friction: float, first_level: int, contact: str = "node",
                    conform: bool = False, order: int = 1) -> dict:
     """:func:`mesh_bias_table`'s row for one :class:`BiasCase`, with the case's mesher and sampler seed."""
