@@ -1,0 +1,75 @@
+"""A fifth refinement level (0.5 mm at the contacts) for the notebook 20 grasps whose two extrapolations of the
+same four levels disagree most (section 6): Richardson with the grasp's own observed order against the finest pair
+with the package's fixed order. Each predicts g on the next level before it is made, g₄ = g∞ + (g₃ − g∞)·r^−p
+(r = √2), so the new level says which one the sequence follows. The grasps are chosen by a rule fixed here before
+any fifth level exists: the ``N_GRASPS`` largest |own / fixed − 1| in the committed ``figures/20_conforming.csv``.
+
+The level is notebook 20's outline-following mesh on its size field scaled once more (``first_level=4``), squeezed
+as the other levels (3 mm, friction 0.7), cached in ``data/20_four_levels`` (a rerun reads it back). Writes
+``figures/20_fifth_level.csv`` and ``.json`` and prints the JSON as one line: per grasp the measured g₄, both
+predictions, the orders of the new finest triple (1, 0.71, 0.5 mm), the five-level g∞, and each four-level
+reference against it. Usage: python tools/fifth_level.py [N_GRASPS]   (about 10-30 min per grasp here)
+"""
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ymlab.meshes import SizeField
+from ymlab.references import EXTRAPOLATION_ORDER, fixed_order_extrapolation, mesh_bias_cases, richardson, thesis_and_family_cases
+
+ROOT = Path(__file__).resolve().parents[1]
+CACHE = ROOT / "data" / "20_four_levels"  # the notebook's
+R = np.sqrt(2)
+SIZES_MM = 2.0 * R ** -np.arange(5)  # notebook 20's levels 0-3 and the fifth
+
+
+def chosen(conf: pd.DataFrame, n: int) -> pd.DataFrame:
+    """The ``n`` reliable grasps whose own-order g∞ and fixed-order finest-pair value disagree most."""
+    ok = conf.reliable.fillna(False).astype(bool)
+    fixed = fixed_order_extrapolation(conf.g_level2, conf.g_level3, R, EXTRAPOLATION_ORDER)
+    conf = conf.assign(g_fixed=fixed, disagreement=conf.g_extrapolated / fixed - 1)[ok]
+    return conf.reindex(conf.disagreement.abs().sort_values(ascending=False).index[:n])
+
+
+def predicted_next(g_inf, g_finest, order):
+    """g on the next level if the error is C·hᵖ: g∞ + (g_finest − g∞)·r^−p."""
+    return g_inf + (g_finest - g_inf) * R ** -order
+
+
+if __name__ == "__main__":
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 4
+    t0 = time.perf_counter()
+    conf = pd.read_csv(ROOT / "figures" / "20_conforming.csv")
+    cases = thesis_and_family_cases()  # notebook 20's 22 grasps at its full-scale parameters
+    assert list(conf.object) == [c.name for c in cases] and list(conf.grasp) == [c.index for c in cases]
+    pick = chosen(conf, n)
+    print("chosen before the fifth level is made:", list(zip(pick.object, pick.grasp, pick.disagreement.round(4))), flush=True)
+    field = SizeField(6e-3, (), 2e-3, 11e-3, 0.4)  # notebook 20's
+    fifth = mesh_bias_cases([cases[k] for k in pick.index], squeeze_m=0.003, base=field, levels=1, first_level=4, friction=0.7,
+                            cache_dir=CACHE, workers=2, conform=True)
+    rows = []
+    for (_, c), (_, f) in zip(pick.iterrows(), fifth.iterrows()):
+        g = [c[f"g_level{k}"] for k in range(4)] + [f["g_level4"]]
+        five = richardson(SIZES_MM[2:] * 1e-3, g[2:])
+        rows.append(dict(object=c.object, grasp=int(c.grasp), n_tets_level4=int(f["n_tets_level4"]), seconds_level4=f["seconds_level4"],
+                         g_level3=g[3], g_level4=g[4], last_step=g[4] / g[3] - 1,
+                         own_order=c.order, g_inf_own=c.g_extrapolated, g_inf_fixed=c.g_fixed,
+                         predicted_own=predicted_next(c.g_extrapolated, g[3], c.order),
+                         predicted_fixed=predicted_next(c.g_fixed, g[3], EXTRAPOLATION_ORDER),
+                         order_new=five.order, reliable_new=five.reliable, g_inf_five=five.value if five.reliable else np.nan,
+                         g_fixed_new=fixed_order_extrapolation(g[3], g[4], R, EXTRAPOLATION_ORDER)))
+    t = pd.DataFrame(rows)
+    t["measured_over_predicted_own"] = t.g_level4 / t.predicted_own
+    t["measured_over_predicted_fixed"] = t.g_level4 / t.predicted_fixed
+    t["own_over_five"] = t.g_inf_own / t.g_inf_five
+    t["fixed_over_five"] = t.g_inf_fixed / t.g_inf_five
+    t["fixed_over_fixed_new"] = t.g_inf_fixed / t.g_fixed_new
+    t.to_csv(ROOT / "figures" / "20_fifth_level.csv", index=False)
+    out = {"grasps": t.to_dict(orient="records"), "package_order": EXTRAPOLATION_ORDER, "sizes_near_mm": SIZES_MM.tolist(),
+           "seconds": round(time.perf_counter() - t0, 1)}
+    (ROOT / "figures" / "20_fifth_level.json").write_text(json.dumps(out, indent=2) + "\n")
+    print(json.dumps(out))
