@@ -611,6 +611,21 @@ def test_20_four_levels(quick_run):
         if len(row["levels"]) == 1 and ok and row["levels"][0] >= 2:  # section 3's levels (its 2 and 1.41 mm are meshed again)
             k = row["levels"][0]
             assert row["held-out median abs"] == pytest.approx(np.median([abs(c[f"g_level{k}"] / c["g_extrapolated"] - 1) for c in ok]))
+    # section 6: the same four levels extrapolated from the finest pair with the package's order, recomputed here
+    unc, top = r["reference_uncertainty"], p["LEVELS"] - 1
+
+    def finest_pair(c, order):
+        return c[f"g_level{top}"] + (c[f"g_level{top}"] - c[f"g_level{top - 1}"]) / (math.sqrt(2) ** order - 1)
+
+    own = [abs(c["g_extrapolated"] / finest_pair(c, EXTRAPOLATION_ORDER) - 1) for c in ok]
+    assert unc["own_order_vs_fixed_order"]["n"] == len(own)
+    if own:
+        assert unc["own_order_vs_fixed_order"]["median abs"] == pytest.approx(np.median(own), rel=1e-9)
+    for order, name in ((1.0, "fixed_order_moved_to_1.0"), (1.4, "fixed_order_moved_to_1.4")):
+        moved = [abs(finest_pair(c, order) / finest_pair(c, EXTRAPOLATION_ORDER) - 1) for c in conf["rows"]]
+        assert unc[name]["n"] == len(conf["rows"]) and unc[name]["max abs"] == pytest.approx(max(moved), rel=1e-9)
+    # the default pair is scored on every grasp against the fixed-order value, on the reliable ones against g∞
+    assert unc["default_against_fixed_order"]["n"] == len(conf["rows"]) and unc["default_against_own_order"]["n"] == len(ok)
 
 
 def test_20_package_order_is_the_one_the_committed_full_run_chose():
