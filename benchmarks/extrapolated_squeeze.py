@@ -3,7 +3,7 @@
 grasp and the force per pascal against notebook 20's converged g∞ (``figures/20_conforming.csv``, where its
 extrapolation is reliable). ``--cases first`` (default): the first grasp per thesis object that notebook 20 refines
 (thesis sampler, seed 1); ``--cases notebook20``: all 22 of its grasps (3 per thesis object and the first grasp of
-the family's first 10 members, broad sampler), the 18 with a reliable g∞ scored. Prints one JSON line. Issue 12's
+the family's first 10 members, broad sampler), those with a reliable g∞ scored. Prints one JSON line. Issue 12's
 target: within 2 % of g∞ at ≤ 1 s median per grasp.
 Usage: python benchmarks/extrapolated_squeeze.py [--size-near 2e-3] [--cases first|notebook20] [--n-steps 20]
                                                  [--objects banana lemon orange rectangle]
