@@ -2,7 +2,11 @@
 same four levels disagree most (section 6): Richardson with the grasp's own observed order against the finest pair
 with the package's fixed order. Each predicts g on the next level before it is made, g₄ = g∞ + (g₃ − g∞)·r^−p
 (r = √2), so the new level says which one the sequence follows. The grasps are chosen by a rule fixed here before
-any fifth level exists: the ``N_GRASPS`` largest |own / fixed − 1| in the committed ``figures/20_conforming.csv``.
+any fifth level exists: the ``N_GRASPS`` largest |own / fixed − 1| in the committed ``figures/20_conforming.csv``
+(the first run, 2026-12-24, took 4). Extended 2026-12-24 to all 22 grasps, in the same order, the grasp without a
+reliable four-level g∞ (orange 2) last, so that a five-level reference (own order on the finest triple 1, 0.71 and
+0.5 mm) can replace the four-level one; run it in steps (``N_GRASPS`` = 6, 8, …, 22), each of which rewrites the
+outputs with every grasp done so far.
 
 The level is notebook 20's outline-following mesh on its size field scaled once more (``first_level=4``), squeezed
 as the other levels (3 mm, friction 0.7), cached in ``data/20_four_levels`` (a rerun reads it back). Writes
@@ -28,11 +32,13 @@ SIZES_MM = 2.0 * R ** -np.arange(5)  # notebook 20's levels 0-3 and the fifth
 
 
 def chosen(conf: pd.DataFrame, n: int) -> pd.DataFrame:
-    """The ``n`` reliable grasps whose own-order g∞ and fixed-order finest-pair value disagree most."""
+    """The first ``n`` grasps: the reliable ones, those whose own-order g∞ and fixed-order finest-pair value disagree
+    most first, then those without a reliable four-level g∞ (no disagreement to rank them by)."""
     ok = conf.reliable.fillna(False).astype(bool)
     fixed = fixed_order_extrapolation(conf.g_level2, conf.g_level3, R, EXTRAPOLATION_ORDER)
-    conf = conf.assign(g_fixed=fixed, disagreement=conf.g_extrapolated / fixed - 1)[ok]
-    return conf.reindex(conf.disagreement.abs().sort_values(ascending=False).index[:n])
+    conf = conf.assign(g_fixed=fixed, disagreement=(conf.g_extrapolated / fixed - 1).where(ok))
+    order = list(conf[ok].disagreement.abs().sort_values(ascending=False).index) + list(conf.index[~ok])
+    return conf.reindex(order[:n])
 
 
 def predicted_next(g_inf, g_finest, order):
