@@ -74,8 +74,22 @@ if __name__ == "__main__":
     t["own_over_five"] = t.g_inf_own / t.g_inf_five
     t["fixed_over_five"] = t.g_inf_fixed / t.g_inf_five
     t["fixed_over_fixed_new"] = t.g_inf_fixed / t.g_fixed_new
+    # the default (2 + 1.41 mm on the package's field, order 1.2: notebook 20 section 5), from section 6's record
+    unc = pd.read_csv(ROOT / "figures" / "20_reference_uncertainty.csv").set_index(["object", "grasp"])
+    unc = unc.reindex(list(zip(t.object, t.grasp)))
+    t["g_default"] = (unc.g_finest_pair_fixed_order * (1 + unc.default_over_fixed_minus_1)).to_numpy()
+    t["default_over_five"] = t.g_default / t.g_inf_five
+    t["default_over_fixed_new"] = t.g_default / t.g_fixed_new
     t.to_csv(ROOT / "figures" / "20_fifth_level.csv", index=False)
-    out = {"grasps": t.to_dict(orient="records"), "package_order": EXTRAPOLATION_ORDER, "sizes_near_mm": SIZES_MM.tolist(),
-           "seconds": round(time.perf_counter() - t0, 1)}
+
+    def score(ratio):
+        err = (ratio - 1).abs().dropna()
+        return {"n": int(err.size), "within_2pct": int((err <= 0.02).sum()), "median_abs": float(err.median()), "max_abs": float(err.max())}
+
+    summary = {"grasps_done": len(t), "five_level_reliable": int(t.reliable_new.astype(bool).sum()),
+               "against_five_level": {k: score(t[f"{k}_over_five"]) for k in ("default", "own", "fixed")},
+               "default_against_fixed_order_finest_pair": score(t.default_over_fixed_new)}
+    out = {"summary": summary, "grasps": t.to_dict(orient="records"), "package_order": EXTRAPOLATION_ORDER,
+           "sizes_near_mm": SIZES_MM.tolist(), "seconds": round(time.perf_counter() - t0, 1)}
     (ROOT / "figures" / "20_fifth_level.json").write_text(json.dumps(out, indent=2) + "\n")
     print(json.dumps(out))
