@@ -125,3 +125,18 @@ def test_squeeze_quadratic_lowers_the_force_on_the_same_mesh_towards_the_extrapo
     for extra in (("--model", "neohookean"), ("--contact", "mortar"), ("--extrapolate",)):
         bad = cli(*args, "--quadratic", *extra)
         assert bad.returncode == 2 and "--quadratic squeezes ten-node tetrahedra" in bad.stderr, bad.stderr
+
+
+def test_squeeze_warns_where_the_object_turns_beyond_linear_kinematics():
+    """The rectangle squeezed across its 5 cm side with the pads turned 10° about the approach, 2 mm: frictionless,
+    it turns by about 5° (``rotation_rad`` in the JSON) and a warning on stderr says the force is not reliable;
+    with the pads' friction 0.7, or flush, it barely turns and nothing is said."""
+    import json
+
+    args = ("squeeze", "rectangle", "--approach", "0,0,1", "--squeeze", "0.002")
+    turned = ("--closing", f"{math.sin(math.radians(10))},{math.cos(math.radians(10))},0")
+    free, held, flush = cli(*args, *turned, "--friction", "0"), cli(*args, *turned), cli(*args, "--closing", "0,1,0", "--friction", "0")
+    assert free.returncode == held.returncode == flush.returncode == 0
+    assert json.loads(free.stdout)["rotation_rad"] > 0.05 and "warning: the object turns by" in free.stderr  # measured: 0.086 rad
+    for r in (held, flush):
+        assert json.loads(r.stdout)["rotation_rad"] < 0.01 and "turns" not in r.stderr  # measured: 0.0023 and 0.0007 rad

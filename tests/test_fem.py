@@ -664,3 +664,46 @@ def test_a_box_squeezed_corner_to_corner_is_refused_where_friction_cannot_hold_i
     assert min(s.normal_force_n.min() for s in held.steps) > 0.05  # N: the first step's is 0.072 N
     flush = squeezed([1, 0, 0], 0.0)
     assert flush.force_n > held.force_n > 0.3 * flush.force_n  # the edges indent more easily than the faces (1.47 and 3.40 N)
+
+
+def test_mean_rotation_is_exact_for_rigid_turns_and_blind_to_strain():
+    """ω = (1/2V) ∫ curl u dV: a rigid turn plus a translation gives its ω back, a symmetric strain field none, on
+    four- and ten-node tetrahedra; on ten-node ones also a quadratic field, u = (y², 0, 0), whose curl is −2y ẑ."""
+    from ymlab.fem import mean_rotation
+    from ymlab.meshes import box_tet_mesh
+
+    rng = np.random.default_rng(3)
+    linear = box_tet_mesh((0.04, 0.03, 0.02), (4, 3, 2))
+    linear = type(linear)(linear.nodes + [0.01, 0.02, 0.0], linear.tets)  # off the origin: y's mean is 0.02 m
+    omega, shift, strain = rng.normal(scale=0.05, size=3), rng.normal(scale=1e-3, size=3), rng.normal(scale=0.01, size=(3, 3))
+    for mesh in (linear, linear.quadratic()):
+        X = mesh.nodes
+        assert mean_rotation(mesh, shift + np.cross(omega, X)) == pytest.approx(omega, abs=1e-15)
+        assert np.abs(mean_rotation(mesh, X @ (strain + strain.T))).max() < 1e-16
+    quadratic = linear.quadratic()
+    u = np.zeros_like(quadratic.nodes)
+    u[:, 0] = quadratic.nodes[:, 1] ** 2
+    assert mean_rotation(quadratic, u) == pytest.approx([0, 0, -0.02], abs=1e-15)  # ω_z = −½ ∂u_x/∂y = −y, averaged
+    with pytest.raises(ValueError, match="a displacement per node"):
+        mean_rotation(linear, u)
+
+
+def test_a_frictionless_box_turned_in_the_pads_turns_beyond_linear_kinematics():
+    """A 40 mm cube turned 10° about the approach axis, squeezed by 2 mm: without friction the pads touch the
+    tilted faces along one edge of their footprint and the cube turns (a rigid cube would need 2.4 mm of closure
+    to turn flush, so it would carry no force). Linear kinematics turns it flush after a quarter of the squeeze
+    (ω ≈ tan 10°) and then presses it: a force, but from a turn of 7° that it follows only to first order, which
+    ``rotation_error_m`` measures (26 % of each pad's travel). With μ 0.7 it hardly turns; flush, it does not."""
+    from ymlab.meshes import box_tet_mesh
+
+    mesh = box_tet_mesh((0.04, 0.04, 0.04), (8, 8, 8))
+    turned = [math.cos(math.radians(10)), math.sin(math.radians(10)), 0.0]
+
+    def squeezed(closing, mu):
+        return squeeze(mesh, [0, 0, 0], closing, [0, 0, 1], 0.002, Material(1e5, 0.3), friction=mu)
+
+    free, held, flush = squeezed(turned, 0.0), squeezed(turned, 0.7), squeezed([1, 0, 0], 0.0)
+    assert free.rotation_rad(4) == pytest.approx(math.tan(math.radians(10)), rel=0.05)  # measured: 0.173 at a quarter
+    assert free.rotation_rad() > 0.1 and free.rotation_error_m() > 0.1 * 0.001  # measured: 0.123 rad, 0.26 of 1 mm
+    assert held.rotation_rad() < 0.01 and held.rotation_error_m() < 0.01 * 0.001  # measured: 0.0063 rad, 0.0007
+    assert flush.rotation_rad() < 1e-3  # measured: 2.5e-4 rad

@@ -36,6 +36,19 @@ def _vec(text: str):
     return parts
 
 
+def _warn_if_turned(result, squeeze_m: float, tolerance: float = 0.02) -> None:
+    """A warning on stderr where the object turns so far in the pads that the linear model's kinematics misplaces
+    it by more than ``tolerance`` of each pad's travel (``FEMSqueezeResult.rotation_error_m``)."""
+    import sys
+
+    error = result.rotation_error_m()
+    if error > tolerance * squeeze_m / 2:
+        print(f"warning: the object turns by {math.degrees(result.rotation_rad()):.1f} degrees in the pads, which linear kinematics "
+              f"follows only to first order (it misplaces the object by up to {error * 1e3:.3g} mm, {error / (squeeze_m / 2):.0%} of each "
+              "pad's travel): the force is not reliable; give the pads friction, a grasp that does not turn, or --model neohookean",
+              file=sys.stderr)
+
+
 def _cmd_squeeze(args):
     from .fem import Material, squeeze
 
@@ -75,9 +88,11 @@ def _cmd_squeeze(args):
         e = extrapolated_squeeze(surface, grasp, args.squeeze, Material(args.E, args.nu, args.model), size_near_m=args.refine,
                                  friction=friction, n_steps=args.steps)
         r = e.finer
+        _warn_if_turned(r, args.squeeze)
         print(json.dumps({"force_n": e.force_n, "levels": {"size_near_m": e.sizes_m, "force_n": e.forces_n, "n_tets": e.n_tets,
                                                             "seconds": [round(t, 4) for t in e.seconds]},
                           "order": e.order, "calibrated": not off, "initial_gap_m": r.initial_gap_m, "final_gap_m": r.steps[-1].gap_m,
+                          "rotation_rad": r.rotation_rad(),
                           "seconds": round(sum(e.seconds), 4)}))
         return
     if args.refine is not None:
@@ -88,6 +103,7 @@ def _cmd_squeeze(args):
         mesh, args.center, args.closing, args.approach, args.squeeze, Material(args.E, args.nu, args.model), friction=friction, n_steps=args.steps,
         contact=args.contact,
     )
+    _warn_if_turned(r, args.squeeze)
     print(
         json.dumps(
             {
@@ -98,6 +114,7 @@ def _cmd_squeeze(args):
                 "contact_nodes": [len(n) for n in r.steps[-1].contact_nodes],
                 "n_tets": mesh.n_tets,
                 "order": mesh.order,
+                "rotation_rad": r.rotation_rad(),
                 "seconds": round(r.seconds, 4),
             }
         )

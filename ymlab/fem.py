@@ -253,6 +253,44 @@ class FEMSqueezeResult:
         """The deformed boundary (trimesh) at a load step."""
         return self.mesh.surface(self.steps[step].displacement_m)
 
+    def rotation_rad(self, step: int = -1) -> float:
+        """How far the object turns in the pads by a load step: |ω| (rad) of :func:`mean_rotation`."""
+        return float(np.linalg.norm(mean_rotation(self.mesh, self.steps[step].displacement_m)))
+
+    def rotation_error_m(self, step: int = -1) -> float:
+        """How far the linear model's kinematics misplaces the node furthest from the centroid under the object's
+        turn: ω² R / 2 (m). Linear kinematics follows a rotation ω only to first order, u = ω × x moves a point R
+        from the axis off its circle by about ω² R / 2; the Neo-Hookean model's kinematics is exact (0 here)."""
+        if self.material.model != "linear":
+            return 0.0
+        radius = float(np.linalg.norm(self.mesh.nodes - self.mesh.nodes.mean(axis=0), axis=1).max())
+        return 0.5 * self.rotation_rad(step) ** 2 * radius
+
+
+def mean_rotation(mesh, displacement_m) -> np.ndarray:
+    """The volume average of the infinitesimal rotation of a displacement field u (m, (N, 3) or 3N) on a four- or
+    ten-node tetrahedral mesh: ω = (1/2V) ∫ curl u dV (rad, a 3-vector), the body's rigid turn. Exact for both
+    orders, from ∫ ∇u dV = Σ_a u_a ⊗ ∫ ∇N_a dV per element: V ∇L_a at a four-node element's corner a; 0 at a
+    ten-node element's corner and V (∇L_i + ∇L_j) at its edge node ij (L: barycentric coordinates)."""
+    from .meshes import TET10_EDGES
+
+    u = np.asarray(displacement_m, float).reshape(-1, 3)
+    if len(u) != mesh.n_nodes:
+        raise ValueError(f"a displacement per node is needed: {len(u)} for {mesh.n_nodes} nodes")
+    corners = mesh.tets[:, :4]
+    X = mesh.nodes[corners]  # (M, 4, 3)
+    J = np.transpose(X[:, 1:] - X[:, :1], (0, 2, 1))  # columns X_k - X_0
+    grad = np.linalg.inv(J)  # row k: ∇L_{k+1}
+    grad = np.concatenate([-grad.sum(axis=1, keepdims=True), grad], axis=1)  # (M, 4, 3): ∇L_0 … ∇L_3
+    vol = mesh.volumes
+    if mesh.tets.shape[1] == 4:
+        H = np.einsum("m,map,maq->pq", vol, u[corners], grad)
+    else:
+        edge_grad = grad[:, TET10_EDGES[:, 0]] + grad[:, TET10_EDGES[:, 1]]  # (M, 6, 3)
+        H = np.einsum("m,map,maq->pq", vol, u[mesh.tets[:, 4:]], edge_grad)
+    H /= vol.sum()  # mean ∂u_p/∂x_q
+    return 0.5 * np.array([H[2, 1] - H[1, 2], H[0, 2] - H[2, 0], H[1, 0] - H[0, 1]])
+
 
 # --------------------------------------------------------------------------------------------- contact
 CONTACT_BANDS = ((1e-8, 1e-8), (1e-6, 1e-6), (1e-4, 1e-4), (1e-2, 1e-4))
@@ -745,7 +783,10 @@ def squeeze(
     past the object's width, pads that touch nothing, a bad frame or a grasp that cannot hold the object (a pad
     without force at a load step after the first that held: steps before it, as a tilted pad touching at one
     corner node, do not count), and
-    :class:`ContactConvergenceError` (naming the load step) if the contact iteration does not converge. BLAS runs on ``$YMLAB_BLAS_THREADS`` threads (1 by default; :mod:`ymlab.threads`).
+    :class:`ContactConvergenceError` (naming the load step) if the contact iteration does not converge. A grasp that
+    holds may still turn the object: the linear model follows a turn only to first order, and
+    :meth:`FEMSqueezeResult.rotation_error_m` says by how much it misplaces the object (frictionless, a box
+    turned 10° in the pads turns 7° and is misplaced by a quarter of the pads' travel; with μ 0.7 it hardly turns). BLAS runs on ``$YMLAB_BLAS_THREADS`` threads (1 by default; :mod:`ymlab.threads`).
     """
     t0 = time.perf_counter()
     if not isinstance(material, Material):
