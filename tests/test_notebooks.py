@@ -626,6 +626,21 @@ def test_20_four_levels(quick_run):
         assert unc[name]["n"] == len(conf["rows"]) and unc[name]["max abs"] == pytest.approx(max(moved), rel=1e-9)
     # the default pair is scored on every grasp against the fixed-order value, on the reliable ones against g∞
     assert unc["default_against_fixed_order"]["n"] == len(conf["rows"]) and unc["default_against_own_order"]["n"] == len(ok)
+    # section 7: a fifth level; the five-level reference (Richardson on the three finest) recomputed from the rows
+    five, new = r["five_levels"], f"g_level{p['LEVELS']}"
+    sizes5 = [p["SIZE_NEAR_M"] * 1e3 * 2 ** (-k / 2) for k in range(p["LEVELS"] + 1)]
+    assert five["sizes_near_mm"] == pytest.approx(sizes5) and [row["object"] for row in five["rows"]] == r["objects"]
+    for row, c in zip(five["rows"], conf["rows"]):
+        g = [c[f"g_level{k}"] for k in range(p["LEVELS"])] + [row[new]]
+        assert math.isfinite(row[new]) and row[new] > 0 and row["monotone_five"] == monotone_sequence(g)
+        assert row["order_five"] == pytest.approx(observed_orders(sizes5, g)[-1], nan_ok=True)
+        fixed_new = g[-1] + (g[-1] - g[-2]) / (math.sqrt(2) ** EXTRAPOLATION_ORDER - 1)
+        assert row["g_finest_pair_fixed_order_five"] == pytest.approx(fixed_new, rel=1e-12)
+        if row["reliable_five"]:
+            assert row["g_inf_five"] == pytest.approx(g[-1] + (g[-1] - g[-2]) / (math.sqrt(2) ** row["order_five"] - 1), rel=1e-9)
+            assert row["fixed_over_five_minus_1"] == pytest.approx(finest_pair(c, EXTRAPOLATION_ORDER) / row["g_inf_five"] - 1, rel=1e-9, abs=1e-12)
+    assert five["reliable"] == sum(bool(row["reliable_five"]) for row in five["rows"])
+    assert five["default_against_five"]["n"] == five["reliable"] and five["default_against_fixed_order_five"]["n"] == len(conf["rows"])
 
 
 def test_20_package_order_is_the_one_the_committed_full_run_chose():
