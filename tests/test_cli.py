@@ -139,4 +139,4 @@ def test_squeeze_warns_where_the_object_turns_beyond_linear_kinematics():
     assert free.returncode == held.returncode == flush.returncode == 0
     assert json.loads(free.stdout)["rotation_rad"] > 0.05 and "warning: the object turns by" in free.stderr  # measured: 0.086 rad
     for r in (held, flush):
-        assert json.loads(r.stdout)["rotation_rad"] < 0.01 and "turns" not in r.stderr  # measured: 0.0023 and 0.0007 rad
+        assert json.loads(r.stdout)["rotation_rad"] < 0.01 and "warning: the object turns by" not in r.stderr  # measured: 0.0023, 0.0007 rad

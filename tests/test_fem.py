@@ -668,22 +668,28 @@ def test_a_box_squeezed_corner_to_corner_is_refused_where_friction_cannot_hold_i
 
 def test_mean_rotation_is_exact_for_rigid_turns_and_blind_to_strain():
     """ω = (1/2V) ∫ curl u dV: a rigid turn plus a translation gives its ω back, a symmetric strain field none, on
-    four- and ten-node tetrahedra; on ten-node ones also a quadratic field, u = (y², 0, 0), whose curl is −2y ẑ."""
+    four- and ten-node tetrahedra; on ten-node ones also a quadratic field, u = (y², 0, 0), whose curl is −2y ẑ, so
+    ω_z is minus the volume centroid's y. The box's nodes are jittered: on its axis-aligned faces u_x would be
+    constant where ∂u_x/∂y is integrated, and the corners alone would give the right mean."""
     from ymlab.fem import mean_rotation
     from ymlab.meshes import box_tet_mesh
 
     rng = np.random.default_rng(3)
-    linear = box_tet_mesh((0.04, 0.03, 0.02), (4, 3, 2))
-    linear = type(linear)(linear.nodes + [0.01, 0.02, 0.0], linear.tets)  # off the origin: y's mean is 0.02 m
+    box = box_tet_mesh((0.04, 0.03, 0.02), (4, 3, 2))
+    linear = type(box)(box.nodes + [0.01, 0.02, 0.0] + np.random.default_rng(0).normal(scale=1.5e-3, size=box.nodes.shape), box.tets)
+    assert np.all(linear.volumes > 0.2 * box.volumes.min())  # jittered, not folded
     omega, shift, strain = rng.normal(scale=0.05, size=3), rng.normal(scale=1e-3, size=3), rng.normal(scale=0.01, size=(3, 3))
     for mesh in (linear, linear.quadratic()):
         X = mesh.nodes
         assert mean_rotation(mesh, shift + np.cross(omega, X)) == pytest.approx(omega, abs=1e-15)
-        assert np.abs(mean_rotation(mesh, X @ (strain + strain.T))).max() < 1e-16
+        assert np.abs(mean_rotation(mesh, X @ (strain + strain.T))).max() < 1e-13 * np.abs(strain).max()
     quadratic = linear.quadratic()
     u = np.zeros_like(quadratic.nodes)
     u[:, 0] = quadratic.nodes[:, 1] ** 2
-    assert mean_rotation(quadratic, u) == pytest.approx([0, 0, -0.02], abs=1e-15)  # ω_z = −½ ∂u_x/∂y = −y, averaged
+    y_centroid = linear.volumes @ linear.nodes[linear.tets][:, :, 1].mean(axis=1) / linear.volumes.sum()
+    assert mean_rotation(quadratic, u) == pytest.approx([0, 0, -y_centroid], abs=1e-15)  # ω_z = −½ ∂u_x/∂y = −y, averaged
+    corners_only = mean_rotation(linear, u[: linear.n_nodes])  # the same field on four-node elements: not exact
+    assert abs(corners_only[2] + y_centroid) > 1e-6
     with pytest.raises(ValueError, match="a displacement per node"):
         mean_rotation(linear, u)
 

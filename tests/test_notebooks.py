@@ -630,6 +630,7 @@ def test_20_four_levels(quick_run):
     five, new = r["five_levels"], f"g_level{p['LEVELS']}"
     sizes5 = [p["SIZE_NEAR_M"] * 1e3 * 2 ** (-k / 2) for k in range(p["LEVELS"] + 1)]
     assert five["sizes_near_mm"] == pytest.approx(sizes5) and [row["object"] for row in five["rows"]] == r["objects"]
+    closer = 0
     for row, c in zip(five["rows"], conf["rows"]):
         g = [c[f"g_level{k}"] for k in range(p["LEVELS"])] + [row[new]]
         assert math.isfinite(row[new]) and row[new] > 0 and row["monotone_five"] == monotone_sequence(g)
@@ -639,6 +640,15 @@ def test_20_four_levels(quick_run):
         if row["reliable_five"]:
             assert row["g_inf_five"] == pytest.approx(g[-1] + (g[-1] - g[-2]) / (math.sqrt(2) ** row["order_five"] - 1), rel=1e-9)
             assert row["fixed_over_five_minus_1"] == pytest.approx(finest_pair(c, EXTRAPOLATION_ORDER) / row["g_inf_five"] - 1, rel=1e-9, abs=1e-12)
+        # each reference's prediction of the new level, g∞ + (g₃ − g∞)·√2^−p, made before it
+        fixed = finest_pair(c, EXTRAPOLATION_ORDER)
+        pred_fixed = fixed + (g[-2] - fixed) * math.sqrt(2) ** -EXTRAPOLATION_ORDER
+        assert row["new_over_predicted_fixed_minus_1"] == pytest.approx(g[-1] / pred_fixed - 1, rel=1e-9, abs=1e-12)
+        if c["reliable"]:
+            pred_own = c["g_extrapolated"] + (g[-2] - c["g_extrapolated"]) * math.sqrt(2) ** -c["order"]
+            assert row["new_over_predicted_own_minus_1"] == pytest.approx(g[-1] / pred_own - 1, rel=1e-9, abs=1e-12)
+            closer += abs(g[-1] / pred_fixed - 1) < abs(g[-1] / pred_own - 1)
+    assert five["predicted_both_ways"] == len(ok) and five["closer_to_fixed_order_prediction"] == closer
     assert five["reliable"] == sum(bool(row["reliable_five"]) for row in five["rows"])
     assert five["default_against_five"]["n"] == five["reliable"] and five["default_against_fixed_order_five"]["n"] == len(conf["rows"])
 

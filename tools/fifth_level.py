@@ -1,5 +1,5 @@
-"""A fifth refinement level (0.5 mm at the contacts) for the notebook 20 grasps whose two extrapolations of the
-same four levels disagree most (section 6): Richardson with the grasp's own observed order against the finest pair
+"""A fifth refinement level (0.5 mm at the contacts) for notebook 20's grasps, those whose two extrapolations of
+the same four levels disagree most first (section 6): Richardson with the grasp's own observed order against the finest pair
 with the package's fixed order. Each predicts g on the next level before it is made, g₄ = g∞ + (g₃ − g∞)·r^−p
 (r = √2), so the new level says which one the sequence follows. The grasps are chosen by a rule fixed here before
 any fifth level exists: the ``N_GRASPS`` largest |own / fixed − 1| in the committed ``figures/20_conforming.csv``
@@ -12,7 +12,10 @@ The level is notebook 20's outline-following mesh on its size field scaled once 
 as the other levels (3 mm, friction 0.7), cached in ``data/20_four_levels`` (a rerun reads it back). Writes
 ``figures/20_fifth_level.csv`` and ``.json`` and prints the JSON as one line: per grasp the measured g₄, both
 predictions, the orders of the new finest triple (1, 0.71, 0.5 mm), the five-level g∞, and each four-level
-reference against it. Usage: python tools/fifth_level.py [N_GRASPS]   (about 10-30 min per grasp here)
+reference against it; notebook 20's default pair (2 + 1.41 mm, order 1.2, from ``figures/20_reference_uncertainty.csv``)
+against the five-level g∞ and the new finest pair with the fixed order; and a ``summary`` of those scores.
+Notebook 20's section 7 reads the same levels back from the cache. Usage: python tools/fifth_level.py [N_GRASPS]
+(15-30 min per grasp here, two at a time, about 14 GB)
 """
 import json
 import sys

@@ -39,14 +39,12 @@ def _vec(text: str):
 def _warn_if_turned(result, squeeze_m: float, tolerance: float = 0.02) -> None:
     """A warning on stderr where the object turns so far in the pads that the linear model's kinematics misplaces
     it by more than ``tolerance`` of each pad's travel (``FEMSqueezeResult.rotation_error_m``)."""
-    import sys
-
     error = result.rotation_error_m()
     if error > tolerance * squeeze_m / 2:
+        remedies = "give the pads friction or a grasp that does not turn" + ("" if getattr(result.mesh, "order", 1) == 2 else ", or --model neohookean")
         print(f"warning: the object turns by {math.degrees(result.rotation_rad()):.1f} degrees in the pads, which linear kinematics "
               f"follows only to first order (it misplaces the object by up to {error * 1e3:.3g} mm, {error / (squeeze_m / 2):.0%} of each "
-              "pad's travel): the force is not reliable; give the pads friction, a grasp that does not turn, or --model neohookean",
-              file=sys.stderr)
+              f"pad's travel): the force is not reliable; {remedies}", file=sys.stderr)
 
 
 def _cmd_squeeze(args):

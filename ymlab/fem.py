@@ -254,16 +254,20 @@ class FEMSqueezeResult:
         return self.mesh.surface(self.steps[step].displacement_m)
 
     def rotation_rad(self, step: int = -1) -> float:
-        """How far the object turns in the pads by a load step: |ω| (rad) of :func:`mean_rotation`."""
+        """How far the object turns in the pads by a load step: |ω| (rad) of :func:`mean_rotation` (for the
+        Neo-Hookean model, whose displacements are finite, the skew part of the mean gradient: about sin θ)."""
         return float(np.linalg.norm(mean_rotation(self.mesh, self.steps[step].displacement_m)))
 
     def rotation_error_m(self, step: int = -1) -> float:
-        """How far the linear model's kinematics misplaces the node furthest from the centroid under the object's
-        turn: ω² R / 2 (m). Linear kinematics follows a rotation ω only to first order, u = ω × x moves a point R
-        from the axis off its circle by about ω² R / 2; the Neo-Hookean model's kinematics is exact (0 here)."""
+        """An upper estimate of how far the linear model's kinematics misplaces the object under its turn:
+        ω² R / 2 (m), R the largest distance of a node from the volume centroid. Linear kinematics follows a
+        rotation ω only to first order: u = ω × x moves a point R from the axis off its circle by about ω² R / 2.
+        The Neo-Hookean model's kinematics is exact (0 here)."""
         if self.material.model != "linear":
             return 0.0
-        radius = float(np.linalg.norm(self.mesh.nodes - self.mesh.nodes.mean(axis=0), axis=1).max())
+        corners = self.mesh.nodes[self.mesh.tets[:, :4]].mean(axis=1)
+        centroid = self.mesh.volumes @ corners / self.mesh.volumes.sum()
+        radius = float(np.linalg.norm(self.mesh.nodes - centroid, axis=1).max())
         return 0.5 * self.rotation_rad(step) ** 2 * radius
 
 
@@ -278,10 +282,7 @@ def mean_rotation(mesh, displacement_m) -> np.ndarray:
     if len(u) != mesh.n_nodes:
         raise ValueError(f"a displacement per node is needed: {len(u)} for {mesh.n_nodes} nodes")
     corners = mesh.tets[:, :4]
-    X = mesh.nodes[corners]  # (M, 4, 3)
-    J = np.transpose(X[:, 1:] - X[:, :1], (0, 2, 1))  # columns X_k - X_0
-    grad = np.linalg.inv(J)  # row k: ∇L_{k+1}
-    grad = np.concatenate([-grad.sum(axis=1, keepdims=True), grad], axis=1)  # (M, 4, 3): ∇L_0 … ∇L_3
+    grad = shape_gradients(getattr(mesh, "linear", mesh))  # (M, 4, 3): ∇L_0 … ∇L_3 of the corner tetrahedra
     vol = mesh.volumes
     if mesh.tets.shape[1] == 4:
         H = np.einsum("m,map,maq->pq", vol, u[corners], grad)
@@ -786,7 +787,7 @@ def squeeze(
     :class:`ContactConvergenceError` (naming the load step) if the contact iteration does not converge. A grasp that
     holds may still turn the object: the linear model follows a turn only to first order, and
     :meth:`FEMSqueezeResult.rotation_error_m` says by how much it misplaces the object (frictionless, a box
-    turned 10° in the pads turns 7° and is misplaced by a quarter of the pads' travel; with μ 0.7 it hardly turns). BLAS runs on ``$YMLAB_BLAS_THREADS`` threads (1 by default; :mod:`ymlab.threads`).
+    turned 10° in the pads turns 7° and is misplaced by a quarter of each pad's travel; with μ 0.7 it hardly turns). BLAS runs on ``$YMLAB_BLAS_THREADS`` threads (1 by default; :mod:`ymlab.threads`).
     """
     t0 = time.perf_counter()
     if not isinstance(material, Material):
