@@ -15,7 +15,7 @@ predictions, the orders of the new finest triple (1, 0.71, 0.5 mm), the five-lev
 reference against it; notebook 20's default pair (2 + 1.41 mm, order 1.2, from ``figures/20_reference_uncertainty.csv``)
 against the five-level g∞ and the new finest pair with the fixed order; and a ``summary`` of those scores.
 Notebook 20's section 7 reads the same levels back from the cache. Usage: python tools/fifth_level.py [N_GRASPS]
-(15-30 min per grasp here, two at a time, about 14 GB)
+(9-31 min per grasp here, two at a time, about 14 GB)
 """
 import json
 import sys
