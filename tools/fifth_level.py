@@ -26,7 +26,8 @@ import numpy as np
 import pandas as pd
 
 from ymlab.meshes import SizeField
-from ymlab.references import EXTRAPOLATION_ORDER, fixed_order_extrapolation, mesh_bias_cases, richardson, thesis_and_family_cases
+from ymlab.references import (EXTRAPOLATION_ORDER, fixed_order_extrapolation, mesh_bias_cases, predicted_next_level, richardson,
+                              thesis_and_family_cases)
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / "data" / "20_four_levels"  # the notebook's
@@ -42,11 +43,6 @@ def chosen(conf: pd.DataFrame, n: int) -> pd.DataFrame:
     conf = conf.assign(g_fixed=fixed, disagreement=(conf.g_extrapolated / fixed - 1).where(ok))
     order = list(conf[ok].disagreement.abs().sort_values(ascending=False).index) + list(conf.index[~ok])
     return conf.reindex(order[:n])
-
-
-def predicted_next(g_inf, g_finest, order):
-    """g on the next level if the error is C·hᵖ: g∞ + (g_finest − g∞)·r^−p."""
-    return g_inf + (g_finest - g_inf) * R ** -order
 
 
 if __name__ == "__main__":
@@ -67,8 +63,8 @@ if __name__ == "__main__":
         rows.append(dict(object=c.object, grasp=int(c.grasp), n_tets_level4=int(f["n_tets_level4"]), seconds_level4=f["seconds_level4"],
                          g_level3=g[3], g_level4=g[4], last_step=g[4] / g[3] - 1,
                          own_order=c.order, g_inf_own=c.g_extrapolated, g_inf_fixed=c.g_fixed,
-                         predicted_own=predicted_next(c.g_extrapolated, g[3], c.order),
-                         predicted_fixed=predicted_next(c.g_fixed, g[3], EXTRAPOLATION_ORDER),
+                         predicted_own=predicted_next_level(c.g_extrapolated, g[3], R, c.order),
+                         predicted_fixed=predicted_next_level(c.g_fixed, g[3], R, EXTRAPOLATION_ORDER),
                          order_new=five.order, reliable_new=five.reliable, g_inf_five=five.value if five.reliable else np.nan,
                          g_fixed_new=fixed_order_extrapolation(g[3], g[4], R, EXTRAPOLATION_ORDER)))
     t = pd.DataFrame(rows)

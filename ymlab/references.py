@@ -193,6 +193,12 @@ def fixed_order_extrapolation(coarse, fine, ratio: float, order: float = EXTRAPO
     return float(out) if out.ndim == 0 else out
 
 
+def predicted_next_level(g_inf, g_finest, ratio: float, order):
+    """g on the next finer mesh (size / ``ratio``) if the error goes as C·hᵖ: g∞ + (g_finest − g∞)·r^−p, what a
+    reference g∞ of order p predicts before that mesh is made (arrays and per-element orders work element-wise)."""
+    return g_inf + (g_finest - g_inf) * ratio ** -np.asarray(order, float)
+
+
 def best_extrapolation_order(coarse, fine, reference, ratio: float, orders=EXTRAPOLATION_ORDERS) -> float:
     """The order in ``orders`` whose :func:`fixed_order_extrapolation` of each grasp's (coarse, fine) values lies
     closest to its ``reference`` (e.g. a converged g∞): the smallest median |relative error|, the lowest such order on a tie."""
