@@ -640,6 +640,11 @@ def test_20_four_levels(quick_run):
         if row["reliable_five"]:
             assert row["g_inf_five"] == pytest.approx(g[-1] + (g[-1] - g[-2]) / (math.sqrt(2) ** row["order_five"] - 1), rel=1e-9)
             assert row["fixed_over_five_minus_1"] == pytest.approx(finest_pair(c, EXTRAPOLATION_ORDER) / row["g_inf_five"] - 1, rel=1e-9, abs=1e-12)
+        # the reference from here on: the five-level value where reliable, else the fixed order on the new finest pair
+        assert row["g_reference"] == pytest.approx(row["g_inf_five"] if row["reliable_five"] else fixed_new, rel=1e-12)
+        assert row["reference"] == ("five levels" if row["reliable_five"] else "finest pair, fixed order")
+        default = (1 + row["default_over_fixed_five_minus_1"]) * fixed_new  # the same default pair, scored against both
+        assert row["default_over_reference_minus_1"] == pytest.approx(default / row["g_reference"] - 1, rel=1e-9, abs=1e-12)
         # each reference's prediction of the new level, g∞ + (g₃ − g∞)·√2^−p, made before it
         fixed = finest_pair(c, EXTRAPOLATION_ORDER)
         pred_fixed = fixed + (g[-2] - fixed) * math.sqrt(2) ** -EXTRAPOLATION_ORDER
@@ -651,6 +656,7 @@ def test_20_four_levels(quick_run):
     assert five["predicted_both_ways"] == len(ok) and five["closer_to_fixed_order_prediction"] == closer
     assert five["reliable"] == sum(bool(row["reliable_five"]) for row in five["rows"])
     assert five["default_against_five"]["n"] == five["reliable"] and five["default_against_fixed_order_five"]["n"] == len(conf["rows"])
+    assert five["default_against_reference"]["n"] == len(conf["rows"]) and five["five_against_fixed_order_five"]["n"] == five["reliable"]
 
 
 def test_20_package_order_is_the_one_the_committed_full_run_chose():
@@ -668,7 +674,7 @@ def test_20_package_order_is_the_one_the_committed_full_run_chose():
 
 
 def test_21_quadratic_elements(quick_run):
-    """Ten-node tetrahedra against notebook 20's committed reference: the ratios are g over that reference (read
+    """Ten-node tetrahedra against notebook 20's committed five-level reference: the ratios are g over that reference (read
     back here), the ball is bracketed by the two discretisations, and on every mesh the ten-node force is the lower
     and the closer to the reference."""
     from pathlib import Path
@@ -679,11 +685,12 @@ def test_21_quadratic_elements(quick_run):
     p = QUICK_PARAMETERS["21_quadratic_elements"]
     assert r["grasps"] == len(r["rows"]) == len(p["THESIS_OBJECTS"]) * p["THESIS_GRASPS"] + p["FAMILY_MEMBERS"]
     assert r["objects"] == ["lemon"] and r["sizes_near_mm"] == pytest.approx([4.0, 2 * 2 ** 0.5])
-    ref = pd.read_csv(Path(__file__).parents[1] / "figures" / "20_conforming.csv").set_index(["object", "grasp"])
-    for row in r["rows"]:
+    ref = pd.read_csv(Path(__file__).parents[1] / "figures" / "20_five_levels.csv").set_index(["object", "grasp"])
+    for row in r["rows"]:  # notebook 20's rule: the five-level g∞ where reliable, else the finest pair with the fixed order
         best = ref.loc[(row["object"], row["grasp"])]
-        g_ref = best.g_extrapolated if best.reliable else best.g_level3
-        assert row["g_ref"] == pytest.approx(g_ref, rel=1e-12) and row["ref_reliable"] == bool(best.reliable)
+        g_ref = best.g_inf_five if best.reliable_five else best.g_finest_pair_fixed_order_five
+        assert row["g_ref"] == pytest.approx(g_ref, rel=1e-12) and row["ref_reliable"]
+        assert row["ref_kind"] == ("five levels" if best.reliable_five else "finest pair, fixed order")
         for mesh in ("mesh", "level-2", "level-1"):
             linear, quadratic = row[f"linear_{mesh}_over_ref"], row[f"quadratic_{mesh}_over_ref"]
             assert 0.5 < quadratic < linear < 2 and abs(quadratic - 1) < abs(linear - 1)
