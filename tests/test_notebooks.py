@@ -614,8 +614,11 @@ def test_20_four_levels(quick_run):
     # section 6: the same four levels extrapolated from the finest pair with the package's order, recomputed here
     unc, top = r["reference_uncertainty"], p["LEVELS"] - 1
 
+    def finest_pair_at(c, k, order):  # the fixed-order value of levels k - 1 and k
+        return c[f"g_level{k}"] + (c[f"g_level{k}"] - c[f"g_level{k - 1}"]) / (math.sqrt(2) ** order - 1)
+
     def finest_pair(c, order):
-        return c[f"g_level{top}"] + (c[f"g_level{top}"] - c[f"g_level{top - 1}"]) / (math.sqrt(2) ** order - 1)
+        return finest_pair_at(c, top, order)
 
     own = [abs(c["g_extrapolated"] / finest_pair(c, EXTRAPOLATION_ORDER) - 1) for c in ok]
     assert unc["own_order_vs_fixed_order"]["n"] == len(own)
@@ -657,6 +660,16 @@ def test_20_four_levels(quick_run):
     assert five["reliable"] == sum(bool(row["reliable_five"]) for row in five["rows"])
     assert five["default_against_five"]["n"] == five["reliable"] and five["default_against_fixed_order_five"]["n"] == len(conf["rows"])
     assert five["default_against_reference"]["n"] == len(conf["rows"]) and five["five_against_fixed_order_five"]["n"] == five["reliable"]
+    # each level and each pair of the four (fixed order) against the reference, recomputed from the rows
+    refs = [row["g_reference"] for row in five["rows"]]
+    for k in range(p["LEVELS"] - 1):
+        pair = [finest_pair_at(c, k + 1, EXTRAPOLATION_ORDER) / ref - 1 for c, ref in zip(conf["rows"], refs)]
+        score = five["pairs_against_reference"][f"{sizes5[k]:.2f} + {sizes5[k + 1]:.2f} mm"]
+        assert score["n"] == len(pair) and score["max abs"] == pytest.approx(max(map(abs, pair)), rel=1e-9)
+        assert score["within 2%"] == sum(abs(e) <= 0.02 for e in pair)
+    for k in range(p["LEVELS"]):
+        level = [c[f"g_level{k}"] / ref - 1 for c, ref in zip(conf["rows"], refs)]
+        assert five["levels_against_reference"][f"{sizes5[k]:.2f} mm"]["median abs"] == pytest.approx(np.median(np.abs(level)), rel=1e-9)
 
 
 def test_20_package_order_is_the_one_the_committed_full_run_chose():
