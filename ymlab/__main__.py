@@ -335,7 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--extrapolate", action="store_true",
                    help="with --refine: squeeze on two outline-following meshes, SIZE_M and SIZE_M/sqrt(2), and extrapolate the force "
                         "with the order notebook 20 measured at 0.002, a 0.003 squeeze, nu 0.3, friction 0.7, linear (there within 2 per cent of "
-                        "the converged for 9 of 12 grasps against a five-level reference, 14 of 16 against the fixed-order 0.71 + 0.5 mm pair; about 9 s; "
+                        "the converged for 17 of 22 grasps against notebook 20's five-level reference, 19 of 22 against the fixed-order 0.71 + 0.5 mm pair; about 9 s; "
                         "elsewhere a warning and calibrated false); "
                         "force_n is the extrapolated force, levels the two meshes'")
     p.add_argument("--contact", default="node", choices=list(CONTACTS),
