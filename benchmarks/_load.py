@@ -1,5 +1,5 @@
 """Helpers shared by the benchmarks: a second process that keeps one core busy; the peak memory of the
-worker processes."""
+worker processes; notebook 20's grasps."""
 import contextlib
 import subprocess
 import sys
@@ -58,3 +58,21 @@ def fresh_folder(folder: str | None) -> tuple:
     if path.exists():
         shutil.rmtree(path)
     return path, bool(folder)
+
+
+def notebook20_cases(which: str, objects=("banana", "lemon", "orange", "rectangle")):
+    """(object name, sampler, grasp index) of the grasps to squeeze: notebook 20's 22 (``"notebook20"``: 3 per thesis
+    object, thesis sampler seed 1, and the first grasp of the family's first 10 members, broad sampler μ = 0.3) or
+    its 12 on the thesis's objects alone (``"thesis"``) or the first per thesis object (``"first"``)."""
+    from ymlab.configs import SqueezeConfig
+    from ymlab.dataset import family_dataset_config, max_grasp_width_m
+    from ymlab.grasps import GraspSamplerConfig
+
+    thesis = GraspSamplerConfig(n_grasps=3, seed=1)
+    if which == "first":
+        return [(name, thesis, 0) for name in objects]
+    if which == "thesis":
+        return [(name, thesis, k) for name in objects for k in range(3)]
+    family = GraspSamplerConfig(n_grasps=1, mu=0.3, seed=1, max_width_m=max_grasp_width_m(SqueezeConfig()))
+    return ([(name, thesis, k) for name in objects for k in range(3)]
+            + [(name, family, 0) for name in family_dataset_config(10).objects])

@@ -1,10 +1,11 @@
 """Benchmark: the two-level extrapolated squeeze (``references.extrapolated_squeeze``, ``python -m ymlab squeeze
 --refine 0.002 --extrapolate``), 3 mm, on one core, meshing both outline-following levels included: seconds per
-grasp and the force per pascal against notebook 20's converged g∞ (``figures/20_conforming.csv``, where its
-extrapolation is reliable). ``--cases first`` (default): the first grasp per thesis object that notebook 20 refines
-(thesis sampler, seed 1); ``--cases notebook20``: all 22 of its grasps (3 per thesis object and the first grasp of
-the family's first 10 members, broad sampler), those with a reliable g∞ scored. Prints one JSON line. Issue 12's
-target: within 2 % of g∞ at ≤ 1 s median per grasp.
+grasp, split into gmsh's meshing and the rest (the FEM squeeze), and the force per pascal against notebook 20's
+reference (``g_reference`` of ``figures/20_five_levels.csv``: the five-level Richardson value, 1 to 0.5 mm, where
+reliable, else the fixed order on the 0.71 + 0.5 mm pair). ``--cases first`` (default): the first grasp per thesis
+object that notebook 20 refines (thesis sampler, seed 1); ``--cases notebook20``: all 22 of its grasps (3 per thesis
+object and the first grasp of the family's first 10 members, broad sampler). Prints one JSON line. Issue 12's
+target: within 2 % of the converged value at ≤ 1 s median per grasp.
 Usage: python benchmarks/extrapolated_squeeze.py [--size-near 2e-3] [--cases first|notebook20] [--n-steps 20]
                                                  [--objects banana lemon orange rectangle]
 """
@@ -16,19 +17,7 @@ import statistics
 import time
 from pathlib import Path
 
-
-def cases(which: str, objects):
-    """(object name, sampler, grasp index) of the grasps to squeeze: notebook 20's (``notebook20``) or the first per object."""
-    from ymlab.configs import SqueezeConfig
-    from ymlab.dataset import family_dataset_config, max_grasp_width_m
-    from ymlab.grasps import GraspSamplerConfig
-
-    thesis = GraspSamplerConfig(n_grasps=3, seed=1)
-    if which == "first":
-        return [(name, thesis, 0) for name in objects]
-    family = GraspSamplerConfig(n_grasps=1, mu=0.3, seed=1, max_width_m=max_grasp_width_m(SqueezeConfig()))
-    return ([(name, thesis, k) for name in objects for k in range(3)]
-            + [(name, family, 0) for name in family_dataset_config(10).objects])
+from _load import notebook20_cases
 
 
 def main():
@@ -50,28 +39,31 @@ def main():
     from ymlab.references import extrapolated_squeeze
     from ymlab.threads import blas_threads
 
-    table = Path(__file__).resolve().parents[1] / "figures" / "20_conforming.csv"
+    table = Path(__file__).resolve().parents[1] / "figures" / "20_five_levels.csv"
     ref = pd.read_csv(table) if table.exists() else None
     steps = {} if args.n_steps is None else {"n_steps": args.n_steps}
     rows = []
     with blas_threads():
-        for name, sampler, index in cases(args.cases, args.objects):
+        for name, sampler, index in notebook20_cases(args.cases, args.objects):
             surface = make_object(name)
             grasp = sample_grasps(surface, name, sampler)[index]
             t = time.perf_counter()
             e = extrapolated_squeeze(surface, grasp, 0.003, Material(1e5, 0.3), size_near_m=args.size_near, friction=0.7, **steps)
             seconds = time.perf_counter() - t  # cutting the surface included
-            g_inf = None
+            g_ref = None
             if ref is not None:
-                hit = ref[(ref.object == name) & (ref.grasp == index) & ref.reliable.fillna(False).astype(bool)]
-                g_inf = float(hit.g_extrapolated.iloc[0]) if len(hit) else None
+                hit = ref[(ref.object == name) & (ref.grasp == index)]
+                g_ref = float(hit.g_reference.iloc[0]) if len(hit) else None
             rows.append(dict(object=name, grasp=index, tets=e.n_tets, level_seconds=[round(s, 2) for s in e.seconds], seconds=round(seconds, 2),
-                             g_n_per_pa=e.force_n / 1e5, finer_over_g_inf=e.forces_n[1] / 1e5 / g_inf if g_inf else None,
-                             over_g_inf=e.force_n / 1e5 / g_inf if g_inf else None))
-    errors = [abs(row["over_g_inf"] - 1) for row in rows if row["over_g_inf"] is not None]
+                             mesh_seconds=round(sum(e.mesh_seconds), 2), g_n_per_pa=e.force_n / 1e5,
+                             finer_over_reference=e.forces_n[1] / 1e5 / g_ref if g_ref else None,
+                             over_reference=e.force_n / 1e5 / g_ref if g_ref else None))
+    errors = [abs(row["over_reference"] - 1) for row in rows if row["over_reference"] is not None]
     print(json.dumps(dict(benchmark="extrapolated_squeeze", cases=args.cases, size_near_m=args.size_near, order=e.order,
                           n_steps=args.n_steps, machine=f"{platform.machine()}, {mp.cpu_count()} cores", rows=rows,
                           seconds_median=statistics.median(row["seconds"] for row in rows), seconds_max=max(row["seconds"] for row in rows),
+                          mesh_seconds_median=statistics.median(row["mesh_seconds"] for row in rows),
+                          squeeze_seconds_median=statistics.median(row["seconds"] - row["mesh_seconds"] for row in rows),
                           scored=len(errors), within_2pct=sum(e <= 0.02 for e in errors),
                           median_abs_error=statistics.median(errors) if errors else None, max_abs_error=max(errors) if errors else None)))
 

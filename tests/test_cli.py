@@ -78,8 +78,11 @@ def test_squeeze_refined_around_the_grasp_gives_a_lower_force_than_the_dataset_m
     import json
 
     args = ("squeeze", "orange", "--closing", "0,0,1", "--approach", "1,0,0", "--squeeze", "0.003")
-    default = json.loads(cli(*args).stdout)
-    refined = json.loads(cli(*args, "--refine", "0.0015").stdout)
+    default_run, refined_run = cli(*args), cli(*args, "--refine", "0.0015")
+    default, refined = json.loads(default_run.stdout), json.loads(refined_run.stdout)
+    # the default mesh's force says on stderr that it is not converged and names the route that is; a refined one does not
+    assert "not mesh-converged" in default_run.stderr and "--refine 0.002 --extrapolate" in default_run.stderr
+    assert "not mesh-converged" not in refined_run.stderr
     assert refined["n_tets"] > default["n_tets"] and min(refined["contact_nodes"]) > 2 * max(default["contact_nodes"])
     assert 0.6 < refined["force_n"] / default["force_n"] < 0.95  # measured: 0.86
     # the refined mesh follows the pads' outline: a plain graded mesh's nodes stop short of it and press less

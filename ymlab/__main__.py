@@ -58,6 +58,9 @@ def _cmd_squeeze(args):
         raise ValueError("--quadratic squeezes ten-node tetrahedra with --model linear and --contact node, without --extrapolate")
     if args.refine is None:
         mesh = _mesh(args)
+        print(f"note: {args.object}: forces on this fTetWild mesh are not mesh-converged (on the thesis's objects its force per "
+              "pascal was 0.82-1.48 x the extrapolated one on notebook 05's 200 grasps); --refine 0.002 --extrapolate came within 2 per "
+              "cent of the converged for 17 of 22 grasps in notebook 20, in about 9 s", file=sys.stderr)
     else:
         import numpy as np
 
@@ -73,8 +76,6 @@ def _cmd_squeeze(args):
         surface = load_surface(args.object, args.scale)
     friction = math.inf if args.friction == "bonded" else float(args.friction)
     if args.extrapolate:
-        import sys
-
         from .references import extrapolated_squeeze, extrapolation_calibrated
 
         flags = dict(size_near_m="--refine", squeeze_m="--squeeze", nu="--nu", friction="--friction", model="--model")

@@ -328,8 +328,9 @@ def pad_conforming_mesh(surface, grasp, size, pads=None):
 class ExtrapolatedSqueeze:
     """A squeeze on two outline-following meshes √2 apart and the force extrapolated from them
     (:func:`extrapolated_squeeze`): ``force_n`` (N), each level's ``sizes_m`` near the contacts, ``forces_n``,
-    ``n_tets`` and ``seconds``, the ``order`` used, the finer level's :class:`ymlab.fem.FEMSqueezeResult` and the
-    flat tetrahedra left out of each level."""
+    ``n_tets`` and ``seconds`` (s, meshing and squeeze), the ``order`` used, the finer level's
+    :class:`ymlab.fem.FEMSqueezeResult`, the flat tetrahedra left out of each level and each level's
+    ``mesh_seconds`` (s, gmsh's meshing alone, part of ``seconds``)."""
 
     force_n: float
     sizes_m: list
@@ -339,6 +340,7 @@ class ExtrapolatedSqueeze:
     order: float
     finer: object
     flat_tets: list = dataclasses.field(default_factory=list)  # per level: flat tetrahedra left out (TetMesh.without_flat_tets)
+    mesh_seconds: list = dataclasses.field(default_factory=list)  # per level: seconds of meshing, part of ``seconds``
 
 
 def gmsh_mesh_or_error(mesh_level, level):
@@ -377,10 +379,11 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
     field = grasp_size_field(surface, [grasp], size_near_m, pads=pads)
     mesh_level = level_mesher(surface, grasp, pads, crease_deg=crease_deg)
     sizes, forces, tets, seconds, result = [], [], [], [], None
-    flat = []
+    flat, mesh_seconds = [], []
     for level in (field, field.scaled(ratio ** -1)):
         t = time.perf_counter()
         mesh, error = gmsh_mesh_or_error(mesh_level, level)  # as refinement_study meshes: what the order was measured on
+        mesh_seconds.append(time.perf_counter() - t)
         if error:
             raise ValueError(f"grasp {grasp.label}: gmsh could not mesh the surface cut along its pads' outline at "
                              f"{level.size_near_m:.3g} m ({error})")
@@ -390,7 +393,8 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
         size = level.size_near_m
         result = squeeze(mesh, squeeze_m=squeeze_m, material=material, pads=pads, **squeeze_kwargs, **grasp.squeeze_args())
         sizes.append(size), forces.append(result.force_n), tets.append(mesh.n_tets), seconds.append(time.perf_counter() - t)
-    return ExtrapolatedSqueeze(fixed_order_extrapolation(forces[0], forces[1], ratio, order), sizes, forces, tets, seconds, order, result, flat)
+    return ExtrapolatedSqueeze(fixed_order_extrapolation(forces[0], forces[1], ratio, order), sizes, forces, tets, seconds, order, result, flat,
+                                mesh_seconds)
 
 
 #: Changes where :func:`extrapolated_squeeze` gives another value for the same inputs, so that cached values are
