@@ -1,5 +1,5 @@
 """Helpers shared by the benchmarks: a second process that keeps one core busy; the peak memory of the
-worker processes; notebook 20's grasps."""
+worker processes; notebook 20's grasps and its reference."""
 import contextlib
 import subprocess
 import sys
@@ -76,3 +76,18 @@ def notebook20_cases(which: str, objects=("banana", "lemon", "orange", "rectangl
     family = GraspSamplerConfig(n_grasps=1, mu=0.3, seed=1, max_width_m=max_grasp_width_m(SqueezeConfig()))
     return ([(name, thesis, k) for name in objects for k in range(3)]
             + [(name, family, 0) for name in family_dataset_config(10).objects])
+
+
+def notebook20_reference() -> dict:
+    """Notebook 20's reference force per pascal (N/Pa) by (object name, grasp index): ``g_reference`` of the committed
+    ``figures/20_five_levels.csv`` (the five-level Richardson value where reliable, else the fixed order on the
+    0.71 + 0.5 mm pair); empty where the table is missing."""
+    from pathlib import Path
+
+    import pandas as pd
+
+    table = Path(__file__).resolve().parents[1] / "figures" / "20_five_levels.csv"
+    if not table.exists():
+        return {}
+    ref = pd.read_csv(table)
+    return {(name, int(grasp)): float(g) for name, grasp, g in zip(ref.object, ref.grasp, ref.g_reference)}

@@ -15,9 +15,8 @@ import multiprocessing as mp
 import platform
 import statistics
 import time
-from pathlib import Path
 
-from _load import notebook20_cases
+from _load import notebook20_cases, notebook20_reference
 
 
 def main():
@@ -31,7 +30,6 @@ def main():
         ap.error(f"--size-near must be in [5e-4, 1e-2] m, got {args.size_near}")
     if args.n_steps is not None and args.n_steps < 1:
         ap.error(f"--n-steps must be at least 1, got {args.n_steps}")
-    import pandas as pd
 
     from ymlab.fem import Material
     from ymlab.grasps import sample_grasps
@@ -39,8 +37,7 @@ def main():
     from ymlab.references import extrapolated_squeeze
     from ymlab.threads import blas_threads
 
-    table = Path(__file__).resolve().parents[1] / "figures" / "20_five_levels.csv"
-    ref = pd.read_csv(table) if table.exists() else None
+    ref = notebook20_reference()
     steps = {} if args.n_steps is None else {"n_steps": args.n_steps}
     rows = []
     with blas_threads():
@@ -50,10 +47,7 @@ def main():
             t = time.perf_counter()
             e = extrapolated_squeeze(surface, grasp, 0.003, Material(1e5, 0.3), size_near_m=args.size_near, friction=0.7, **steps)
             seconds = time.perf_counter() - t  # cutting the surface included
-            g_ref = None
-            if ref is not None:
-                hit = ref[(ref.object == name) & (ref.grasp == index)]
-                g_ref = float(hit.g_reference.iloc[0]) if len(hit) else None
+            g_ref = ref.get((name, index))
             rows.append(dict(object=name, grasp=index, tets=e.n_tets, level_seconds=[round(s, 2) for s in e.seconds], seconds=round(seconds, 2),
                              mesh_seconds=round(sum(e.mesh_seconds), 2), g_n_per_pa=e.force_n / 1e5,
                              finer_over_reference=e.forces_n[1] / 1e5 / g_ref if g_ref else None,

@@ -13,14 +13,12 @@ Usage: python benchmarks/shared_factorisation.py [--cases thesis|first|notebook2
 """
 import argparse
 import json
-import math
 import multiprocessing as mp
 import platform
 import statistics
 import time
-from pathlib import Path
 
-from _load import notebook20_cases
+from _load import notebook20_cases, notebook20_reference
 
 
 def main():
@@ -31,20 +29,19 @@ def main():
     args = ap.parse_args()
     if not 5e-4 <= args.size_near <= 1e-2:
         ap.error(f"--size-near must be in [5e-4, 1e-2] m, got {args.size_near}")
-    import pandas as pd
     import trimesh
 
     from ymlab.fem import Material, squeeze
     from ymlab.gripper import PadGeometry
     from ymlab.grasps import sample_grasps
-    from ymlab.meshes import SizeField, gmsh_tetrahedralize
+    from ymlab.meshes import gmsh_tetrahedralize
     from ymlab.objects import make_object
+    from ymlab.references import points_size_field
     from ymlab.threads import blas_threads
 
-    table = Path(__file__).resolve().parents[1] / "figures" / "20_five_levels.csv"
-    ref = pd.read_csv(table) if table.exists() else None
+    ref = notebook20_reference()
     pads = PadGeometry()
-    near = 0.5 * math.hypot(pads.length_m, pads.width_m)
+    near = pads.half_diagonal_m
     by_object = {}
     for name, sampler, index in notebook20_cases(args.cases, args.objects):
         by_object.setdefault(name, (sampler, []))[1].append(index)
@@ -53,7 +50,7 @@ def main():
         for name, (sampler, indices) in by_object.items():
             surface = make_object(name)
             points, _ = trimesh.sample.sample_surface_even(surface, int(surface.area / near ** 2 * 2), seed=0)
-            field = SizeField(3 * args.size_near, tuple(map(tuple, points)), args.size_near, near, 0.4)
+            field = points_size_field(points, args.size_near, near_m=near, pads=pads)
             t = time.perf_counter()
             mesh = gmsh_tetrahedralize(surface, field).without_flat_tets()
             meshes.append(dict(object=name, points=len(points), n_tets=mesh.n_tets, n_nodes=len(mesh.nodes), mesh_seconds=round(time.perf_counter() - t, 2)))
@@ -62,9 +59,9 @@ def main():
                 t = time.perf_counter()
                 r = squeeze(mesh, squeeze_m=0.003, material=Material(1e5, 0.3), pads=pads, friction=0.7, **grasps[index].squeeze_args())
                 g = r.force_n / 1e5
-                hit = ref[(ref.object == name) & (ref.grasp == index)] if ref is not None else []
+                g_ref = ref.get((name, index))
                 rows.append(dict(object=name, grasp=index, factorised=k == 0, seconds=round(time.perf_counter() - t, 2), g_n_per_pa=g,
-                                 over_reference=g / float(hit.g_reference.iloc[0]) if len(hit) else None))
+                                 over_reference=g / g_ref if g_ref else None))
     errors = [abs(row["over_reference"] - 1) for row in rows if row["over_reference"] is not None]
     shared = [row["seconds"] for row in rows if not row["factorised"]]
     print(json.dumps(dict(benchmark="shared_factorisation", size_near_m=args.size_near, machine=f"{platform.machine()}, {mp.cpu_count()} cores",

@@ -47,6 +47,12 @@ def _warn_if_turned(result, squeeze_m: float, tolerance: float = 0.02) -> None:
               f"pad's travel): the force is not reliable; {remedies}", file=sys.stderr)
 
 
+#: What ``squeeze --refine 0.002 --extrapolate`` measured against the converged force (notebook 20, section 7;
+#: ``benchmarks/extrapolated_squeeze.py --cases notebook20``): said by its help and by the default mesh's note.
+EXTRAPOLATE_SCORE = ("within 2 per cent of the converged for 17 of 22 grasps against notebook 20's five-level reference, "
+                     "in about 9 s a grasp")
+
+
 def _cmd_squeeze(args):
     from .fem import Material, squeeze
 
@@ -59,8 +65,8 @@ def _cmd_squeeze(args):
     if args.refine is None:
         mesh = _mesh(args)
         print(f"note: {args.object}: forces on this fTetWild mesh are not mesh-converged (on the thesis's objects its force per "
-              "pascal was 0.82-1.48 x the extrapolated one on notebook 05's 200 grasps); --refine 0.002 --extrapolate came within 2 per "
-              "cent of the converged for 17 of 22 grasps in notebook 20, in about 9 s", file=sys.stderr)
+              f"pascal was 0.82-1.48 x the extrapolated one on notebook 05's 200 grasps); --refine 0.002 --extrapolate came {EXTRAPOLATE_SCORE}",
+              file=sys.stderr)
     else:
         import numpy as np
 
@@ -335,8 +341,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plain-mesh", action="store_true", help="with --refine: a graded mesh that ignores where the pads end")
     p.add_argument("--extrapolate", action="store_true",
                    help="with --refine: squeeze on two outline-following meshes, SIZE_M and SIZE_M/sqrt(2), and extrapolate the force "
-                        "with the order notebook 20 measured at 0.002, a 0.003 squeeze, nu 0.3, friction 0.7, linear (there within 2 per cent of "
-                        "the converged for 17 of 22 grasps against notebook 20's five-level reference, 19 of 22 against the fixed-order 0.71 + 0.5 mm pair; about 9 s; "
+                        "with the order notebook 20 measured at 0.002, a 0.003 squeeze, nu 0.3, friction 0.7, linear (there it came "
+                        f"{EXTRAPOLATE_SCORE}; 19 of 22 against the fixed-order 0.71 + 0.5 mm pair; "
                         "elsewhere a warning and calibrated false); "
                         "force_n is the extrapolated force, levels the two meshes'")
     p.add_argument("--contact", default="node", choices=list(CONTACTS),

@@ -24,6 +24,11 @@ class PadGeometry:
         if min(self.length_m, self.width_m, self.thickness_m) <= 0:
             raise ValueError(f"pad dimensions must be positive, got {self}")
 
+    @property
+    def half_diagonal_m(self) -> float:
+        """Half the pad face's diagonal, ½·√(L² + W²) (m): how far the face reaches from its centre."""
+        return 0.5 * float(np.hypot(self.length_m, self.width_m))
+
 
 def base_rotation(closing, approach) -> np.ndarray:
     """The gripper base's rotation: columns (c, a × c, a), i.e. body x = closing, body z = approach.

@@ -259,22 +259,29 @@ def graded_mesh(surface, grasp, size_near_m: float, near_m: float | None = None,
     return gmsh_without_slivers(surface, field)
 
 
-def grasp_size_field(surface, grasps, size_near_m: float, near_m: float | None = None, size_far_m: float | None = None,
-                     grade: float = 0.4, pads=None):
-    """The :class:`ymlab.meshes.SizeField` that :func:`graded_mesh` meshes with: ``size_near_m`` (m) within ``near_m``
-    (m; default: the pads' half-diagonal) of the contacts of ``grasps`` (one grasp or a list), growing by ``grade``
-    (m of size per m) to ``size_far_m`` (m; default 3 × ``size_near_m``)."""
+def points_size_field(points_m, size_near_m: float, near_m: float | None = None, size_far_m: float | None = None,
+                      grade: float = 0.4, pads=None):
+    """The :class:`ymlab.meshes.SizeField` graded away from ``points_m`` (m, n × 3): ``size_near_m`` (m) within
+    ``near_m`` (m; default: the pads' half-diagonal, ½·√(L² + W²)) of the nearest point, growing by ``grade`` (m of
+    size per m) to ``size_far_m`` (m; default 3 × ``size_near_m``)."""
     from .gripper import PadGeometry
     from .meshes import SizeField
 
     pads = pads or PadGeometry()
+    near = pads.half_diagonal_m if near_m is None else near_m
+    far = 3.0 * size_near_m if size_far_m is None else size_far_m
+    return SizeField(far, tuple(map(tuple, np.reshape(points_m, (-1, 3)))), size_near_m, near, grade)
+
+
+def grasp_size_field(surface, grasps, size_near_m: float, near_m: float | None = None, size_far_m: float | None = None,
+                     grade: float = 0.4, pads=None):
+    """The :class:`ymlab.meshes.SizeField` that :func:`graded_mesh` meshes with: :func:`points_size_field` around
+    the contacts of ``grasps`` (one grasp or a list)."""
     grasps = [grasps] if hasattr(grasps, "closing") else list(grasps)
     if not grasps:
         raise ValueError("a size field around grasps needs at least one grasp")
-    near = 0.5 * math.hypot(pads.length_m, pads.width_m) if near_m is None else near_m
-    far = 3.0 * size_near_m if size_far_m is None else size_far_m
     points = np.vstack([grasp_contacts_m(surface, g) for g in grasps])
-    return SizeField(far, tuple(map(tuple, points)), size_near_m, near, grade)
+    return points_size_field(points, size_near_m, near_m, size_far_m, grade, pads)
 
 
 def pad_outline_planes(grasp, pads=None) -> list:
