@@ -1,13 +1,16 @@
-# ymlab: the two commands of the README.
-#   make reproduce   set up, then run notebooks 01 -> 0N with full-scale defaults (QUICK=1: small parameters)
-#   make test        set up, then run the tests (they execute every notebook with small parameters)
-#   make lab         set up, then open the notebooks in JupyterLab with the project's environment
+# ymlab: the commands of the README.
+#   make reproduce     set up, then run Part I (notebooks 01-07, the thesis) at full scale (QUICK=1: small parameters)
+#   make beyond        notebook 08 (Part II) at full scale (after make reproduce; QUICK=1 as above)
+#   make studies       notebooks 09-26, the studies behind Part II (hours; QUICK=1 as above)
+#   make test          set up, then the unit tests and notebooks 01-08 at small parameters
+#   make test-studies  notebooks 09-26 at small parameters (CI runs it after make test)
+#   make lab           set up, then open the notebooks in JupyterLab with the project's environment
 PYTHON ?= python3
 VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.ymlab-installed
 
-.PHONY: setup reproduce test benchmarks lab clean-notebooks
+.PHONY: setup reproduce beyond studies test test-studies benchmarks lab clean-notebooks
 
 setup: $(STAMP)
 
@@ -15,11 +18,22 @@ $(STAMP): environment.txt pyproject.toml
 	bash tools/setup.sh "$(PYTHON)" "$(VENV)"
 	touch $@
 
+QUICK_FLAG = $(if $(filter-out 0,$(QUICK)),--quick,)
+
 reproduce: setup
-	$(PY) -m ymlab notebooks $(if $(filter-out 0,$(QUICK)),--quick,)
+	$(PY) -m ymlab notebooks --part thesis $(QUICK_FLAG)
+
+beyond: setup
+	$(PY) -m ymlab notebooks --part beyond $(QUICK_FLAG)
+
+studies: setup
+	$(PY) -m ymlab notebooks --part studies $(QUICK_FLAG)
 
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -m "not studies" --durations=15
+
+test-studies: setup
+	$(PY) -m pytest -q -m studies tests/test_notebooks.py --durations=10
 
 benchmarks: setup
 	for b in benchmarks/*.py; do $(PY) $$b; done

@@ -6,11 +6,21 @@ import nbformat
 import numpy as np
 import pytest
 
-from ymlab.runner import QUICK_PARAMETERS, notebook_paths, run_notebooks
+from ymlab.runner import PARTS, QUICK_PARAMETERS, notebook_paths, run_notebooks
+
+NARRATIVE = PARTS["thesis"] + PARTS["beyond"]
+
+
+@pytest.fixture(scope="module")
+def narrative_run(tmp_path_factory):
+    """The main narrative (Parts I and II, notebooks 01-08) at quick parameters: what ``make test`` runs."""
+    out = tmp_path_factory.mktemp("run")
+    return run_notebooks(out, quick=True, only=list(NARRATIVE)), out
 
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
+    """Every notebook at quick parameters (the studies read what 01-08 made): ``make test-studies``."""
     out = tmp_path_factory.mktemp("run")
     return run_notebooks(out, quick=True), out
 
@@ -28,16 +38,30 @@ def test_committed_notebooks_are_clean():
             assert name in tagged[0].source, f"{p.name}: quick parameter {name} is not in its parameters cell"
 
 
-def test_every_notebook_ran_and_recorded(quick_run):
-    summary, out = quick_run
-    assert set(summary) == {p.stem for p in notebook_paths()}
+def _ran_and_recorded(run, stems):
+    summary, out = run
+    assert set(summary) == set(stems)
     for stem, entry in summary.items():
         assert entry["results"], f"{stem} recorded nothing"
         assert (out / f"{stem}.ipynb").exists()
 
 
-def test_01_linear_elasticity(quick_run):
-    r = quick_run[0]["01_linear_elasticity"]["results"]
+def test_the_narrative_ran_and_recorded(narrative_run):
+    _ran_and_recorded(narrative_run, [p.stem for p in notebook_paths() if p.stem[:2] in NARRATIVE])
+
+
+def test_parts_cover_every_notebook_once():
+    numbers = [n for part in PARTS.values() for n in part]
+    assert sorted(numbers) == [p.stem[:2] for p in notebook_paths()] and len(set(numbers)) == len(numbers)
+
+
+@pytest.mark.studies
+def test_every_notebook_ran_and_recorded(quick_run):
+    _ran_and_recorded(quick_run, [p.stem for p in notebook_paths()])
+
+
+def test_01_linear_elasticity(narrative_run):
+    r = narrative_run[0]["01_linear_elasticity"]["results"]
     assert r["hooke_nu"] == pytest.approx(0.3, abs=1e-12)
     assert r["block_max_rel_error"] < 1e-6
     assert r["block_nu_recovered"] == pytest.approx(0.3, rel=1e-6)
@@ -51,8 +75,8 @@ def test_01_linear_elasticity(quick_run):
     assert r["neohookean_over_linear"] == pytest.approx({"0.05": 1.0409678425, "0.15": 1.1398010415}, rel=1e-6)
 
 
-def test_02_objects_and_meshes(quick_run):
-    r = quick_run[0]["02_objects_and_meshes"]["results"]
+def test_02_objects_and_meshes(narrative_run):
+    r = narrative_run[0]["02_objects_and_meshes"]["results"]
     assert set(r["extents_m"]) == {"banana", "lemon", "orange", "rectangle"}
     assert all(q["min_dihedral_deg"] > 5 and q["n_tets"] > 300 for q in r["quality"].values())
     params = QUICK_PARAMETERS["02_objects_and_meshes"]
@@ -79,8 +103,8 @@ def test_02_objects_and_meshes(quick_run):
     assert 0 < spread["abs_error_95_pct"] < 50
 
 
-def test_03_grasp_sampling(quick_run, tmp_path):
-    r = quick_run[0]["03_grasp_sampling"]["results"]
+def test_03_grasp_sampling(narrative_run, tmp_path):
+    r = narrative_run[0]["03_grasp_sampling"]["results"]
     n = QUICK_PARAMETERS["03_grasp_sampling"]["N_GRASPS"]
     assert set(r["acceptance"]) == {"banana", "lemon", "orange", "rectangle"}
     for row in r["acceptance"].values():
@@ -89,8 +113,8 @@ def test_03_grasp_sampling(quick_run, tmp_path):
     assert r["triangle_antipodal_counts"]["0.01"] == 0 and r["triangle_antipodal_counts"]["0.5"] > 0
 
 
-def test_04_squeeze_simulation(quick_run):
-    r = quick_run[0]["04_squeeze_simulation"]["results"]
+def test_04_squeeze_simulation(narrative_run):
+    r = narrative_run[0]["04_squeeze_simulation"]["results"]
     assert r["pad_mm"] == [20.0, 10.0, 2.0]
     for label in ("soft", "stiff"):
         run = r[label]
@@ -104,8 +128,8 @@ def test_04_squeeze_simulation(quick_run):
 RECTANGLE_G_MESH = [1.4783453752383229e-05, 2.2413125877696454e-05]  # N/Pa, the quick run's two rectangle grasps
 
 
-def test_05_dataset(quick_run):
-    r = quick_run[0]["05_dataset"]["results"]
+def test_05_dataset(narrative_run):
+    r = narrative_run[0]["05_dataset"]["results"]
     p = QUICK_PARAMETERS["05_dataset"]
     assert r["samples"] == 4 * p["SAMPLES_PER_OBJECT"]
     lo, hi = r["E_range_pa"]
@@ -130,16 +154,16 @@ def test_05_dataset(quick_run):
     assert [row["g_mesh_n_per_pa"] for row in r["label_grasps"] if row["object"] == "rectangle"] == pytest.approx(RECTANGLE_G_MESH, rel=1e-6)
 
 
-def test_06_training(quick_run):
-    r = quick_run[0]["06_training"]["results"]
+def test_06_training(narrative_run):
+    r = narrative_run[0]["06_training"]["results"]
     assert r["preset"] == "cpu" and r["epochs"] == 2
     assert math.isfinite(r["final_train_loss"]) and math.isfinite(r["final_val_loss"])
     assert set(r["p95_pct"]) == {"train", "validation"}
     assert all(math.isfinite(v) and v >= 0 for v in r["p95_pct"].values())
 
 
-def test_07_results(quick_run):
-    r = quick_run[0]["07_results"]["results"]
+def test_07_results(narrative_run):
+    r = narrative_run[0]["07_results"]["results"]
     t = r["table_5_1"]
     assert [(row["split"], row["level"]) for row in t] == [(s, lv) for s in ("train", "validation") for lv in ("68 %", "95 %", "99.7 %")]
     assert all(math.isfinite(row["ymlab (%)"]) and row["thesis (%)"] > 0 for row in t)
@@ -150,8 +174,8 @@ def test_07_results(quick_run):
     assert set(r["hypothesis"]) >= {"quantile_pct", "upper_confidence_limit_pct", "holds"}
 
 
-def test_08_beyond(quick_run):
-    r = quick_run[0]["08_beyond"]["results"]
+def test_08_beyond(narrative_run):
+    r = narrative_run[0]["08_beyond"]["results"]
     p = QUICK_PARAMETERS["08_beyond"]
     levels = ("68 % (%)", "95 % (%)", "99.7 % (%)")
     names = [row["experiment"] for row in r["splits"]]
@@ -176,6 +200,7 @@ def test_08_beyond(quick_run):
     assert all(math.isfinite(row["95 % of errors below (%)"]) for row in r["summary"])
 
 
+@pytest.mark.studies
 def test_09_generalisation(quick_run):
     r = quick_run[0]["09_generalisation"]["results"]
     p = QUICK_PARAMETERS["09_generalisation"]
@@ -230,6 +255,7 @@ def test_09_generalisation(quick_run):
             assert row["95 % (%)"] == pytest.approx(section_1[row["seed"]]["95 % (%)"], rel=1e-9)
 
 
+@pytest.mark.studies
 def test_10_sensors(quick_run):
     r = quick_run[0]["10_sensors"]["results"]
     table = {(row["split"], row["source"]): row for row in r["error_sources"]}
@@ -253,6 +279,7 @@ def test_10_sensors(quick_run):
     assert all(math.isfinite(row["95 % (%)"]) and 0 <= row["within x1.1"] <= 1 for row in trained)
 
 
+@pytest.mark.studies
 def test_11_shape_family(quick_run):
     r = quick_run[0]["11_shape_family"]["results"]
     p = QUICK_PARAMETERS["11_shape_family"]
@@ -290,6 +317,7 @@ def test_11_shape_family(quick_run):
     assert math.isfinite(s["power_law"]["alpha"]) and s["power_law"]["n_at_target"] > 0
 
 
+@pytest.mark.studies
 def test_12_model_selection(quick_run):
     r = quick_run[0]["12_model_selection"]["results"]
     p = QUICK_PARAMETERS["12_model_selection"]
@@ -316,6 +344,7 @@ def test_12_model_selection(quick_run):
     assert all(row["seeds"] == len(p["SEEDS"]) for row in r["summary"])
 
 
+@pytest.mark.studies
 def test_13_drives_and_camera(quick_run):
     r = quick_run[0]["13_drives_and_camera"]["results"]
     p = QUICK_PARAMETERS["13_drives_and_camera"]
@@ -342,6 +371,7 @@ def test_13_drives_and_camera(quick_run):
     assert all(row["seeds"] == len(p["SEEDS"]) for row in r["summary"])
 
 
+@pytest.mark.studies
 def test_14_independent_reference(quick_run):
     r = quick_run[0]["14_independent_reference"]["results"]
     p = QUICK_PARAMETERS["14_independent_reference"]
@@ -374,6 +404,7 @@ def test_14_independent_reference(quick_run):
     assert [row["object"] for row in nh] == p["NEOHOOKEAN_OBJECTS"] and all(1.0 < row["neohookean_over_linear"] < 1.1 for row in nh)
 
 
+@pytest.mark.studies
 def test_15_new_grasps(quick_run):
     r = quick_run[0]["15_new_grasps"]["results"]
     p = QUICK_PARAMETERS["15_new_grasps"]
@@ -393,6 +424,7 @@ def test_15_new_grasps(quick_run):
     assert len(n_test) == 1  # every candidate and the independent reference on the same test samples
 
 
+@pytest.mark.studies
 def test_16_ensembles(quick_run):
     r = quick_run[0]["16_ensembles"]["results"]
     p = QUICK_PARAMETERS["16_ensembles"]
@@ -445,6 +477,7 @@ def test_16_ensembles(quick_run):
     assert mirror16 == pytest.approx(mirror12, rel=1e-6)
 
 
+@pytest.mark.studies
 def test_17_family_meshes(quick_run):
     r = quick_run[0]["17_family_meshes"]["results"]
     p = QUICK_PARAMETERS["17_family_meshes"]
@@ -463,6 +496,7 @@ def test_17_family_meshes(quick_run):
     assert r["mesh_over_finest"]["median"] == pytest.approx(statistics.median(ratios), rel=1e-12)
 
 
+@pytest.mark.studies
 def test_18_what_limits_new_grasps(quick_run):
     r = quick_run[0]["18_what_limits_new_grasps"]["results"]
     p = QUICK_PARAMETERS["18_what_limits_new_grasps"]
@@ -538,6 +572,7 @@ def _check_candidate_runs(r, seeds, names):
     return runs
 
 
+@pytest.mark.studies
 def test_19_tactile_new_shapes(quick_run):
     r = quick_run[0]["19_tactile_new_shapes"]["results"]
     runs = _check_candidate_runs(r, QUICK_PARAMETERS["19_tactile_new_shapes"]["SEEDS"], {"baseline", "mirror", "mirror, mirrored views", "tactile maps"})
@@ -553,6 +588,7 @@ def test_19_tactile_new_shapes(quick_run):
     assert shared and all(x["95 % (%)"] == pytest.approx(v, rel=1e-6) for x, v in shared)
 
 
+@pytest.mark.studies
 def test_20_four_levels(quick_run):
     from ymlab.references import monotone_sequence, observed_orders
 
@@ -686,6 +722,7 @@ def test_20_package_order_is_the_one_the_committed_full_run_chose():
     assert pair["order"] == EXTRAPOLATION_ORDER and pair["held-out within 2%"] <= full["grasps"]
 
 
+@pytest.mark.studies
 def test_21_quadratic_elements(quick_run):
     """Ten-node tetrahedra against notebook 20's committed five-level reference: the ratios are g over that reference (read
     back here), the ball is bracketed by the two discretisations, and on every mesh the ten-node force is the lower
@@ -717,6 +754,7 @@ def test_21_quadratic_elements(quick_run):
     assert r["reliable"] == sum(row["ref_reliable"] for row in r["rows"])
 
 
+@pytest.mark.studies
 def test_22_tactile_mirror(quick_run):
     r = quick_run[0]["22_tactile_mirror"]["results"]
     runs = _check_candidate_runs(r, QUICK_PARAMETERS["22_tactile_mirror"]["SEEDS"],
@@ -739,6 +777,7 @@ def test_22_tactile_mirror(quick_run):
     assert kinds.keys() == kinds19.keys() and all(v == pytest.approx(kinds19[k], rel=1e-9) for k, v in kinds.items())  # the same runs by kind
 
 
+@pytest.mark.studies
 def test_23_cross_validated_grasps(quick_run):
     summary_all = quick_run[0]
     r = summary_all["23_cross_validated_grasps"]["results"]
@@ -819,6 +858,7 @@ def test_23_cross_validated_grasps(quick_run):
         assert x["folds"] == folds and x["samples"] > 0 and math.isfinite(x["95 % (%)"]) and x["95 % (%)"] >= 0
 
 
+@pytest.mark.studies
 def test_24_grasp_from_depth(quick_run):
     r = quick_run[0]["24_grasp_from_depth"]["results"]
     params = QUICK_PARAMETERS["24_grasp_from_depth"]
@@ -853,7 +893,7 @@ def test_24_grasp_from_depth(quick_run):
     for x in half:
         assert x["g_inf_n_per_pa"] == true_ref[x["grasp_id"]]["g_inf_true_n_per_pa"] != x["g_inf_half_turn_n_per_pa"]  # one grasp, two meshes
         assert x["disagreement_pct"] == pytest.approx(100 * (x["g_inf_n_per_pa"] / x["g_inf_half_turn_n_per_pa"] - 1), rel=1e-12)
-        assert abs(x["disagreement_pct"]) < 2  # the quick grasp's two mesh realisations: within issue 12's 2 %
+        assert abs(x["disagreement_pct"]) < 2  # the quick grasp's two mesh realisations: within the convergence target's 2 %
         assert x["estimate_error_pct"] == true_ref[x["grasp_id"]]["error_pct"]
     assert {x["measure"] for x in r["half_turn_summary"]} == {"reference: true vs half turn", "estimator: true vs estimated (section 3)"}
     summary = {x["object"]: x for x in r["converged_summary"]}
@@ -882,6 +922,7 @@ def _check_second_look_attempts(r, params, blind_seed=None):
         assert all(math.isfinite(v) and v >= 0 for v in runs)
 
 
+@pytest.mark.studies
 def test_25_second_look(quick_run):
     r = quick_run[0]["25_second_look"]["results"]
     params = QUICK_PARAMETERS["25_second_look"]
@@ -913,6 +954,7 @@ def test_25_second_look(quick_run):
         assert same(x["g_inf_true_n_per_pa"], y["g_inf_true_n_per_pa"]) and same(x["g_inf_first_n_per_pa"], y["g_inf_estimated_n_per_pa"])
 
 
+@pytest.mark.studies
 def test_26_blind_test(quick_run):
     r = quick_run[0]["26_blind_test"]["results"]
     params = QUICK_PARAMETERS["26_blind_test"]

@@ -80,7 +80,7 @@ def test_two_level_extrapolations_of_a_ball_agree_from_one_pair_of_meshes_to_the
     the 1 mm level by 6 % and 3 % and agree within 5 % (measured 3.0 %; 0.6 % on the meshes gmsh made before
     their curves were fixed by `patch_curves`: how much one mesh realisation moves a two-level extrapolation).
     This checks consistency, not accuracy: refined to 0.5 mm (README, notebook 20's section), the ball's g∞ lies
-    3.3 % above the first pair's value, outside issue 12's 2 %."""
+    3.3 % above the first pair's value, outside the convergence target's 2 %."""
     from ymlab.references import fixed_order_extrapolation, refinement_study
 
     ball = trimesh.creation.icosphere(subdivisions=4, radius=R)
@@ -131,7 +131,8 @@ def test_ball_mesh_is_the_exact_sphere_and_graded():
 def test_hertz_contact_radius_and_the_force_converging_from_above(hertz_squeezes):
     """Hertz's a(F) is local (a finite ball leaves it Hertzian), so it is checked within 5 % on every level
     (measured: 1-4 %). The force falls monotonically with refinement and stays above Hertz's: a finite ball is
-    stiffer than Hertz's half-spaces (14 % to first order at this squeeze), and linear tetrahedra are stiff."""
+    stiffer than Hertz's half-spaces (6.4 % to first order at this squeeze, Tatara's linear term), and linear
+    tetrahedra are stiff."""
     delta, runs = hertz_squeezes
     ratios = []
     for mesh, r in runs:
@@ -144,7 +145,15 @@ def test_hertz_contact_radius_and_the_force_converging_from_above(hertz_squeezes
     assert ratios[0] > ratios[1] > ratios[2] > 1.0
     est = richardson([2e-3 * 2 ** (-k / 2) for k in range(3)], ratios)
     assert est.monotone and 1.0 < est.order < 3.0
-    assert finite_ball_force_ratio(E, NU, R, delta) == pytest.approx(1.139, abs=0.001)  # first-order finite-ball estimate
+    # Tatara's linear term (J. Eng. Mater. Technol. 113:285, 1991) for a 25 mm ball, ν = 0.3: 6.4 % stiffer than
+    # Hertz at 0.6 mm total squeeze, 3.1 % at 0.15 mm (not the 13.9 % and 6.4 % of a reference point at the centre)
+    assert finite_ball_force_ratio(E, NU, R, delta) == pytest.approx(1.064, abs=0.001)
+    assert finite_ball_force_ratio(E, NU, R, 0.075e-3) == pytest.approx(1.031, abs=0.001)
+    # to leading order F/F_H − 1 = (3/2) u(2R) F_H / δ, which grows as √δ
+    small = [finite_ball_force_ratio(E, NU, R, d) - 1 for d in (1e-7, 4e-7)]
+    assert small[1] / small[0] == pytest.approx(2.0, rel=0.01)
+    u = (1 + NU) * (3 - 2 * NU) / (4 * math.pi * E * R) * hertz_force_n(E, NU, R, 1e-7) / 1e-7
+    assert small[0] == pytest.approx(1.5 * u, rel=0.01)
     assert finite_ball_force_ratio(E, NU, R, 1e-9) == pytest.approx(1.0, abs=0.005)  # Hertz in the limit δ/R → 0
 
 

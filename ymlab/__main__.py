@@ -9,6 +9,22 @@ import sys
 from pathlib import Path
 
 
+def _finite_or_none(x):
+    """``x`` with every non-finite float (NaN, ±inf) made None, through dicts and lists: what JSON can hold."""
+    if isinstance(x, dict):
+        return {k: _finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite_or_none(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _print_json(obj) -> None:
+    """One JSON line on stdout; never a bare NaN (not valid JSON): a value that is not finite is printed as null."""
+    print(json.dumps(_finite_or_none(obj), allow_nan=False))
+
+
 def _cmd_objects(args):
     from .objects import write_objects
 
@@ -26,7 +42,7 @@ def _cmd_mesh(args):
     mesh = _mesh(args)
     if args.out:
         mesh.save(args.out)
-    print(json.dumps(mesh.quality()))
+    _print_json((mesh.quality()))
 
 
 def _vec(text: str):
@@ -34,6 +50,16 @@ def _vec(text: str):
     if len(parts) != 3:
         raise argparse.ArgumentTypeError(f"expected three comma-separated numbers, got {text!r}")
     return parts
+
+
+def _check_opening(result) -> None:
+    """ValueError where the pads had to start wider apart than the gripper opens: the squeeze is not one it can make."""
+    from .gripper import GripperGeometry
+
+    opening = GripperGeometry().max_opening_m
+    if result.initial_gap_m > opening:
+        raise ValueError(f"the object is {result.initial_gap_m * 1e3:.1f} mm wide between the pads along --closing, wider than the gripper "
+                         f"opens ({opening * 1e3:.1f} mm): no such squeeze; check --scale, or grasp it across a narrower part")
 
 
 def _warn_if_turned(result, squeeze_m: float, tolerance: float = 0.02) -> None:
@@ -93,8 +119,9 @@ def _cmd_squeeze(args):
         e = extrapolated_squeeze(surface, grasp, args.squeeze, Material(args.E, args.nu, args.model), size_near_m=args.refine,
                                  friction=friction, n_steps=args.steps)
         r = e.finer
+        _check_opening(r)
         _warn_if_turned(r, args.squeeze)
-        print(json.dumps({"force_n": e.force_n, "levels": {"size_near_m": e.sizes_m, "force_n": e.forces_n, "n_tets": e.n_tets,
+        _print_json(({"force_n": e.force_n, "levels": {"size_near_m": e.sizes_m, "force_n": e.forces_n, "n_tets": e.n_tets,
                                                             "seconds": [round(t, 4) for t in e.seconds]},
                           "order": e.order, "calibrated": not off, "initial_gap_m": r.initial_gap_m, "final_gap_m": r.steps[-1].gap_m,
                           "rotation_rad": r.rotation_rad(),
@@ -108,9 +135,10 @@ def _cmd_squeeze(args):
         mesh, args.center, args.closing, args.approach, args.squeeze, Material(args.E, args.nu, args.model), friction=friction, n_steps=args.steps,
         contact=args.contact,
     )
+    _check_opening(r)
     _warn_if_turned(r, args.squeeze)
-    print(
-        json.dumps(
+    _print_json(
+        (
             {
                 "force_n": r.force_n,
                 "pad_forces_n": r.steps[-1].normal_force_n.tolist(),
@@ -150,7 +178,7 @@ def _cmd_simulate(args):
 
         np.savez_compressed(args.out, depth_initial_m=r.depth_initial_m, depth_final_m=r.depth_final_m, time_s=r.time_s,
                             force_raw_n=r.force_raw_n, force_filtered_n=r.force_filtered_n, distance_trace_m=r.distance_trace_m)
-    print(json.dumps({"object": r.object_name, "E_pa": r.E_pa, "nu": r.nu, "force_n": r.force_n, "static_force_n": r.static_force_n,
+    _print_json(({"object": r.object_name, "E_pa": r.E_pa, "nu": r.nu, "force_n": r.force_n, "static_force_n": r.static_force_n,
                       "distance_initial_m": r.distance_initial_m, "distance_final_m": r.distance_final_m,
                       "seconds": {k: round(v, 4) for k, v in r.timing_s.items()}}))
 
@@ -164,7 +192,7 @@ def _cmd_grasps(args):
     g = sample_grasps(surface, name, GraspSamplerConfig(n_grasps=args.n, mu=args.mu, seed=args.seed))
     out = Path(args.out or f"data/grasps/{name}.h5")
     save_grasps(g, out)
-    print(json.dumps({"object": name, "grasps": len(g), "file": str(out), "tries": g.stats}))
+    _print_json(({"object": name, "grasps": len(g), "file": str(out), "tries": g.stats}))
 
 
 def _given(**values) -> dict:
@@ -216,7 +244,7 @@ def _cmd_generate(args):
     if index is None:
         print(f"stopped after {args.max_shards} shards; run again to resume")
     else:
-        print(json.dumps({"samples": len(index), "folder": str(args.out)}))
+        _print_json(({"samples": len(index), "folder": str(args.out)}))
 
 
 def _cmd_verify(args):
@@ -225,7 +253,7 @@ def _cmd_verify(args):
     store = DatasetFolder(args.dataset)
     shards = sorted(store.index()["shard"].unique())
     checked = store.verify(shards)
-    print(json.dumps({"folder": str(args.dataset), "shards": len(shards), "checked": checked, "ok": True}))
+    _print_json(({"folder": str(args.dataset), "shards": len(shards), "checked": checked, "ok": True}))
     if checked < len(shards):
         print(f"warning: {len(shards) - checked} shard(s) have no recorded checksum (written before checksums "
               "were kept); rerun generate on the folder to record them", file=sys.stderr)
@@ -257,8 +285,8 @@ def _cmd_train(args):
     config = preset(args.preset, **changes)
     out = args.out or run_dir("data", args.preset, config.split, suffix=f"f{config.fold}of{config.folds}" if config.folds else "")
     r = train(args.dataset, config, out)
-    print(json.dumps({"out": str(out), "epochs": len(r.history), "best_epoch": r.best_epoch, "val_p95_pct": float(r.history.val_p95_pct.min()),
-                      "seconds": round(r.seconds, 1)}))
+    _print_json({"out": str(out), "epochs": len(r.history), "best_epoch": r.best_epoch, "val_p95_pct": float(r.history.val_p95_pct.min()),
+                 "seconds": round(r.seconds, 1)})
 
 
 def _cmd_evaluate(args):
@@ -270,9 +298,19 @@ def _cmd_evaluate(args):
     own = {k: v for k, v in (("force_sigma_n", args.force_noise), ("depth_sigma_m", args.depth_noise)) if v is not None}
     noise = sensor_noise(args.sensors, args.seed, **own)
     noise = noise if noise.touches_anything else None
-    p = evaluate(args.run, args.dataset, rows, noise=noise, split_name=args.split, mirror_average=args.mirror_average)
-    print(json.dumps({"run": str(args.run), "dataset": str(args.dataset), "split": args.split, "mirror_average": args.mirror_average,
-                      **accuracy_summary(p)}))
+    import warnings
+
+    from .training import unfinished_message
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*training is unfinished", category=RuntimeWarning)  # said once, below
+        p = evaluate(args.run, args.dataset, rows, noise=noise, split_name=args.split, mirror_average=args.mirror_average)
+    unfinished = unfinished_message(args.run)
+    _print_json({"run": str(args.run), "dataset": str(args.dataset), "split": args.split, "mirror_average": args.mirror_average,
+                 "training_finished": unfinished is None, **accuracy_summary(p)})
+    if unfinished:
+        print(f"warning: {unfinished}", file=sys.stderr)
+        return 3  # the figures are printed, but not as a success
 
 
 def _cmd_estimate(args):
@@ -287,18 +325,19 @@ def _cmd_estimate(args):
                  args.distance_initial, rate_hz=args.rate, camera_r_m=args.camera_distance, camera_fovy_deg=args.camera_fov,
                  squeeze_m=args.squeeze, approach_gap_m=args.approach_gap, depth_unit_m=args.depth_unit, mirror_average=args.mirror_average,
                  tactile=args.tactile)
-    print(json.dumps(r))
+    _print_json((r))
     for w in r["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
     return 3 if r["warnings"] else 0  # an estimate outside the training data is printed, but not as a success
 
 
 def _cmd_notebooks(args):
-    from .runner import run_notebooks
+    from .runner import part_notebooks, run_notebooks
 
     quick = args.quick or os.environ.get("QUICK", "") not in ("", "0")
     out = args.out or ("runs/quick" if quick else "runs/full")
-    run_notebooks(out, quick=quick, only=args.only)
+    only = args.only if args.only else (None if args.part == "all" else part_notebooks(args.part))
+    run_notebooks(out, quick=quick, only=only)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -484,6 +523,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="small parameters (also: QUICK=1)")
     p.add_argument("--out", help="folder for the executed notebooks (default runs/full or runs/quick)")
     p.add_argument("--only", nargs="*", help="notebook stems or numbers to run")
+    p.add_argument("--part", default="all", choices=["thesis", "beyond", "studies", "all"],
+                   help="thesis: 01-07 (the thesis chapter by chapter); beyond: 08; studies: 09-26 (they read what 01-08 made); default all")
     p.set_defaults(func=_cmd_notebooks)
 
     return ap

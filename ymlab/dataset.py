@@ -26,7 +26,7 @@ from .configs import MESHERS, CameraConfig, SqueezeConfig, check_nu, check_nu_ra
 from .forces import ForceFilter
 from .gripper import GripperGeometry, PadGeometry
 from .objects import OBJECT_NAMES, is_mesh_file, is_object_name, object_key
-from .store import FORMAT, LOCK, SCALARS, SHARD_FORMAT, DatasetFolder, atomic_path, file_sha256, is_temporary
+from .store import FORMAT, LOCK, SCALARS, SHARD_FORMAT, DatasetFolder, DiskFull, atomic_path, file_sha256, is_temporary
 from .threads import die_with_parent
 
 
@@ -71,9 +71,9 @@ class DatasetConfig:
             raise ValueError(f"objects must be among {OBJECT_NAMES}, family members '<kind>-<seed>' or mesh files "
                              f"(.obj, .stl, .ply, .off), got {bad or 'none'}")
         for o in self.objects:
-            if is_mesh_file(o) and (is_object_name(object_key(o)) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_-]*", object_key(o))):
+            if is_mesh_file(o) and (is_object_name(object_key(o)) or not re.fullmatch(r"[^\W_][\w-]*", object_key(o))):
                 raise ValueError(f"{o}: a mesh file goes by its stem in the dataset, and {object_key(o)!r} is a built-in object's name "
-                                 "or holds characters other than letters, digits, '_' and '-' (after the first); rename the file")
+                                 "or holds characters other than letters (any script's), digits, '_' and '-' (after the first); rename the file")
         if len(set(self.object_names)) != len(self.objects):
             raise ValueError(f"objects must not repeat (mesh files go by their stem): {self.objects}")
         if self.force_labels not in FORCE_LABELS:
@@ -154,7 +154,7 @@ def _drop_defaults(d: dict, later: dict) -> None:
 
 def family_dataset_config(n_shapes: int, grasps_per_shape: int = 5, samples_per_shape: int = 10, grasp_mu: float = 0.3,
                           mesher: str = "gmsh", **changes) -> DatasetConfig:
-    """Many shapes, few grasps, few E (issue 14): ``n_shapes`` family members of every kind, kinds interleaved
+    """Many shapes, few grasps, few E (for objects never seen): ``n_shapes`` family members of every kind, kinds interleaved
     (``ellipsoid-0``, ``superquadric-0``, …, ``blob-0``, ``ellipsoid-1``, …), ``grasps_per_shape`` grasps each from
     a broad sampler (``grasp_mu``) and ``samples_per_shape`` samples (E values) spread over them. Force is E·g, so
     what a model must learn is g, which varies with the shape and the grasp, not with E. Other fields: ``changes``."""
@@ -211,7 +211,8 @@ def config_hash(config: DatasetConfig) -> str:
 
 
 def content_hashes(store: DatasetFolder, object_name: str, mesh=None, grasps=None) -> dict:
-    """SHA-256 (24 hex) of the arrays of the dataset's mesh of an object and of each of its grasps:
+    """SHA-256 (full 64 hex; shards made before kept its first 24, which :func:`_check_shard` still accepts) of the
+    arrays of the dataset's mesh of an object and of each of its grasps:
     ``{"mesh_sha256": str, "grasp_sha256": [str per grasp]}``. A shard records its mesh's and its grasp's, so a
     shard made on another mesh or grasp (one remade after the folder's copy was removed with another mesher, seed or version) is refused rather than mixed in."""
     mesh = store.mesh(object_name) if mesh is None else mesh
@@ -224,8 +225,8 @@ def content_hashes(store: DatasetFolder, object_name: str, mesh=None, grasps=Non
         hg = hashlib.sha256()
         for a in (grasps.center_m, grasps.quaternion_wxyz, grasps.p1_m, grasps.p2_m):
             hg.update(np.ascontiguousarray(a[i], float).tobytes())
-        per_grasp.append(hg.hexdigest()[:24])
-    return {"mesh_sha256": hm.hexdigest()[:24], "grasp_sha256": per_grasp}
+        per_grasp.append(hg.hexdigest())
+    return {"mesh_sha256": hm.hexdigest(), "grasp_sha256": per_grasp}
 
 
 def _shard_hashes(hashes: dict, grasp_id: int) -> dict:
@@ -384,7 +385,8 @@ def _check_shard(path: Path, config: DatasetConfig, task: ShardTask, hashes: dic
             if f.attrs.get("config_hash") != config_hash(config):
                 raise ValueError(f"{path}: shard of a dataset made with another configuration")
             for key, value in (_shard_hashes(hashes, task.grasp_id) if hashes else {}).items():
-                if key in f.attrs and f.attrs[key] != value:
+                stored = str(f.attrs[key]) if key in f.attrs else None
+                if stored is not None and stored != value and not (len(stored) == 24 and value.startswith(stored)):
                     what, where = ("mesh", "meshes") if key == "mesh_sha256" else (f"grasp {task.grasp_id}", "grasps")
                     raise ValueError(f"{path}: made on another {what} of {task.object_name} than the folder's "
                                      f"{where}/ copy (was it removed and remade?); the dataset cannot mix them")
@@ -399,6 +401,23 @@ def _check_shard(path: Path, config: DatasetConfig, task: ShardTask, hashes: dic
         raise ValueError(f"{path}: corrupt or truncated shard ({exc}); move it away to regenerate it") from exc
 
 
+def config_differences(made, asked, limit: int = 4) -> str:
+    """The fields (dotted through nested dataclasses) in which two configurations differ, with both values:
+    ``"samples_per_object 12 there, 24 here; squeeze.squeeze_m 0.003 there, 0.005 here"``."""
+    def flat(x, prefix=""):
+        out = {}
+        for k, v in (dataclasses.asdict(x) if dataclasses.is_dataclass(x) else x).items():
+            if isinstance(v, dict):
+                out.update(flat(v, f"{prefix}{k}."))
+            else:
+                out[f"{prefix}{k}"] = v
+        return out
+
+    a, b = flat(made), flat(asked)
+    diff = [f"{k} {a.get(k)!r} there, {b.get(k)!r} here" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    return "; ".join(diff[:limit]) + (f"; and {len(diff) - limit} more" if len(diff) > limit else "") if diff else "no field differs"
+
+
 def _prepare(folder: Path, config: DatasetConfig, workers: int = 1) -> None:
     """Write dataset.json, the meshes and the grasps (or check the ones already there), on ``workers`` processes."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -408,8 +427,10 @@ def _prepare(folder: Path, config: DatasetConfig, workers: int = 1) -> None:
         existing = store.meta()
         if existing.get("format") != FORMAT:
             raise ValueError(f"{meta}: not a ymlab dataset (format {existing.get('format')!r})")
-        if DatasetConfig.from_json(json.dumps(existing["config"])) != config:
-            raise ValueError(f"{folder}: holds a dataset made with another configuration; choose another folder")
+        made = DatasetConfig.from_json(json.dumps(existing["config"]))
+        if made != config:
+            raise ValueError(f"{folder}: holds a dataset made with another configuration ({config_differences(made, config)}); "
+                             "choose another folder")
     else:
         for p in folder.iterdir():
             if p.name == LOCK:
@@ -417,9 +438,11 @@ def _prepare(folder: Path, config: DatasetConfig, workers: int = 1) -> None:
             raise ValueError(f"{folder}: not empty and not a ymlab dataset (found {p.name})")
         from .objects import load_surface
 
-        for spec in config.objects:  # a missing or broken mesh file is refused before anything is written
+        from .grasps import check_fits_gripper
+
+        for spec in config.objects:  # a missing, broken or too wide mesh file is refused before anything is written
             if is_mesh_file(spec):
-                load_surface(spec, config.object_scale)
+                check_fits_gripper(load_surface(spec, config.object_scale), max_grasp_width_m(config.squeeze), spec)
         store.write_meta(config)
     for sub in ("meshes", "grasps", "shards"):
         (folder / sub).mkdir(exist_ok=True)
@@ -499,8 +522,9 @@ def _pending(folder: Path, config: DatasetConfig, tasks: list[ShardTask]) -> lis
         if path.exists():
             version = _check_shard(path, config, task, hashes[task.object_name])
             made.setdefault(task.object_name, {}).setdefault(version, []).append(name)
-            if not store.check_checksum(name, recorded):
-                store.record_checksum(name)  # written by a worker whose parent died before recording it
+            if not store.check_checksum(name, recorded):  # written by a worker whose parent died before recording it,
+                store.check_shard_arrays(name)  # or its checksum removed: its own digest first, so damage is not recorded
+                store.record_checksum(name)
         else:
             todo.append(task)
     mixed = sorted({t.object_name for t in todo} & set(made))  # only there would new labels sit beside old ones
@@ -614,6 +638,11 @@ def _generate(folder: Path, config: DatasetConfig, workers, client, scheduler, p
     finally:
         bar.close()
     if failed:
+        full = sorted(name for name, err in failed.items() if err.startswith("DiskFull: "))
+        if full:  # one line: the disk, the free and the needed space (the other shards are kept, and a rerun resumes)
+            first = failed[full[0]][len("DiskFull: "):]
+            raise DiskFull(f"{first.removesuffix('; free some space and run again')}; {len(full)} shard(s) not written, "
+                           f"{len(failed) - len(full)} other failure(s): free some space and rerun generate, which resumes")
         raise ShardError(folder, failed)
     if len(todo) < remaining:
         return None  # stopped early (max_shards): no index yet

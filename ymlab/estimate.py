@@ -51,10 +51,15 @@ def read_depth(source, name: str = "depth", unit_m: float = PNG_DEPTH_UNIT_M) ->
         d = np.asarray(source, dtype=np.float64)
     if d.ndim == 3 and d.shape[-1] == 1:
         d = d[..., 0]
-    if d.ndim != 2 or min(d.shape) < 8:
+    if d.ndim != 2:
         raise ValueError(f"{name}: expected a 2-D depth image, got shape {d.shape}")
+    if min(d.shape) < 8:
+        raise ValueError(f"{name}: a {d.shape[0]}×{d.shape[1]} depth image; it must be at least 8 pixels a side")
     if not np.isfinite(d).all():
         raise ValueError(f"{name}: contains NaN or infinite values (use 0 for pixels that see nothing)")
+    if (d < 0).any():
+        raise ValueError(f"{name}: {int((d < 0).sum())} negative depths (down to {d.min():.4g} m); depth is the distance from the camera "
+                         "(m), 0 where nothing is seen")
     seen = d[d > 0]
     if seen.size == 0:
         raise ValueError(f"{name}: sees nothing (all zero)")
@@ -89,9 +94,19 @@ def read_force_trace(path, rate_hz: float | None = None, name: str = "force") ->
     The rate comes from a ``time_s`` column (uniform, strictly increasing) or from ``rate_hz``; given both, they
     must agree to 1 %. Nothing is guessed: a file with other columns, no rate, or a ragged time column is refused
     with the reason."""
+    import warnings as _warnings
+
     path = Path(path)
     try:
-        table = np.genfromtxt(path, delimiter=",", names=True, deletechars="", autostrip=True)
+        if not path.read_text(errors="replace").strip():
+            raise ValueError(f"{name}: {path} is empty; a force CSV has a header and at least 10 rows")
+        with _warnings.catch_warnings():
+            _warnings.simplefilter("ignore")  # numpy's warnings about empty or ragged input: the checks below say what is wrong
+            table = np.genfromtxt(path, delimiter=",", names=True, deletechars="", autostrip=True)
+    except ValueError as exc:
+        if str(exc).startswith(f"{name}:"):
+            raise
+        raise ValueError(f"{name}: {path} is not a readable CSV ({exc})") from exc
     except Exception as exc:
         raise ValueError(f"{name}: {path} is not a readable CSV ({exc})") from exc
     cols = list(table.dtype.names or [])
@@ -140,6 +155,10 @@ def read_force(source, rate_hz: float | None = None, filt: ForceFilter = ForceFi
                 raise FileNotFoundError(f"{name}: no such file {path}") from None
         else:
             data, rate = read_force_trace(path, rate_hz, name)
+            if not filt.cutoff_hz < rate / 2:
+                unit = "; is time_s in seconds (not milliseconds)?" if rate < 2 * filt.cutoff_hz and rate * 1000 >= 2 * filt.cutoff_hz else ""
+                raise ValueError(f"{name}: {path} is sampled at {rate:.6g} Hz, too slowly for the force filter's {filt.cutoff_hz:g} Hz "
+                                 f"cutoff (it needs more than {2 * filt.cutoff_hz:g} Hz){unit}")
             f = extract_force(data, rate, filt).force_n
     lo, hi = PLAUSIBLE_FORCE_N
     if not (np.isfinite(f) and lo <= f <= hi):
@@ -194,6 +213,24 @@ def depth_warnings(depth_m: np.ndarray, camera_r_m: float, name: str = "depth_in
     return []
 
 
+def _read_tactile(source) -> np.ndarray:
+    """The pads' tactile gap maps (m) from an array or a ``.npy`` file, refused with the option's name where the file
+    is missing or not a plain numeric array."""
+    if isinstance(source, (str, Path)):
+        path = Path(source)
+        if not path.is_file():
+            raise FileNotFoundError(f"tactile: no such file {path}")
+        try:
+            maps = np.load(path, allow_pickle=False)
+        except Exception as exc:  # noqa: BLE001 - object arrays, pickles, other formats
+            raise ValueError(f"tactile: {path} is not a plain .npy array of gap maps in m ({type(exc).__name__}: {exc})") from None
+    else:
+        maps = np.asarray(source)
+    if maps.dtype.kind not in "fiu":
+        raise ValueError(f"tactile: expected numbers (gap maps in m), got an array of dtype {maps.dtype}")
+    return maps.astype(float)
+
+
 def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: float, distance_initial_m: float, rate_hz: float | None = None,
              camera_r_m: float | None = None, camera_fovy_deg: float | None = None, squeeze_m: float | None = None,
              approach_gap_m: float | None = None, depth_unit_m: float = PNG_DEPTH_UNIT_M, mirror_average: bool = False, tactile=None) -> dict:
@@ -217,7 +254,7 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
 
     from .model import mirror_average_output, predict_E, predict_nu
     from .tactile import normalised_maps
-    from .training import _resize, load_model, run_conventions
+    from .training import _resize, load_model, run_conventions, unfinished_message
 
     dirs = [Path(model_dir)] if isinstance(model_dir, (str, Path)) else [Path(d) for d in model_dir]
     if not dirs:
@@ -245,7 +282,16 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
             raise ValueError(f"model: {d} was trained with other conventions than {dirs[0]}; an ensemble needs one camera and squeeze")
         check_conventions(other, declared, str(d))
     Es, nus, warnings = [], [], []
-    maps = None if tactile is None else (np.load(tactile) if isinstance(tactile, (str, Path)) else np.asarray(tactile))
+    for d in dirs:  # a model of a killed or stopped training is its best epoch so far: never "in distribution"
+        unfinished = unfinished_message(d)
+        if unfinished:
+            warnings.append(f"model: {unfinished}")
+    if len(set(d.resolve() for d in dirs)) < len(dirs):
+        raise ValueError("model: the same training folder is given twice; an ensemble's members must be different runs "
+                         "(its spread would be understated)")
+    maps = None if tactile is None else _read_tactile(tactile)
+    if np.array_equal(d0, d1):
+        warnings.append("depth_final: identical to depth_initial, so the squeeze deformed nothing the camera sees (the same image twice?)")
     for d in dirs:
         model, norm, cfg = load_model(d)
         if (model.tactile is None) != (maps is None):

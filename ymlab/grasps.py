@@ -338,6 +338,36 @@ class AntipodalSampler:
 
 
 @limited_blas
+def minimum_width_m(surface: trimesh.Trimesh, n_directions: int = 4000) -> float:
+    """A lower bound (m) on the object's smallest width, the narrowest gap between two parallel planes that hold it.
+
+    The width w(n) = max x·n − min x·n over the convex hull's vertices is evaluated along the hull's facet normals and
+    ``n_directions`` Fibonacci directions on the sphere; w is Lipschitz in n with constant D (the hull's diameter, at
+    most the bounding-box diagonal), so with θ the largest angle from any direction to the nearest sampled one,
+    min w ≥ min over the samples − D·θ. θ is taken as √(4π/N), the spacing of N Fibonacci points (their covering
+    radius measured over 10⁵ random directions at N = 4000: 0.76 of it), so the bound errs on the narrow side."""
+    pts = np.asarray(surface.convex_hull.vertices, float)
+    k = np.arange(n_directions) + 0.5
+    z = 1 - 2 * k / n_directions
+    phi = np.pi * (1 + 5 ** 0.5) * k
+    r = np.sqrt(1 - z * z)
+    dirs = np.concatenate([np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1), np.asarray(surface.convex_hull.face_normals, float)])
+    proj = pts @ dirs.T
+    widths = proj.max(axis=0) - proj.min(axis=0)
+    diameter = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    theta = np.sqrt(4 * np.pi / n_directions)
+    return max(0.0, float(widths.min()) - diameter * theta)
+
+
+def check_fits_gripper(surface: trimesh.Trimesh, max_width_m: float, name: str = "object") -> None:
+    """ValueError, at once, where the object is wider in every direction than the widest grasp ``max_width_m`` (m):
+    no grasp can hold it, and sampling would only find that out after every try."""
+    w = minimum_width_m(surface)
+    if w > max_width_m:
+        raise ValueError(f"{name}: at least {w * 1e3:.1f} mm wide in every direction, but the gripper takes objects up to "
+                         f"{max_width_m * 1e3:.1f} mm wide: no grasp can hold it (is --scale right?)")
+
+
 def sample_grasps(
     surface: trimesh.Trimesh,
     object_name: str = "object",
@@ -347,7 +377,10 @@ def sample_grasps(
 ) -> GraspSet:
     """Sample ``config.n_grasps`` antipodal, collision-free grasps on a closed surface (see module docstring).
 
-    Given the FEM's ``tet_mesh`` of the surface, a grasp must also leave a mesh node under each pad."""
+    Given the FEM's ``tet_mesh`` of the surface, a grasp must also leave a mesh node under each pad. An object too
+    wide for the gripper in every direction is refused at once (:func:`check_fits_gripper`)."""
+    check_fits_gripper(surface, gripper.max_opening_m if config.max_width_m is None else min(config.max_width_m, gripper.max_opening_m),
+                       object_name)
     return AntipodalSampler(surface, gripper, config, tet_mesh).sample(object_name)
 
 

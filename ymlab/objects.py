@@ -289,19 +289,23 @@ def load_object(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
 
     Raises ValueError naming the file when it is not a triangle mesh, is empty, is not closed and cannot be
     repaired, or is of an absurd size (bounding-box diagonal outside 5 mm – 1 m, e.g. a mesh in millimetres:
-    pass ``scale=1e-3``).
+    ``--scale 1e-3``, ``scale=1e-3``). ``scale`` must be a positive factor (a negative one would mirror the object).
     """
     path = Path(path)
+    if isinstance(scale, bool) or not (isinstance(scale, (int, float, np.floating)) and np.isfinite(scale) and scale > 0):
+        raise ValueError(f"{path}: the scale to metres (--scale, scale=) must be a positive finite factor, got {scale!r}")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such mesh file")
     try:
-        mesh = trimesh.load(path, force="mesh", process=True)
+        mesh = trimesh.load(path, force="mesh", process=False)  # unprocessed: processing drops NaN vertices, opening the surface
     except Exception as exc:  # trimesh raises many kinds
         raise ValueError(f"{path}: not a readable mesh ({exc})") from exc
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0 or len(mesh.vertices) == 0:
         raise ValueError(f"{path}: empty or not a triangle mesh")
     if not np.isfinite(mesh.vertices).all():
-        raise ValueError(f"{path}: vertices contain NaN or infinity")
+        bad = int((~np.isfinite(mesh.vertices).all(axis=1)).sum())
+        raise ValueError(f"{path}: {bad} vertex/vertices contain NaN or infinity")
+    mesh.process()
     mesh.apply_scale(scale)
     if not mesh.is_watertight:
         mesh.merge_vertices()
@@ -317,7 +321,7 @@ def load_object(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
     if not lo <= diag <= hi:
         raise ValueError(
             f"{path}: bounding-box diagonal {diag:.4g} m is outside the plausible {lo}–{hi} m for a graspable object; "
-            "is the mesh in another unit? pass scale= (e.g. 1e-3 for millimetres)"
+            "is the mesh in another unit? give its factor to metres: --scale 1e-3 (scale=1e-3 from Python) for millimetres"
         )
     return mesh
 

@@ -7,10 +7,10 @@ Hertz (frictionless, δ ≪ R, per contact): with E* = E / (1 − ν²),
 
 so the second moment of the contact pressure is ∫ r² p dA / F = 2 a² / 5. The contact radius a(F) is local and
 stays Hertzian on a finite body. The force at a given approach does not: Hertz's δ counts the compliance of
-half-spaces reaching to infinity, while a ball ends at its centre, a distance R behind each contact, so a ball
-between two pads is *stiffer* than Hertz's estimate. To first order (Boussinesq's displacement at depth R,
-F(1+ν)(3−2ν)/(2πER), subtracted from the approach; :func:`finite_ball_force_ratio`) by 14 % at δ/R = 0.012
-and 6 % at δ/R = 0.003 for ν = 0.3. That is why the FEM is checked on a(F), and F(δ) is read against both.
+half-spaces reaching to infinity, while a ball ends at its opposite pole, 2R behind each contact, so a ball
+between two pads is *stiffer* than Hertz's estimate. To first order (Tatara's linear term; the derivation is in
+:func:`finite_ball_force_ratio`) by 6.4 % at a total squeeze of 2δ = 0.6 mm of a 25 mm ball (δ/R = 0.012) and
+3.1 % at 0.15 mm, for ν = 0.3. That is why the FEM is checked on a(F), and F(δ) is read against both.
 
 Richardson: forces f₁, f₂, f₃ on meshes of sizes h, h/r, h/r² converging as f = f∞ + C hᵖ give the observed
 order p = ln((f₁ − f₂)/(f₂ − f₃)) / ln r and f∞ = f₃ + (f₃ − f₂)/(rᵖ − 1). With the order known beforehand,
@@ -46,13 +46,21 @@ def hertz_two_contact_force_n(E_pa, nu, radius1_m, radius2_m, squeeze_m):
 
 
 def finite_ball_force_ratio(E_pa: float, nu: float, radius_m: float, approach_m: float) -> float:
-    """F/F_Hertz of a ball of ``radius_m`` squeezed by ``approach_m`` (m) per contact between rigid flats, to first
-    order in the finite size: the approach is Hertz's minus Boussinesq's displacement at depth R below a point
-    load, δ = δ_H(F) − F (1+ν)(3−2ν) / (2π E R). An estimate, not an exact solution (Tatara's treats the sphere
-    exactly); it says how far from Hertz a converged FEM may lie."""
+    """F/F_Hertz of a ball of ``radius_m`` squeezed by ``approach_m`` (m) per contact (2 ``approach_m`` in all)
+    between two frictionless rigid flats, to first order in the finite size (Tatara's linear term, Y. Tatara,
+    J. Eng. Mater. Technol. 113:285, 1991).
+
+    Derivation. A point load F on a half-space moves the axis at depth z by Boussinesq's
+    u(z) = F (1+ν)(3−2ν) / (2π E z) (its far field; Hertz's δ_H(F) = (9F² / (16 E*² R))^{1/3} is the surface's
+    approach to the point at infinity). In the ball each pole's load acts on a body that ends at the opposite pole,
+    2R away, so the change in the pole-to-pole distance is, summed over the two loads,
+    2δ = 2 [δ_H(F) − u(2R)] = 2 δ_H(F) − F (1+ν)(3−2ν) / (2π E R).
+    (Taking the centre, depth R, as the reference point counts the correction twice: the other pole's load moves
+    the centre back by the same u(R).) Solved for F at the given δ by bracketing. An estimate to first order in
+    δ/R, not the exact elastic solution; it says how far from Hertz a converged FEM should lie."""
     from scipy.optimize import brentq
 
-    c = (1 + nu) * (3 - 2 * nu) / (2 * math.pi * E_pa * radius_m)
+    c = (1 + nu) * (3 - 2 * nu) / (4 * math.pi * E_pa * radius_m)  # u(2R) / F, per contact (m/N)
     F_h = hertz_force_n(E_pa, nu, radius_m, approach_m)
     approach_of = lambda F: (9 * F * F / (16 * effective_modulus_pa(E_pa, nu) ** 2 * radius_m)) ** (1 / 3) - c * F  # noqa: E731
     return brentq(lambda F: approach_of(F) - approach_m, 1e-12 * F_h, 100 * F_h) / F_h

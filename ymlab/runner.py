@@ -99,6 +99,24 @@ def notebook_paths() -> list[Path]:
     return sorted(p for p in NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
 
 
+#: The notebooks by part, by number: Part I the thesis chapter by chapter (``make reproduce``), Part II beyond it
+#: (``make beyond``), and the studies behind Part II (``make studies``), which read the data Parts I and II make.
+PARTS: dict[str, tuple[str, ...]] = {
+    "thesis": tuple(f"{k:02d}" for k in range(1, 8)),
+    "beyond": ("08",),
+    "studies": tuple(f"{k:02d}" for k in range(9, 27)),
+}
+
+
+def part_notebooks(part: str) -> list[str]:
+    """The numbers of a part's notebooks (``"thesis"``, ``"beyond"``, ``"studies"``, or ``"all"``), in order."""
+    if part == "all":
+        return [p.stem[:2] for p in notebook_paths()]
+    if part not in PARTS:
+        raise ValueError(f"part must be one of {sorted(PARTS)} or 'all', got {part!r}")
+    return list(PARTS[part])
+
+
 def run_notebooks(
     out_dir: str | Path,
     quick: bool = False,

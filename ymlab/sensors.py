@@ -12,7 +12,7 @@ order of 0.1 mm at 5 cm and in integer steps of its depth unit (commonly 0.1 mm 
 adds Gaussian noise of ``depth_sigma_m`` to every pixel that sees the object, then rounds to
 ``depth_quantum_m``; pixels that see nothing stay 0.
 
-Beyond white noise (issue 13), :class:`SensorNoise` models what a robot's sensors add, each drawn once per
+Beyond white noise, :class:`SensorNoise` models what a robot's sensors add, each drawn once per
 episode (sample) from its own seed stream:
 
 - force sensor: a gain error (relative σ), an offset left after taring (N) and a linear drift from the start of

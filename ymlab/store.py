@@ -8,8 +8,11 @@ A dataset folder holds
   :data:`SCALARS`, the pads' forces, and the two depth images as uint16 in units of ``depth_resolution_m``
   (0: nothing seen), chunked per image and compressed; force traces optionally;
 - ``index.csv``: one row per sample (object, grasp id, E, ν, force, distances, shard and row);
-- ``checksums.sha256``: the SHA-256 of every shard file as it was written (``sha256sum -c`` reads it),
-  checked on resume, before training and by ``python -m ymlab verify``;
+- ``checksums.sha256``: the SHA-256 of every shard file and of ``index.csv`` as they were written
+  (``sha256sum -c`` reads it), checked on resume, whenever the index is read, before training and by
+  ``python -m ymlab verify``, which also compares every index row with its shard's own scalars;
+- in each shard, ``arrays_sha256``: the SHA-256 of its arrays (:func:`arrays_sha256`), so a shard whose
+  checksum was never recorded (finished after an interrupt) or was removed is checked before one is recorded;
 - ``.lock`` while a ``generate`` writes the folder (an ``fcntl`` lock with its PID; a second run is refused; a
   killed run's lock is released by the kernel).
 
@@ -39,6 +42,7 @@ SHARD_FORMAT = "ymlab-shard-1"
 SCALARS = ("sample", "E_pa", "nu", "force_n", "static_force_n", "distance_initial_m", "distance_final_m", "squeeze_final_m")
 DEPTH_KEYS = ("depth_initial", "depth_final")
 CHECKSUMS = "checksums.sha256"
+INDEX_NAME = "index.csv"
 LOCK = ".lock"
 
 
@@ -49,6 +53,39 @@ def file_sha256(path: str | Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def arrays_sha256(arrays: dict) -> str:
+    """SHA-256 (hex) of named arrays: each name, dtype, shape and bytes, in sorted order of the names (what a
+    shard records of itself as ``arrays_sha256``)."""
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+#: the columns of the index that repeat a shard's own values (checked against them by :meth:`DatasetFolder.check_index`)
+INDEX_SHARD_COLUMNS = SCALARS
+
+
+class DiskFull(ValueError):
+    """Too little free space to write a file; the message (one line) names the disk, the free and the needed space."""
+
+
+def check_free_space(path: str | Path, need_bytes: int, what: str) -> None:
+    """Raise :class:`DiskFull` unless the file system of ``path`` (or its nearest existing parent) has ``need_bytes``
+    free (plus 1 MB for the file system's own records)."""
+    import shutil
+
+    where = Path(path)
+    while not where.exists() and where != where.parent:
+        where = where.parent
+    free = shutil.disk_usage(where).free
+    if free < need_bytes + (1 << 20):
+        raise DiskFull(f"{where}: the disk is full: {free / 1e6:.1f} MB free, and {what} needs up to {need_bytes / 1e6:.1f} MB; "
+                       "free some space and run again")
 
 
 class FolderLocked(RuntimeError):
@@ -132,7 +169,7 @@ class DatasetFolder:
 
     @property
     def index_path(self) -> Path:
-        return self.path / "index.csv"
+        return self.path / INDEX_NAME
 
     @property
     def checksums_path(self) -> Path:
@@ -165,12 +202,44 @@ class DatasetFolder:
         return DatasetConfig.from_json(json.dumps(self.meta()["config"]))
 
     def index(self):
-        """The index table (pandas) of a finished dataset."""
+        """The index table (pandas) of a finished dataset, refused (ValueError) when its bytes differ from the
+        SHA-256 recorded when it was written: its labels would be trusted without being the shards'."""
         import pandas as pd
 
+        if not self.path.is_dir():
+            raise FileNotFoundError(f"{self.path}: no such dataset folder")
         if not self.index_path.exists():
             raise FileNotFoundError(f"{self.index_path}: no index; the dataset is unfinished (rerun generate to resume)")
+        recorded = self.recorded_checksums(INDEX_NAME)
+        if recorded is not None:
+            actual = file_sha256(self.index_path)
+            if actual != recorded:
+                raise ValueError(f"{self.index_path}: edited after it was written (SHA-256 {actual[:12]}… differs from {recorded[:12]}… "
+                                 "recorded with it); rerun generate on the folder, which rebuilds the index from the shards")
         return pd.read_csv(self.index_path)
+
+    def check_index(self, index=None) -> int:
+        """Compare every row of the index with its shard's own values (:data:`INDEX_SHARD_COLUMNS`, to the bit as
+        written) and raise ValueError naming the first row and column that differ; returns the rows checked. A
+        check that needs no recorded checksum, for folders whose index was written before it had one."""
+        index = self.index() if index is None else index
+        for shard, rows in index.groupby("shard", sort=True):
+            scalars = self.shard_scalars(shard)
+            at = rows["row"].to_numpy(int)
+            if at.size and (at.min() < 0 or at.max() >= len(scalars["sample"])):
+                raise ValueError(f"{self.index_path}: rows of {shard} point past its {len(scalars['sample'])} samples")
+            for col in INDEX_SHARD_COLUMNS:
+                if col not in rows:
+                    raise ValueError(f"{self.index_path}: has no column {col!r}")
+                mine = rows[col].to_numpy(float)
+                theirs = np.asarray(scalars[col], float)[at]
+                bad = np.flatnonzero(~((mine == theirs) | (np.isnan(mine) & np.isnan(theirs))))
+                if bad.size:
+                    r = rows.iloc[bad[0]]
+                    raise ValueError(f"{self.index_path}: sample {int(r['sample'])}'s {col} is {mine[bad[0]]!r} but its shard {shard} "
+                                     f"holds {theirs[bad[0]]!r} ({bad.size} row(s) of that shard differ); the index was edited: rerun "
+                                     "generate on the folder, which rebuilds it from the shards")
+        return len(index)
 
     def mesh(self, object_name: str):
         from .meshes import TetMesh
@@ -201,16 +270,34 @@ class DatasetFolder:
                              "move it away and rerun generate to regenerate it") from exc
 
     # checksums
-    def recorded_checksums(self) -> dict:
+    def recorded_checksums(self, name: str | None = None):
         """Shard file name -> SHA-256 recorded when it was written (the last entry of a name wins; a partial
-        last line of an interrupted append is ignored)."""
-        out = {}
+        last line of an interrupted append is ignored); with ``name`` (e.g. ``"index.csv"``) that file's recorded
+        digest, or None."""
+        shards, others = {}, {}
         if self.checksums_path.exists():
             for line in self.checksums_path.read_text().splitlines():
-                digest, _, name = line.partition("  ")
-                if len(digest) == 64 and name.startswith("shards/"):
-                    out[name[len("shards/"):]] = digest
-        return out
+                digest, _, entry = line.partition("  ")
+                if len(digest) != 64:
+                    continue
+                if entry.startswith("shards/"):
+                    shards[entry[len("shards/"):]] = digest
+                elif entry:
+                    others[entry] = digest
+        return shards if name is None else others.get(name)
+
+    def check_shard_arrays(self, shard: str) -> bool:
+        """Raise ValueError naming the shard if its arrays differ from the ``arrays_sha256`` it recorded of itself
+        when it was written; False for a shard made before shards recorded it."""
+        with self.open_shard(shard) as f, self.naming_errors(shard):
+            own = f.attrs.get("arrays_sha256")
+            if own is None:
+                return False
+            actual = arrays_sha256({k: f[k][()] for k in f.keys()})
+        if actual != str(own):
+            raise ValueError(f"{self.shard_path(shard)}: damaged shard (its arrays' SHA-256 {actual[:12]}… differs from the "
+                             f"{str(own)[:12]}… it recorded when it was written); move it away and rerun generate")
+        return True
 
     def record_checksum(self, shard: str, digest: str | None = None) -> str:
         """Append the shard's SHA-256 (computed unless given) to ``checksums.sha256``; returns it."""
@@ -236,15 +323,22 @@ class DatasetFolder:
         return True
 
     def verify(self, shards=None) -> int:
-        """Check every shard of the index (or ``shards``) against its recorded checksum; raise ValueError naming
-        the first damaged or missing one. Returns how many were checked (0: no checksums recorded)."""
+        """Check the index against its recorded checksum and every row of it against its shard's values
+        (:meth:`check_index`), and every shard of the index (or ``shards``) against its recorded checksum, or,
+        where none is recorded, against the arrays' digest it holds; raise ValueError naming the first damaged
+        or missing one. Returns how many shards were checked against a recorded checksum (0: none recorded)."""
         recorded = self.recorded_checksums()
-        shards = sorted(self.index()["shard"].unique()) if shards is None else shards
+        index = self.index()
+        shards = sorted(index["shard"].unique()) if shards is None else shards
         checked = 0
         for shard in shards:
             if not self.shard_path(shard).exists():
                 raise FileNotFoundError(f"{self.shard_path(shard)}: shard listed in the index is missing")
-            checked += self.check_checksum(shard, recorded)
+            ok = self.check_checksum(shard, recorded)
+            checked += ok
+            if not ok:
+                self.check_shard_arrays(shard)
+        self.check_index(index)
         return checked
 
     # lock
@@ -321,27 +415,51 @@ class DatasetFolder:
             tmp.write_text(json.dumps({"format": FORMAT, "config": json.loads(config.to_json())}, indent=2))
 
     def write_index(self, index) -> None:
+        """Write ``index.csv`` atomically and record its SHA-256 in ``checksums.sha256``."""
         with atomic_path(self.index_path) as tmp:
             index.to_csv(tmp, index=False, float_format="%.17g")
+            digest = file_sha256(tmp)
+        with open(self.checksums_path, "a") as f:
+            f.write(f"{digest}  {INDEX_NAME}\n")
+            f.flush()
+            os.fsync(f.fileno())
 
     def write_shard(self, shard: str, attrs: dict, scalars: dict, force_per_pad_n, depth_initial, depth_final, traces=None) -> Path:
         """Write a complete shard atomically: ``scalars`` (:data:`SCALARS`), the pads' forces (k, 2) in N, the
-        depth images (k, H, W) as uint16, optional traces (k, T, 3) as float32; ``attrs`` plus ``complete``."""
+        depth images (k, H, W) as uint16, optional traces (k, T, 3) as float32; ``attrs`` plus ``complete``. Refused
+        (:class:`DiskFull`, one line) where the disk lacks the arrays' uncompressed size, or fills while writing."""
+        path = self.shard_path(shard)
+        arrays = {k: np.asarray(scalars[k], np.int64 if k == "sample" else np.float64) for k in SCALARS}
+        arrays["force_per_pad_n"] = np.asarray(force_per_pad_n)
+        arrays.update(zip(DEPTH_KEYS, (np.asarray(depth_initial), np.asarray(depth_final))))
+        if traces is not None and len(traces):
+            arrays["traces"] = np.asarray(traces, np.float32)
+        # its arrays uncompressed bound it from above: refused here, in one line, rather than by HDF5 half-way through
+        check_free_space(path.parent, sum(a.nbytes for a in arrays.values()) + 65536, f"shard {path.name}")
+        try:
+            self._write_shard_file(path, attrs, arrays)
+        except OSError as exc:
+            import errno
+
+            if exc.errno == errno.ENOSPC or "No space left" in str(exc):
+                raise DiskFull(f"{path.parent}: the disk filled while writing {path.name} ({' '.join(str(exc).split())}); "
+                               "free some space and run again") from None
+            raise
+        return path
+
+    def _write_shard_file(self, path: Path, attrs: dict, arrays: dict) -> None:
         import h5py
 
-        path = self.shard_path(shard)
         with atomic_path(path) as tmp:
             with h5py.File(tmp, "w") as f:
                 f.attrs["format"] = SHARD_FORMAT
                 for k, v in attrs.items():
                     f.attrs[k] = v
-                for k in SCALARS:
-                    f.create_dataset(k, data=np.asarray(scalars[k], np.int64 if k == "sample" else np.float64))
-                f.create_dataset("force_per_pad_n", data=np.asarray(force_per_pad_n))
-                for key, imgs in zip(DEPTH_KEYS, (depth_initial, depth_final)):
-                    imgs = np.asarray(imgs)
-                    f.create_dataset(key, data=imgs, chunks=(1, *imgs.shape[1:]), compression="gzip", compression_opts=4, shuffle=True)
-                if traces is not None and len(traces):
-                    f.create_dataset("traces", data=np.asarray(traces, np.float32), compression="gzip", compression_opts=4, shuffle=True)
+                for k, a in arrays.items():
+                    if k in DEPTH_KEYS or k == "traces":
+                        f.create_dataset(k, data=a, chunks=(1, *a.shape[1:]) if k in DEPTH_KEYS else None, compression="gzip",
+                                         compression_opts=4, shuffle=True)
+                    else:
+                        f.create_dataset(k, data=a)
+                f.attrs["arrays_sha256"] = arrays_sha256(arrays)
                 f.attrs["complete"] = True
-        return path

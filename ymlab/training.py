@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import time
 import warnings
 from dataclasses import asdict, dataclass
@@ -89,6 +90,8 @@ class TrainConfig:
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name} must be a positive whole number, got {v!r}")
+        if self.image_size < 8:  # as generate and estimate require of the images themselves
+            raise ValueError(f"image_size must be at least 8 pixels a side, got {self.image_size}")
         if not (np.isfinite(self.lr) and self.lr > 0) or not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise ValueError(f"lr must be positive and weight_decay >= 0, both finite; got {self.lr}, {self.weight_decay}")
         if not (np.isfinite(self.augment_depth_noise_m) and self.augment_depth_noise_m >= 0):
@@ -287,8 +290,17 @@ def _resume(ckpt: Path, config: TrainConfig, model, opt, sched, device):
     if not ckpt.exists():
         return [], [], (np.inf, -1), 0
     state = torch.load(ckpt, map_location=device, weights_only=False)
-    if {**asdict(TrainConfig()), **state["config"]} != asdict(config):  # a field added since: its default
-        raise ValueError(f"{ckpt}: checkpoint of another training configuration; choose another folder")
+    made, asked = {**asdict(TrainConfig()), **state["config"]}, asdict(config)  # a field added since: its default
+    differ = sorted(k for k in asked if made.get(k) != asked[k])
+    if differ == ["epochs"] and config.lr_schedule == "constant" and config.epochs >= state["epoch"]:
+        pass  # more (or as many) epochs at a constant rate: carrying on is exactly the longer run
+    elif differ:
+        what = "; ".join(f"{k} {made.get(k)!r} there, {asked[k]!r} here" for k in differ)
+        why = (" (a cosine schedule's rate depends on the number of epochs, so a longer run is another run)"
+               if differ == ["epochs"] and config.lr_schedule == "cosine" else "")
+        if differ == ["epochs"] and config.epochs < state["epoch"]:
+            why = f" (it has already trained {state['epoch']} epochs)"
+        raise ValueError(f"{ckpt}: checkpoint of another training configuration ({what}){why}; choose another folder")
     model.load_state_dict(state["model"])
     opt.load_state_dict(state["optimizer"])
     if sched is not None:
@@ -454,6 +466,10 @@ def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after
     tr, va, test_rows = split_rows(index, config)
     if len(tr) == 0:
         raise ValueError("the split leaves no training samples")
+    if len(va) == 0:
+        raise ValueError(f"the {config.split} split of {len(index)} samples ({index.grasp_id.nunique() if 'grasp_id' in index else '?'} grasp(s)) "
+                         f"with val_fraction {config.val_fraction} leaves no validation samples: the best epoch would be chosen on "
+                         "nothing; use a larger dataset or val_fraction")
     norm = Normalizer.fit(index.force_n[tr], index.distance_initial_m[tr], index.distance_final_m[tr], index.E_pa[tr],
                           data_config.squeeze.camera.r_m, data_config.squeeze.approach_gap_m, index.nu[tr])
     n = config.noise
@@ -495,6 +511,7 @@ def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after
             best = (val_loss, epoch)
             _atomic_save(model.state_dict(), out / "best.pt")
         _save_checkpoint(ckpt, model, opt, sched, epoch + 1, history, batch_losses, best, config)
+        _write_progress(out, epoch + 1, config.epochs, finished=False)
         done_here += 1
         if stop_after_epochs is not None and done_here >= stop_after_epochs and epoch + 1 < config.epochs:
             break
@@ -512,7 +529,46 @@ def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after
         tables.append(_predictions_table(split_name, index, rows, pred, nus))
     predictions = pd.concat(tables, ignore_index=True)
     predictions.to_csv(out / "predictions.csv", index=False, float_format="%.9g")
+    _write_progress(out, len(history), config.epochs, finished=len(history) >= config.epochs)
     return TrainResult(hist, batches, predictions, int(best[1]), time.perf_counter() - t0, out)
+
+
+PROGRESS = "progress.json"
+
+
+def _write_progress(out: Path, epochs_done: int, epochs: int, finished: bool) -> None:
+    """``progress.json``: the epochs a run has completed against those it was asked for, and whether it finished
+    (its loss history and predictions written after the last epoch), written atomically after every epoch."""
+    tmp = out / f".{PROGRESS}.tmp"
+    tmp.write_text(json.dumps({"epochs_done": int(epochs_done), "epochs": int(epochs), "finished": bool(finished)}))
+    os.replace(tmp, out / PROGRESS)
+
+
+def run_status(out_dir: str | Path) -> dict:
+    """``{"epochs_done", "epochs", "finished"}`` of a training folder: from ``progress.json``, or for a run made
+    before it was written, from its loss history (no history: unfinished, epochs done unknown, None). A model of an
+    unfinished run (killed, or stopped early) is its best epoch so far, chosen on too few epochs to be trusted."""
+    out = Path(out_dir)
+    epochs = json.loads((out / "config.json").read_text())["train"]["epochs"] if (out / "config.json").is_file() else None
+    if (out / PROGRESS).is_file():
+        p = json.loads((out / PROGRESS).read_text())
+        return {"epochs_done": p["epochs_done"], "epochs": p["epochs"], "finished": bool(p["finished"])}
+    if (out / "loss_history.csv").is_file() and (out / "predictions.csv").is_file():
+        import pandas as pd
+
+        done = len(pd.read_csv(out / "loss_history.csv"))
+        return {"epochs_done": done, "epochs": epochs, "finished": epochs is not None and done >= epochs}
+    return {"epochs_done": None, "epochs": epochs, "finished": False}
+
+
+def unfinished_message(out_dir: str | Path) -> str | None:
+    """A sentence saying a training run is unfinished (epoch reached against epochs asked), or None when it finished."""
+    st = run_status(out_dir)
+    if st["finished"]:
+        return None
+    done = f"an unknown number of its {st['epochs']} epochs" if st["epochs_done"] is None else f"{st['epochs_done']} of {st['epochs']} epochs"
+    return (f"{out_dir}: its training is unfinished ({done}; no final loss history and predictions): "
+            "its model is the best epoch so far; rerun train on the folder to finish it")
 
 
 def conventions(data_config) -> dict:
@@ -585,12 +641,25 @@ def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: Sen
     given the force c·F instead of the recorded F, everything else as recorded: the squeeze of the same images under
     another physics, e.g. c = g_reference / g_dataset (:func:`ymlab.analysis.reference_force_scale`); E true stays
     the row's. Not with a ``noise`` that touches the force (whose noise is made from the recorded traces)."""
+    from .estimate import check_conventions
+
     model, norm, cfg = load_model(run_dir, "cpu")
     folder = Path(dataset_dir)
     index = load_index(folder)
-    squeeze = DatasetFolder(folder).config().squeeze
+    data_config = DatasetFolder(folder).config()
+    squeeze = data_config.squeeze
     if abs(squeeze.camera.r_m - norm.camera_r_m) > 1e-12 or abs(squeeze.approach_gap_m - norm.approach_gap_m) > 1e-12:
         raise ValueError(f"{folder}: camera distance or approach gap differ from those the model in {run_dir} was trained with")
+    here = conventions(data_config)  # every convention estimate checks: the squeeze and the field of view too
+    try:
+        check_conventions(run_conventions(run_dir), {k: here[k] for k in ("camera_r_m", "camera_fovy_deg", "squeeze_m", "approach_gap_m")},
+                          str(run_dir))
+    except ValueError as exc:
+        raise ValueError(f"{folder}: {str(exc).replace('measurement: ', '', 1)}; the dataset's images and forces mean something else "
+                         "there") from None
+    unfinished = unfinished_message(run_dir)
+    if unfinished:
+        warnings.warn(unfinished, RuntimeWarning, stacklevel=2)
     _warn_if_camera_blind(noise, squeeze.camera.r_m)
     if model.tactile is not None:
         meta = json.loads((Path(run_dir) / "config.json").read_text())
