@@ -29,8 +29,9 @@ beyond: setup
 studies: setup
 	$(PY) -m ymlab notebooks --part studies $(QUICK_FLAG)
 
+# two workers, one file each at a time (a file's module fixtures, e.g. the notebooks' quick run, are made once)
 test: setup
-	$(PY) -m pytest -q -m "not studies" --durations=15
+	$(PY) -m pytest -q -m "not studies" -n 2 --dist loadfile --durations=15
 
 test-studies: setup
 	$(PY) -m pytest -q -m studies tests/test_notebooks.py --durations=10

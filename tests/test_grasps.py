@@ -119,10 +119,10 @@ def test_banana_p2_is_the_outer_finger_contact():
 
 def test_impossible_object_fails_cleanly():
     big = trimesh.creation.icosphere(3, radius=0.06)  # 12 cm across: wider than the 8.5 cm opening everywhere
-    with pytest.raises(RuntimeError, match="found only 0 of 5"):
+    with pytest.raises(ValueError, match="ball: at least .* mm wide in every direction.*up to 85.0 mm"):  # at once, not after every try
         sample_grasps(big, "ball", GraspSamplerConfig(n_grasps=5, max_p1=300))
     narrow = GripperGeometry(max_opening_m=0.02)
-    with pytest.raises(RuntimeError, match="lemon"):
+    with pytest.raises(ValueError, match="lemon: at least"):
         sample_grasps(ymlab.make_object("lemon"), "lemon", GraspSamplerConfig(n_grasps=2, max_p1=200), narrow)
 
 
@@ -155,8 +155,10 @@ def test_max_width_limits_the_grasps():
 
     g = sample_grasps(make_object("rectangle"), "rectangle", GraspSamplerConfig(n_grasps=10, seed=3, max_width_m=0.06))
     assert g.width_m.max() <= 0.06 and g.width_m.min() > 0.025  # the 3 and 5 cm sides, never the 8 cm one
-    with pytest.raises(RuntimeError, match="found only 0 of 2.*widest grasp 0.05 m"):  # the orange is 7 cm across
+    with pytest.raises(ValueError, match="orange: at least .* wide in every direction.*up to 50.0 mm"):  # the orange is 6.4-7 cm across
         sample_grasps(make_object("orange"), "orange", GraspSamplerConfig(n_grasps=2, seed=3, max_width_m=0.05, max_p1=300))
+    with pytest.raises(RuntimeError, match="found only 0 of 2.*widest grasp 0.028 m"):  # the lower bound (19 mm) lets the box through,
+        sample_grasps(make_object("rectangle"), "rectangle", GraspSamplerConfig(n_grasps=2, seed=3, max_width_m=0.028, max_p1=100))  # the sampler refuses it
 
 
 def test_command_line_takes_family_members(tmp_path):

@@ -312,3 +312,12 @@ def test_a_mesh_file_stem_in_another_script_is_accepted(tmp_path):
     path = tmp_path / "kürbis.stl"
     trimesh.creation.icosphere(subdivisions=2, radius=0.02).export(path)
     assert DatasetConfig(objects=(str(path),)).object_names == ("kürbis",)
+
+
+def test_a_surface_too_fine_for_ftetwild_is_refused_at_once_with_the_remedy():
+    from ymlab.meshes import MAX_FTETWILD_FACES, tetrahedralize
+
+    ball = trimesh.creation.icosphere(subdivisions=7, radius=0.03)  # 327,680 triangles
+    assert len(ball.faces) > MAX_FTETWILD_FACES
+    with pytest.raises(ValueError, match="327,680 triangles.*simplify it below 100,000"):
+        tetrahedralize(ball, cache_dir=None)

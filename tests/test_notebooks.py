@@ -1,6 +1,9 @@
 """Execute every numbered notebook with small parameters (papermill) and check what each one recorded."""
+import json
 import math
+import os
 import statistics
+from pathlib import Path
 
 import nbformat
 import numpy as np
@@ -11,17 +14,36 @@ from ymlab.runner import PARTS, QUICK_PARAMETERS, notebook_paths, run_notebooks
 NARRATIVE = PARTS["thesis"] + PARTS["beyond"]
 
 
+#: a folder the two test targets share (CI sets it), so that ``make test-studies`` reads the quick run of notebooks
+#: 01-08 that ``make test`` made instead of making it again
+SHARED_RUN = os.environ.get("YMLAB_TEST_RUN_DIR")
+
+
+def _run_folder(tmp_path_factory):
+    if SHARED_RUN:
+        Path(SHARED_RUN).mkdir(parents=True, exist_ok=True)
+        return Path(SHARED_RUN)
+    return tmp_path_factory.mktemp("run")
+
+
 @pytest.fixture(scope="module")
 def narrative_run(tmp_path_factory):
     """The main narrative (Parts I and II, notebooks 01-08) at quick parameters: what ``make test`` runs."""
-    out = tmp_path_factory.mktemp("run")
+    out = _run_folder(tmp_path_factory)
     return run_notebooks(out, quick=True, only=list(NARRATIVE)), out
 
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
-    """Every notebook at quick parameters (the studies read what 01-08 made): ``make test-studies``."""
-    out = tmp_path_factory.mktemp("run")
+    """Every notebook at quick parameters (the studies read what 01-08 made): ``make test-studies``. In a folder
+    shared with ``make test`` whose summary holds all of 01-08, only the studies run, on that run's data."""
+    out = _run_folder(tmp_path_factory)
+    summary_file = out / "summary.json"
+    done = json.loads(summary_file.read_text()) if summary_file.exists() else {}
+    narrative = [p.stem for p in notebook_paths() if p.stem[:2] in NARRATIVE]
+    if all(stem in done and (out / f"{stem}.ipynb").exists() for stem in narrative):
+        studies = run_notebooks(out, quick=True, only=list(PARTS["studies"]))
+        return {**{stem: done[stem] for stem in narrative}, **studies}, out
     return run_notebooks(out, quick=True), out
 
 

@@ -267,7 +267,7 @@ def _cmd_train(args):
                                  "device": args.device, "seed": args.seed, "split_seed": args.split_seed, "force_noise_n": args.force_noise, "depth_noise_m": args.depth_noise,
                                  "depth_quantum_m": args.depth_quantum, "sensors": args.sensors,
                                  "augment_depth_noise_m": args.augment_depth_noise, "dropout": args.dropout, "folds": args.folds,
-                                 "fold": args.fold}.items() if v is not None}
+                                 "fold": args.fold, "val_fraction": args.val_fraction}.items() if v is not None}
     if args.augment_mirror:
         changes["augment_mirror"] = True
     if args.tactile:
@@ -290,7 +290,7 @@ def _cmd_train(args):
 
 
 def _cmd_evaluate(args):
-    from .analysis import accuracy_summary
+    from .analysis import accuracy_by, accuracy_summary
     from .sensors import sensor_noise
     from .training import evaluate, run_split_rows
 
@@ -306,8 +306,12 @@ def _cmd_evaluate(args):
         warnings.filterwarnings("ignore", message=".*training is unfinished", category=RuntimeWarning)  # said once, below
         p = evaluate(args.run, args.dataset, rows, noise=noise, split_name=args.split, mirror_average=args.mirror_average)
     unfinished = unfinished_message(args.run)
+    if args.predictions:
+        Path(args.predictions).parent.mkdir(parents=True, exist_ok=True)
+        p.to_csv(args.predictions, index=False, float_format="%.9g")
+    by = {"by": args.by, "groups": accuracy_by(p, args.by)} if args.by else {}
     _print_json({"run": str(args.run), "dataset": str(args.dataset), "split": args.split, "mirror_average": args.mirror_average,
-                 "training_finished": unfinished is None, **accuracy_summary(p)})
+                 "training_finished": unfinished is None, **accuracy_summary(p), **by})
     if unfinished:
         print(f"warning: {unfinished}", file=sys.stderr)
         return 3  # the figures are printed, but not as a success
@@ -482,6 +486,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--folds", type=int, help="cross-validation by --split: this many folds, --fold the test one, the next validation (dataset.split_folds); "
                    "the partition is drawn with --split-seed (default 0 with --folds), the same for every fold")
     p.add_argument("--fold", type=int, help="with --folds: which fold (0 … folds-1) is the test set; default 0")
+    p.add_argument("--val-fraction", type=float, help="share of the split's units (samples, grasps or objects) for validation, and with "
+                   "--test-split as much again for test; default 0.2 (notebook 09 at full scale: 0.2; notebooks 11, 12, 19 and 22: 0.1, the 80/10/10 split of the objects never seen)")
     p.add_argument("--out", help="training folder (default data/training/<preset>_<split>)")
     p.set_defaults(func=_cmd_train)
 
@@ -495,6 +501,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sensors", default="ideal", help="a named sensor model at test time (ideal, robot, robot_close, d405, encoder: ymlab.sensors.SENSOR_PRESETS)")
     p.add_argument("--seed", type=int, default=0, help="seed of the test-time noise")
     p.add_argument("--mirror-average", action="store_true", help="average each estimate over the four mirrored views of its image pair")
+    p.add_argument("--by", choices=["object", "kind", "grasp"], help="also the same figures and the median signed error per object, "
+                   "per kind (a family member's prefix) or per grasp, under \"groups\"")
+    p.add_argument("--predictions", metavar="CSV", help="write every row's estimate (the predictions table) to this CSV")
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser("estimate", help="estimate E from your own measurements with a trained model")

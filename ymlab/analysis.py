@@ -78,6 +78,31 @@ def accuracy_summary(predictions: pd.DataFrame) -> dict:
             **within_factor(p.E_true_pa, p.E_pred_pa)}
 
 
+#: the groupings of :func:`accuracy_by`
+GROUPINGS = ("object", "kind", "grasp")
+
+
+def object_kind(name: str) -> str:
+    """The kind of an object: a family member's ``"<kind>-<seed>"`` prefix, else the object's own name."""
+    head, sep, tail = str(name).rpartition("-")
+    return head if sep and tail.isdigit() else str(name)
+
+
+def accuracy_by(predictions: pd.DataFrame, by: str) -> dict:
+    """:func:`accuracy_summary` and the median signed error (:func:`signed_error_summary`) per group of rows: per
+    ``"object"``, per ``"kind"`` (:func:`object_kind`) or per ``"grasp"`` (``"<object>/<grasp_id>"``), in sorted order.
+    The signed median shows a bias (an object read too soft or too stiff) that the absolute quantiles hide."""
+    if by not in GROUPINGS:
+        raise ValueError(f"by must be one of {GROUPINGS}, got {by!r}")
+    p = with_errors(predictions)
+    keys = {"object": p.object.astype(str), "kind": p.object.map(object_kind),
+            "grasp": p.object.astype(str) + "/" + p.grasp_id.astype(int).astype(str) if "grasp_id" in p else None}[by]
+    if keys is None:
+        raise ValueError("grouping by grasp needs a grasp_id column")
+    return {str(k): {**accuracy_summary(rows), "median signed (%)": signed_error_summary(rows)["median signed (%)"]}
+            for k, rows in p.groupby(keys.to_numpy(), sort=True)}
+
+
 def signed_error_summary(predictions: pd.DataFrame) -> dict:
     """The bias of a predictions table: the median of the signed error (E_pred − E_true)/E_true (%) and its 2.5 and
     97.5 % quantiles. Against a reference the model did not make, this says how far off E is in absolute terms,

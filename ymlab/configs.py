@@ -6,12 +6,16 @@ modules import them from here, so loading a dataset for training pulls in neithe
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+import json
+import re
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from .forces import DEFAULT_NOISE_N, ForceFilter
-from .gripper import GripperGeometry
+from .gripper import GripperGeometry, PadGeometry
+from .objects import FAMILY_KINDS, OBJECT_NAMES, family_names, is_mesh_file, is_object_name, object_key
 
 
 #: The meshers for curved objects (:func:`ymlab.meshes.object_mesh`): fTetWild (the default) or gmsh.
@@ -122,3 +126,172 @@ class SqueezeConfig:
         dt = self.timestep_s
         return (max(1, int(np.ceil(self.pregrasp_gap_m / self.close_speed_m_s / dt))), int(np.ceil(self.settle_s / dt)),
                 int(np.ceil((self.approach_gap_m + self.squeeze_m / 2) / self.squeeze_speed_m_s / dt)), int(np.ceil(self.hold_s / dt)))
+
+
+# --------------------------------------------------------------------------------------------- datasets
+#: What a dataset's forces can be labelled with (:attr:`DatasetConfig.force_labels`).
+FORCE_LABELS = ("mesh", "extrapolated")
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """What to generate. Defaults: the thesis's Table 4.1 (2,500 samples per object over 50 grasps each)."""
+
+    objects: tuple = OBJECT_NAMES
+    samples_per_object: int = 2500
+    grasps_per_object: int = 50
+    E_range_pa: tuple = (2e4, 5e5)  # uniform on [low, high)
+    E_distribution: str = "uniform"  # or "loguniform"
+    nu: float = 0.3
+    nu_range: tuple | None = None  # draw ν uniformly on [low, high) per sample instead (thesis §6.2)
+    nu_grid_points: int = 8  # FEM solves per grasp on that range, interpolated (simulation.NuInterpolatedResponse)
+    grasp_mu: float = 0.01  # the grasp sampler's friction coefficient (thesis: 0.01, which admits symmetry lines only)
+    density_kg_m3: float = 1000.0  # recorded for completeness: a quasi-static squeeze at gravity 0 does not see it
+    gravity_m_s2: float = 0.0
+    squeeze: SqueezeConfig = SqueezeConfig()
+    depth_resolution_m: float = 1e-5  # depth images stored as uint16 in this unit (0.01 mm; 0.655 m at most)
+    store_traces: bool = False
+    seed: int = 0
+    object_scale: float = 1.0  # factor to metres of the objects given as mesh files (e.g. 1e-3 for millimetres)
+    mesher: str = "ftetwild"  # or "gmsh": 10-20 x faster meshing at finer elements (meshes.gmsh_object_mesh)
+    # An independent, finer mesh (m): the grasps are sampled on the mesher's mesh as without it (so they are the
+    # same dataset's grasps), then each object is remeshed by gmsh with this element size within the pads'
+    # half-diagonal of every grasp's contacts, growing to 3 x (references.graded_mesh). None: the mesher's mesh.
+    contact_size_m: float | None = None
+    # The forces' labels: "mesh", the FEM on the dataset's mesh (the thesis's); "extrapolated", each grasp's force
+    # curve scaled so that g = F/E at the squeeze is the two-mesh extrapolation towards the converged mesh
+    # (references.extrapolated_squeeze: outline-following gmsh meshes at 2 and 1.41 mm, order 1.2; about 12 s per
+    # grasp on one core). The depth images stay the dataset mesh's. Fixed ν only.
+    force_labels: str = "mesh"
+
+    def __post_init__(self):
+        if not self.objects or any(not (is_object_name(o) or is_mesh_file(o)) for o in self.objects):
+            bad = [o for o in self.objects if not (is_object_name(o) or is_mesh_file(o))]
+            raise ValueError(f"objects must be among {OBJECT_NAMES}, family members '<kind>-<seed>' or mesh files "
+                             f"(.obj, .stl, .ply, .off), got {bad or 'none'}")
+        for o in self.objects:
+            if is_mesh_file(o) and (is_object_name(object_key(o)) or not re.fullmatch(r"[^\W_][\w-]*", object_key(o))):
+                raise ValueError(f"{o}: a mesh file goes by its stem in the dataset, and {object_key(o)!r} is a built-in object's name "
+                                 "or holds characters other than letters (any script's), digits, '_' and '-' (after the first); rename the file")
+        if len(set(self.object_names)) != len(self.objects):
+            raise ValueError(f"objects must not repeat (mesh files go by their stem): {self.objects}")
+        if self.force_labels not in FORCE_LABELS:
+            raise ValueError(f"force_labels must be one of {FORCE_LABELS}, got {self.force_labels!r}")
+        if self.force_labels == "extrapolated" and self.nu_range is not None:
+            raise ValueError("force_labels='extrapolated' takes a fixed nu: the extrapolation is made at one Poisson's ratio, "
+                             "not on the nu grid of nu_range")
+        if self.mesher not in MESHERS:
+            raise ValueError(f"mesher must be one of {MESHERS}, got {self.mesher!r}")
+        if self.contact_size_m is not None and not (np.isfinite(self.contact_size_m) and 0 < self.contact_size_m < 0.05):
+            raise ValueError(f"contact_size_m must be an element size in (0, 0.05) m, or None, got {self.contact_size_m}")
+        if not (np.isfinite(self.object_scale) and self.object_scale > 0):
+            raise ValueError(f"object_scale must be positive and finite, got {self.object_scale}")
+        if self.nu_range is not None:
+            check_nu_range(self.nu_range, "nu_range")
+            if self.nu_grid_points < 2:
+                raise ValueError("nu_grid_points must be at least 2")
+        else:
+            check_nu(self.nu)
+        if self.samples_per_object < 1 or self.grasps_per_object < 1:
+            raise ValueError("samples_per_object and grasps_per_object must be positive")
+        lo, hi = self.E_range_pa
+        if not 0 < lo < hi:
+            raise ValueError(f"E range must satisfy 0 < low < high, got {self.E_range_pa}")
+        if self.E_distribution not in ("uniform", "loguniform"):
+            raise ValueError("E_distribution must be 'uniform' or 'loguniform'")
+        if self.gravity_m_s2 != 0.0:
+            raise ValueError("the quasi-static FEM squeeze models gravity 0 only (thesis Table 4.1)")
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.objects) * self.samples_per_object
+
+    @property
+    def object_names(self) -> tuple:
+        """The names the objects go by in the dataset (shards, index, meshes/): a mesh file's stem."""
+        return tuple(object_key(o) for o in self.objects)
+
+    def to_json(self) -> str:
+        """JSON of the configuration; options added after format 1 are left out at their defaults, so datasets
+        made before they existed keep their hash."""
+        d = asdict(self)
+        _drop_defaults(d, _LATER_OPTIONS)
+        _drop_defaults(d["squeeze"], _LATER_SQUEEZE_OPTIONS)
+        return json.dumps(d, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "DatasetConfig":
+        d = json.loads(text)
+        sq = d.pop("squeeze")
+        sq["camera"] = CameraConfig(**sq["camera"])
+        sq["force_filter"] = ForceFilter(**sq["force_filter"])
+        grip = sq["gripper"]
+        grip["pad"] = PadGeometry(**grip["pad"])
+        sq["gripper"] = GripperGeometry(**grip)
+        d["squeeze"] = SqueezeConfig(**sq)
+        d["objects"] = tuple(d["objects"])
+        d["E_range_pa"] = tuple(d["E_range_pa"])
+        if d.get("nu_range") is not None:
+            d["nu_range"] = tuple(d["nu_range"])
+        return cls(**d)
+
+    def replace(self, **changes) -> "DatasetConfig":
+        return dataclasses.replace(self, **changes)
+
+
+_LATER_OPTIONS = {"nu_range": None, "nu_grid_points": 8, "grasp_mu": 0.01, "object_scale": 1.0, "mesher": "ftetwild",
+                 "contact_size_m": None, "force_labels": "mesh"}
+_LATER_SQUEEZE_OPTIONS = {"drive_stiffness_rel_sigma": 0.0}  # the same for SqueezeConfig's fields
+
+
+def _drop_defaults(d: dict, later: dict) -> None:
+    """Remove from ``d`` the options of ``later`` that are at their defaults (in place)."""
+    for k, default in later.items():
+        if d[k] == default:
+            del d[k]
+
+
+def family_dataset_config(n_shapes: int, grasps_per_shape: int = 5, samples_per_shape: int = 10, grasp_mu: float = 0.3,
+                          mesher: str = "gmsh", **changes) -> DatasetConfig:
+    """Many shapes, few grasps, few E (for objects never seen): ``n_shapes`` family members of every kind, kinds interleaved
+    (``ellipsoid-0``, ``superquadric-0``, …, ``blob-0``, ``ellipsoid-1``, …), ``grasps_per_shape`` grasps each from
+    a broad sampler (``grasp_mu``) and ``samples_per_shape`` samples (E values) spread over them. Force is E·g, so
+    what a model must learn is g, which varies with the shape and the grasp, not with E. Other fields: ``changes``."""
+    if n_shapes < 1:
+        raise ValueError(f"n_shapes must be positive, got {n_shapes}")
+    names = tuple(family_names(-(-n_shapes // len(FAMILY_KINDS)))[:n_shapes])
+    return DatasetConfig(objects=names, samples_per_object=samples_per_shape, grasps_per_object=grasps_per_shape,
+                         grasp_mu=grasp_mu, mesher=mesher, **changes)
+
+
+def max_grasp_width_m(squeeze: SqueezeConfig) -> float:
+    """The widest grasp a squeeze can start from: each pad must stop ``approach_gap_m`` short of its contact
+    with the fingers at most fully open, less 1 mm per side for contacts off the grasp's centre."""
+    return squeeze.gripper.max_opening_m - 2 * squeeze.approach_gap_m - 0.002
+
+
+# --------------------------------------------------------------------------------------------- conventions
+#: relative tolerance within which a declared convention (camera distance, field of view, squeeze, gap) must match
+CONVENTION_TOLERANCE = 0.02
+_DECLARED = {"camera_r_m": "camera distance (m)", "camera_fovy_deg": "camera vertical field of view (deg)", "squeeze_m": "squeeze (m)",
+             "approach_gap_m": "approach gap (m)"}
+
+
+def check_conventions(model_conventions: dict, declared: dict, model: str = "the model") -> None:
+    """ValueError naming every declared convention of a measurement (``camera_r_m``, ``camera_fovy_deg``,
+    ``squeeze_m``, ``approach_gap_m``; None: not declared) that differs from the model's by more than
+    :data:`CONVENTION_TOLERANCE` (relative). A model trained at one camera distance or squeeze measures nothing at
+    another: the depth images and the force mean something else there."""
+    bad = []
+    for key, value in declared.items():
+        if value is None:
+            continue
+        if key not in _DECLARED:
+            raise ValueError(f"unknown convention {key!r}; choose from {sorted(_DECLARED)}")
+        ref = model_conventions.get(key)
+        if ref is None:
+            continue  # a run made before the conventions were recorded does not know it
+        if not (np.isfinite(float(value)) and abs(float(value) - ref) <= CONVENTION_TOLERANCE * abs(ref)):
+            bad.append(f"{_DECLARED[key]} {value} where {model} was trained at {ref}")
+    if bad:
+        raise ValueError("measurement: " + "; ".join(bad))

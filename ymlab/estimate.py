@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .configs import CONVENTION_TOLERANCE, check_conventions  # noqa: F401 - part of estimate's interface
 from .forces import ForceFilter, extract_force
 
 PLAUSIBLE_DEPTH_M = (0.005, 2.0)
@@ -174,32 +175,6 @@ def _check_distance(d, name):
     return d
 
 
-#: relative tolerance within which a declared convention (camera distance, field of view, squeeze, gap) must match
-CONVENTION_TOLERANCE = 0.02
-_DECLARED = {"camera_r_m": "camera distance (m)", "camera_fovy_deg": "camera vertical field of view (deg)", "squeeze_m": "squeeze (m)",
-             "approach_gap_m": "approach gap (m)"}
-
-
-def check_conventions(model_conventions: dict, declared: dict, model: str = "the model") -> None:
-    """ValueError naming every declared convention of a measurement (``camera_r_m``, ``camera_fovy_deg``,
-    ``squeeze_m``, ``approach_gap_m``; None: not declared) that differs from the model's by more than
-    :data:`CONVENTION_TOLERANCE` (relative). A model trained at one camera distance or squeeze measures nothing at
-    another: the depth images and the force mean something else there."""
-    bad = []
-    for key, value in declared.items():
-        if value is None:
-            continue
-        if key not in _DECLARED:
-            raise ValueError(f"unknown convention {key!r}; choose from {sorted(_DECLARED)}")
-        ref = model_conventions.get(key)
-        if ref is None:
-            continue  # a run made before the conventions were recorded does not know it
-        if not (np.isfinite(float(value)) and abs(float(value) - ref) <= CONVENTION_TOLERANCE * abs(ref)):
-            bad.append(f"{_DECLARED[key]} {value} where {model} was trained at {ref}")
-    if bad:
-        raise ValueError("measurement: " + "; ".join(bad))
-
-
 def depth_warnings(depth_m: np.ndarray, camera_r_m: float, name: str = "depth_initial") -> list[str]:
     """Warnings for a depth image unlike the camera's view in training: almost nothing seen (< 1 % of the
     pixels), or the median seen depth off the camera distance by more than a factor of two (the camera looks
@@ -249,7 +224,9 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
     model's under ``"conventions"``. ``"warnings"`` (and ``"out_of_distribution": True``) flag inputs unlike the
     training data: force, final distance or squeeze far from the training's (:func:`out_of_training_range`), an
     implied g = F/E (the model's reading of the contact) unlike any training grasp's, a depth image unlike the
-    camera's (:func:`depth_warnings`)."""
+    camera's (:func:`depth_warnings`), identical initial and final images, and a model whose training is
+    unfinished (:func:`ymlab.training.run_status`: killed or stopped before its last epoch). The same training
+    folder given twice is refused (an ensemble of one whose spread would read 0)."""
     import torch
 
     from .model import mirror_average_output, predict_E, predict_nu

@@ -29,7 +29,8 @@ from scipy.spatial.transform import Rotation
 
 from .gripper import GripperGeometry, base_rotation
 from .meshes import surface_hash
-from .store import atomic_path
+from .objects import make_object
+from .files import atomic_path
 from .threads import limited_blas
 
 FORMAT = "ymlab-grasps-1"
@@ -476,3 +477,17 @@ def antipodal_2d(polygon, mu: float, n_samples: int, seed: int = 0):
         p2s.append(p2)
         ok.append(bool(in_friction_cone(c, outward[k], mu)[0]))
     return np.array(p1s), np.array(p2s), np.array(ok)
+
+
+def canonical_grasp(name: str, mesh: trimesh.Trimesh | None = None):
+    """A reference :class:`ymlab.grasps.Grasp` (centre m, closing, approach) across the object's middle (the
+    first chapters' example).
+
+    The gripper comes from above (approach −z) and closes along y: across the banana's 3.5 cm thickness, the
+    lemon's and orange's 5 and 7 cm, and the rectangle's 5 cm side.
+    """
+    mesh = make_object(name) if mesh is None else mesh
+    v = mesh.vertices
+    middle = v[np.abs(v[:, 0] - np.median(v[:, 0])) < 0.005] if name == "banana" else v
+    centre = 0.5 * (middle.min(axis=0) + middle.max(axis=0))
+    return Grasp(np.array(centre, dtype=float), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, -1.0]))

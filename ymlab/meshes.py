@@ -18,7 +18,8 @@ import numpy as np
 import trimesh
 
 from .configs import MESHERS
-from .store import CACHE_ROOT, cached
+from .files import CACHE_ROOT, cached
+from .objects import is_object_name, load_surface, make_object
 from .threads import die_with_parent
 
 #: fTetWild's target edge length as a fraction of the bounding-box diagonal used for every dataset.
@@ -290,8 +291,21 @@ def tetrahedralize(
     if not 0 < edge_length_r < 1 or not 0 < epsilon < 0.1:
         raise ValueError("edge_length_r must be in (0, 1) and epsilon in (0, 0.1)")
     key = ftetwild_cache_key(surface, edge_length_r, epsilon, stop_quality)
-    return cached(cache_dir, key, lambda: _ftetwild(surface, edge_length_r, epsilon, stop_quality), TetMesh.load,
-                  lambda mesh, path: mesh.save(path))
+
+    def make():
+        if len(surface.faces) > MAX_FTETWILD_FACES:  # refused at once, before minutes of silence
+            raise ValueError(f"a surface of {len(surface.faces):,} triangles: fTetWild would take minutes on it, and its time limit "
+                             f"(a retry with another seed) would make the mesh depend on the machine's load; simplify it below "
+                             f"{MAX_FTETWILD_FACES:,} triangles first (e.g. trimesh's simplify_quadric_decimation, or MeshLab's "
+                             "quadric edge collapse): the FEM's elements are millimetres, far coarser than such a surface")
+        return _ftetwild(surface, edge_length_r, epsilon, stop_quality)
+
+    return cached(cache_dir, key, make, TetMesh.load, lambda mesh, path: mesh.save(path))
+
+
+#: the most triangles :func:`tetrahedralize` takes: the thesis's objects have 12-5,120, and a surface of 328,000 ran
+#: past fTetWild's 180 s limit on this 2-core machine
+MAX_FTETWILD_FACES = 100_000
 
 
 def ftetwild_cache_key(surface: trimesh.Trimesh, edge_length_r: float = DEFAULT_EDGE_LENGTH_R, epsilon: float = 1e-3,
@@ -809,8 +823,6 @@ def object_mesh(name: str, edge_length_r: float | None = None, cache_dir: str | 
     each), exact in shape and the same on every run, of side ``edge_length_r`` x diagonal / 2 for fTetWild's
     default (5 mm) and ``edge_length_r`` x diagonal for gmsh's.
     """
-    from .objects import make_object
-
     surface = make_object(name)
     if name == "rectangle" and mesher in MESHERS:
         r = (DEFAULT_EDGE_LENGTH_R if mesher == "ftetwild" else GMSH_EDGE_LENGTH_R) if edge_length_r is None else edge_length_r
@@ -823,8 +835,6 @@ def mesh_for(spec: str, scale: float = 1.0, edge_length_r: float | None = None, 
              mesher: str = "ftetwild") -> TetMesh:
     """The tetrahedral mesh of a built-in object (:func:`object_mesh`) or of a user's mesh file times ``scale``
     (by ``mesher``: :func:`tetrahedralize` or :func:`gmsh_object_mesh`)."""
-    from .objects import is_object_name, load_surface
-
     if is_object_name(spec):
         return object_mesh(spec, edge_length_r=edge_length_r, cache_dir=cache_dir, mesher=mesher)
     return _curved_mesh(load_surface(spec, scale), mesher, edge_length_r, cache_dir)

@@ -324,19 +324,3 @@ def load_object(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
             "is the mesh in another unit? give its factor to metres: --scale 1e-3 (scale=1e-3 from Python) for millimetres"
         )
     return mesh
-
-
-def canonical_grasp(name: str, mesh: trimesh.Trimesh | None = None):
-    """A reference :class:`ymlab.grasps.Grasp` (centre m, closing, approach) across the object's middle, used by
-    notebooks 01–02.
-
-    The gripper comes from above (approach −z) and closes along y: across the banana's 3.5 cm thickness, the
-    lemon's and orange's 5 and 7 cm, and the rectangle's 5 cm side.
-    """
-    mesh = make_object(name) if mesh is None else mesh
-    v = mesh.vertices
-    middle = v[np.abs(v[:, 0] - np.median(v[:, 0])) < 0.005] if name == "banana" else v
-    centre = 0.5 * (middle.min(axis=0) + middle.max(axis=0))
-    from .grasps import Grasp
-
-    return Grasp(np.array(centre, dtype=float), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, -1.0]))

@@ -432,7 +432,7 @@ def extrapolated_reference(surface, grasp, squeeze, nu: float = 0.3, cache_dir="
     ``nu``; cached under ``CACHE_ROOT/extrapolated`` (``cache_dir`` None: always solved, about 10-20 s)."""
     from .fem import Material
     from .meshes import surface_hash
-    from .store import CACHE_ROOT, cached
+    from .files import CACHE_ROOT, cached
 
     key = hashlib.sha256(surface_hash(surface).encode())
     for a in (grasp.center_m, grasp.closing, grasp.approach):
@@ -701,7 +701,7 @@ def thesis_and_family_cases(thesis_objects=("banana", "lemon", "orange", "rectan
     ``thesis_objects`` (fTetWild dataset meshes), then grasp 0 of a broad sampler (``family_mu``, ``seed``, the
     gripper's widest opening) on each of the family dataset's first ``family_members`` (gmsh)."""
     from .configs import SqueezeConfig
-    from .dataset import family_dataset_config, max_grasp_width_m
+    from .configs import family_dataset_config, max_grasp_width_m
     from .grasps import GraspSamplerConfig
 
     thesis = GraspSamplerConfig(n_grasps=thesis_grasps, seed=seed)
@@ -749,7 +749,7 @@ def mesh_bias_cases(cases, squeeze_m: float, base, levels: int = 4, friction: fl
     import pandas as pd
     from tqdm.auto import tqdm
 
-    from .store import atomic_path
+    from .files import atomic_path
     from .threads import die_with_parent
 
     from .fem import CONTACTS

@@ -35,7 +35,7 @@ from .forces import add_sensor_noise, extract_force
 from .grasps import Grasp
 from .gripper import base_rotation, grasp_frame
 from .meshes import DEFAULT_CACHE, TetMesh
-from .store import cached
+from .files import cached
 from .threads import limited_blas
 
 RESPONSE_CACHE = DEFAULT_CACHE.parent / "responses"

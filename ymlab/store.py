@@ -16,25 +16,25 @@ A dataset folder holds
 - ``.lock`` while a ``generate`` writes the folder (an ``fcntl`` lock with its PID; a second run is refused; a
   killed run's lock is released by the kernel).
 
-Every file is written under a temporary name beside its final one and renamed when complete
-(:func:`atomic_path`), so a killed process never leaves a partial file under a real name.
-
-Caches (fTetWild meshes, FEM responses) live under :data:`CACHE_ROOT`: ``$YMLAB_CACHE`` if set, else
-``data/cache`` of the checkout ymlab runs from, else ``~/.cache/ymlab`` for an installed package. A cache
-entry that cannot be read is recomputed, with a warning naming it (:func:`read_cache_entry`): a cache holds
-nothing that cannot be made again, and a dataset keeps its own copy of every mesh it was made with.
+Every file is written atomically (:func:`ymlab.files.atomic_path`), and a dataset keeps its own copy of every mesh
+it was made with. The low-level helpers (digests, atomic writes, caches) live in :mod:`ymlab.files`, below the
+meshes and grasps this module reads; their names are offered here too.
 """
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import socket
-import warnings
 from pathlib import Path
 
 import numpy as np
+
+from .configs import DatasetConfig
+from .files import (CACHE_ROOT, DiskFull, arrays_sha256, atomic_path, cached, check_free_space, file_sha256,  # noqa: F401 - offered here too
+                    is_temporary, read_cache_entry)
+from .grasps import load_grasps
+from .meshes import TetMesh
 
 FORMAT = "ymlab-dataset-1"
 SHARD_FORMAT = "ymlab-shard-1"
@@ -44,113 +44,12 @@ DEPTH_KEYS = ("depth_initial", "depth_final")
 CHECKSUMS = "checksums.sha256"
 INDEX_NAME = "index.csv"
 LOCK = ".lock"
-
-
-def file_sha256(path: str | Path) -> str:
-    """SHA-256 (hex) of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def arrays_sha256(arrays: dict) -> str:
-    """SHA-256 (hex) of named arrays: each name, dtype, shape and bytes, in sorted order of the names (what a
-    shard records of itself as ``arrays_sha256``)."""
-    h = hashlib.sha256()
-    for k in sorted(arrays):
-        a = np.ascontiguousarray(arrays[k])
-        h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
-
-
 #: the columns of the index that repeat a shard's own values (checked against them by :meth:`DatasetFolder.check_index`)
 INDEX_SHARD_COLUMNS = SCALARS
 
 
-class DiskFull(ValueError):
-    """Too little free space to write a file; the message (one line) names the disk, the free and the needed space."""
-
-
-def check_free_space(path: str | Path, need_bytes: int, what: str) -> None:
-    """Raise :class:`DiskFull` unless the file system of ``path`` (or its nearest existing parent) has ``need_bytes``
-    free (plus 1 MB for the file system's own records)."""
-    import shutil
-
-    where = Path(path)
-    while not where.exists() and where != where.parent:
-        where = where.parent
-    free = shutil.disk_usage(where).free
-    if free < need_bytes + (1 << 20):
-        raise DiskFull(f"{where}: the disk is full: {free / 1e6:.1f} MB free, and {what} needs up to {need_bytes / 1e6:.1f} MB; "
-                       "free some space and run again")
-
-
 class FolderLocked(RuntimeError):
     """Another live process holds the folder's lock."""
-
-
-
-
-def _default_cache_root() -> Path:
-    checkout = Path(__file__).resolve().parent.parent
-    if (checkout / "pyproject.toml").exists() and (checkout / "ymlab").is_dir():
-        return checkout / "data" / "cache"
-    return Path.home() / ".cache" / "ymlab"
-
-
-#: root of every cache ymlab keeps (read once, at import)
-CACHE_ROOT = Path(os.environ["YMLAB_CACHE"]).expanduser() if os.environ.get("YMLAB_CACHE") else _default_cache_root()
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | Path):
-    """A temporary path beside ``path`` (hidden, same suffix) to write to; renamed onto ``path`` when the block
-    ends without an error, removed when it raises."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def is_temporary(path: Path) -> bool:
-    """Whether ``path`` is a temporary file of :func:`atomic_path` (an interrupted write)."""
-    return path.name.startswith(".") and ".tmp" in path.name
-
-
-def read_cache_entry(path: Path, load):
-    """``load(path)``, or None when there is no entry or it cannot be read (then it is removed, with a warning)."""
-    if not path.exists():
-        return None
-    try:
-        return load(path)
-    except Exception as exc:  # noqa: BLE001 - any unreadable entry is recomputed
-        warnings.warn(f"{path}: damaged cache entry ({type(exc).__name__}: {exc}); recomputing it", RuntimeWarning, stacklevel=3)
-        path.unlink(missing_ok=True)
-        return None
-
-
-def cached(cache_dir: str | Path | None, key: str, make, load, save):
-    """``make()``, cached as ``<cache_dir>/<key>.npz`` (``cache_dir`` None: always made): an entry that exists is
-    loaded with ``load(path)``, one that cannot be read is made again (:func:`read_cache_entry`), and a new
-    value is written with ``save(value, path)`` through :func:`atomic_path`."""
-    if cache_dir is None:
-        return make()
-    path = Path(cache_dir) / f"{key}.npz"
-    hit = read_cache_entry(path, load)
-    if hit is not None:
-        return hit
-    value = make()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        save(value, tmp)
-    return value
 
 
 class DatasetFolder:
@@ -196,9 +95,7 @@ class DatasetFolder:
             raise ValueError(f"{self.meta_path}: not valid JSON ({exc})") from exc
 
     def config(self):
-        """The :class:`ymlab.dataset.DatasetConfig` the dataset was made with."""
-        from .dataset import DatasetConfig
-
+        """The :class:`ymlab.configs.DatasetConfig` the dataset was made with."""
         return DatasetConfig.from_json(json.dumps(self.meta()["config"]))
 
     def index(self):
@@ -242,13 +139,9 @@ class DatasetFolder:
         return len(index)
 
     def mesh(self, object_name: str):
-        from .meshes import TetMesh
-
         return TetMesh.load(self.mesh_path(object_name))
 
     def grasps(self, object_name: str):
-        from .grasps import load_grasps
-
         return load_grasps(self.grasps_path(object_name))
 
     def open_shard(self, shard: str):

@@ -34,6 +34,7 @@ import torch
 if TYPE_CHECKING:
     import pandas as pd
 
+from .configs import check_conventions
 from .dataset import SqueezeDataset, check_folds, config_hash, load_index, split_folds, split_indices, split_three
 from .sensors import DEPTH_NOISE_STREAM, SENSOR_PRESETS, camera_depth, measured_distances, measured_forces, sensor_noise
 from .store import DEPTH_KEYS, DatasetFolder, atomic_path
@@ -641,8 +642,6 @@ def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: Sen
     given the force c·F instead of the recorded F, everything else as recorded: the squeeze of the same images under
     another physics, e.g. c = g_reference / g_dataset (:func:`ymlab.analysis.reference_force_scale`); E true stays
     the row's. Not with a ``noise`` that touches the force (whose noise is made from the recorded traces)."""
-    from .estimate import check_conventions
-
     model, norm, cfg = load_model(run_dir, "cpu")
     folder = Path(dataset_dir)
     index = load_index(folder)
