@@ -3,7 +3,7 @@
 #   make beyond        notebook 08 (Part II) at full scale (after make reproduce; QUICK=1 as above)
 #   make studies       notebooks 09-26, the studies behind Part II (hours; QUICK=1 as above)
 #   make test          set up, then the unit tests and notebooks 01-08 at small parameters
-#   make test-studies  notebooks 09-26 at small parameters (CI runs it after make test)
+#   make test-studies  notebooks 09-26 at small parameters and the slow numerical checks (CI runs it after make test)
 #   make lab           set up, then open the notebooks in JupyterLab with the project's environment
 PYTHON ?= python3
 VENV   ?= .venv
@@ -31,10 +31,10 @@ studies: setup
 
 # two workers, one file each at a time (a file's module fixtures, e.g. the notebooks' quick run, are made once)
 test: setup
-	$(PY) -m pytest -q -m "not studies" -n 2 --dist loadfile --durations=15
+	$(PY) -m pytest -q -m "not studies and not slow" -n 2 --dist loadfile --durations=15
 
 test-studies: setup
-	$(PY) -m pytest -q -m studies tests/test_notebooks.py --durations=10
+	$(PY) -m pytest -q -m "studies or slow" -n 2 --dist loadfile --durations=10
 
 benchmarks: setup
 	for b in benchmarks/*.py; do $(PY) $$b; done

@@ -1,10 +1,13 @@
 """The command line: every bad input is one line naming it, exit code 2, nothing written; --debug shows the traceback."""
+import json
 import math
 import subprocess
 import sys
 
 import pytest
+import trimesh
 
+from ymlab.__main__ import main
 from ymlab.dataset import DatasetConfig
 from ymlab.simulation import CameraConfig, SqueezeConfig
 from ymlab.training import TrainConfig
@@ -72,6 +75,7 @@ def test_grasps_record_their_surface_and_refuse_another(tmp_path):
     assert r.returncode == 2 and "sampled on another surface than" in r.stderr, r.stderr
 
 
+@pytest.mark.slow
 def test_squeeze_refined_around_the_grasp_gives_a_lower_force_than_the_dataset_mesh(tmp_path):
     """The dataset's fTetWild mesh overstates the force (notebook 02); a gmsh mesh graded around the grasp's
     contacts, finer under the footprint, gives less, and a bad element size is one line."""
@@ -92,17 +96,22 @@ def test_squeeze_refined_around_the_grasp_gives_a_lower_force_than_the_dataset_m
     assert mortar["force_n"] == pytest.approx(refined["force_n"], rel=0.01)  # measured: 0.1 % apart
     alone = cli(*args, "--plain-mesh")
     assert alone.returncode == 2 and "--plain-mesh goes with --refine" in alone.stderr
-    # two outline-following meshes, 3 and 2.12 mm, and the force extrapolated from them with the package's order
-    from ymlab.references import EXTRAPOLATION_ORDER, fixed_order_extrapolation
+    # off the order's calibration (--refine 0.003, not 0.002): three outline-following meshes, 3, 2.12 and 1.5 mm, and the
+    # force extrapolated with the order they show, or none where they do not converge
+    from ymlab.references import richardson
 
     run = cli(*args, "--refine", "0.003", "--extrapolate")
     ext = json.loads(run.stdout)
-    assert not ext["calibrated"] and "here --refine differ" in run.stderr and "an assumption" in run.stderr  # measured at 0.002
-    coarse, fine = ext["levels"]["force_n"]
-    assert ext["levels"]["size_near_m"] == pytest.approx([0.003, 0.003 / 2 ** 0.5]) and ext["order"] == EXTRAPOLATION_ORDER
-    assert ext["force_n"] == pytest.approx(fixed_order_extrapolation(coarse, fine, 2 ** 0.5), rel=1e-12)
-    assert ext["force_n"] < fine < coarse  # converging from above, extrapolated below the finer mesh
-    assert 0.85 < ext["force_n"] / refined["force_n"] < 0.99  # below the 1.5 mm mesh's force (measured: 0.913)
+    assert not ext["calibrated"] and "here --refine differ" in run.stderr and "a third, finer mesh" in run.stderr  # measured at 0.002
+    sizes, forces = ext["levels"]["size_near_m"], ext["levels"]["force_n"]
+    assert sizes == pytest.approx([0.003, 0.003 / 2 ** 0.5, 0.0015]) and forces[0] > forces[1] > forces[2]  # converging from above
+    three = richardson(sizes, forces)
+    if three.reliable:
+        assert run.returncode == 0 and ext["converged"] and ext["order"] == pytest.approx(three.order, rel=1e-9)
+        assert ext["force_n"] == pytest.approx(three.value, rel=1e-12) and ext["force_n"] < forces[2]
+        assert 0.85 < ext["force_n"] / refined["force_n"] < 0.99  # below the 1.5 mm graded mesh's force
+    else:
+        assert run.returncode == 3 and ext["force_n"] is None and "no converged force" in run.stderr
     for extra in ((), ("--refine", "0.003", "--plain-mesh"), ("--refine", "0.003", "--contact", "mortar")):
         bad = cli(*args, *extra, "--extrapolate")
         assert bad.returncode == 2 and "--extrapolate goes with --refine" in bad.stderr
@@ -112,6 +121,7 @@ def test_squeeze_refined_around_the_grasp_gives_a_lower_force_than_the_dataset_m
     assert both.returncode == 2 and "give one of them" in both.stderr
 
 
+@pytest.mark.slow
 def test_squeeze_quadratic_lowers_the_force_on_the_same_mesh_towards_the_extrapolated():
     """--quadratic: ten-node tetrahedra on the same outline-following mesh press less than linear ones (the
     linear elements' excess stiffness), near the two-mesh extrapolation; other models and contacts are refused."""
@@ -143,3 +153,22 @@ def test_squeeze_warns_where_the_object_turns_beyond_linear_kinematics():
     assert json.loads(free.stdout)["rotation_rad"] > 0.05 and "warning: the object turns by" in free.stderr  # measured: 0.086 rad
     for r in (held, flush):
         assert json.loads(r.stdout)["rotation_rad"] < 0.01 and "warning: the object turns by" not in r.stderr  # measured: 0.0023, 0.0007 rad
+
+
+@pytest.mark.slow
+def test_squeeze_extrapolate_measures_the_order_off_its_calibration_and_refuses_what_does_not_converge(tmp_path, capsys):
+    """The 25 mm ball, frictionless, 0.6 mm in all: conditions the fixed order was not measured at. Two levels with
+    that order once gave 0.977 x Hertz, 8 % below Tatara's first-order finite ball (1.064 x); three levels show an
+    order far below the asymptotic range, so the command says no converged force can be vouched for."""
+    from ymlab.references import finite_ball_force_ratio, hertz_force_n
+
+    path = tmp_path / "ball.stl"
+    trimesh.creation.icosphere(subdivisions=5, radius=0.025).export(path)
+    code = main(["squeeze", str(path), "--friction", "0", "--squeeze", "0.0006", "--refine", "0.002", "--extrapolate", "--steps", "1",
+                 "--center", "0,0,0", "--closing", "0,0,1", "--approach", "1,0,0"])
+    out = capsys.readouterr()
+    r = json.loads(out.out)
+    ratios = [f / hertz_force_n(1e5, 0.3, 0.025, 0.0003) for f in r["levels"]["force_n"]]
+    assert len(ratios) == 3 and r["calibrated"] is False and "a third, finer mesh" in out.err
+    assert ratios[0] > ratios[1] > ratios[2] > finite_ball_force_ratio(1e5, 0.3, 0.025, 0.0003)  # from above, still far
+    assert code == 3 and r["converged"] is False and r["force_n"] is None and not 0.5 <= r["order"] <= 4

@@ -111,6 +111,7 @@ def test_corrupt_and_foreign_files_are_named(reference, tmp_path):
         generate(other, SMALL, workers=1, progress=False)
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_same_dataset(reference, tmp_path):
     distributed = pytest.importorskip("distributed")
     _, checksum = reference
@@ -583,6 +584,7 @@ def test_configuration_hashes_of_the_full_runs_datasets_stay_the_same():
     assert config_hash(reference.replace(seed=1)) != config_hash(reference)  # the hash does see the configuration
 
 
+@pytest.mark.slow
 def test_extrapolated_labels_scale_each_grasps_forces_to_the_two_mesh_value(tmp_path):
     """``force_labels="extrapolated"``: each grasp's force curve is scaled by g∞ / g_mesh, g∞ the fixed-order
     extrapolation of two outline-following meshes; the samples, E and images are those of the mesh-labelled dataset.
@@ -641,6 +643,7 @@ def test_extrapolated_labels_scale_each_grasps_forces_to_the_two_mesh_value(tmp_
     assert force_label_table(tmp_path / "extrapolated").label_version.tolist() == [2]
 
 
+@pytest.mark.slow
 def test_resuming_is_refused_where_new_labels_would_sit_beside_labels_of_another_reference_version(tmp_path):
     """An extrapolated-label dataset stopped after one of a rectangle's two shards: resuming it adds a shard labelled
     with today's reference (version 3, the box's edges kept), so a shard made with another version is refused,

@@ -226,6 +226,7 @@ def test_unconverged_contact_names_where(cycling_case, monkeypatch):
     assert info.value.iterations == 400 and "hint" in info.value.context and "near_pad_retry" in info.value.context
 
 
+@pytest.mark.slow
 def test_contact_stress_subset_converges(tmp_path):
     """The quick subset of benchmarks/contact_stress.py: 3 meshes × 2 grasps × ν × friction 0.7 and 0."""
     import json

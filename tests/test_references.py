@@ -73,6 +73,7 @@ def test_a_fixed_order_extrapolates_two_levels_and_held_out_orders_are_chosen_wi
         held_out_extrapolation_errors(coarse, fine, limit, r, ["a"] * 12)
 
 
+@pytest.mark.slow
 def test_two_level_extrapolations_of_a_ball_agree_from_one_pair_of_meshes_to_the_next():
     """A shape notebook 20 did not calibrate the order on: a ball of radius 25 mm squeezed 3 mm by the standard
     pads, whose 10 mm width cuts the contact patch, on outline-following meshes at 2, 1.41 and 1 mm. The force

@@ -113,19 +113,22 @@ def _cmd_squeeze(args):
         flags = dict(size_near_m="--refine", squeeze_m="--squeeze", nu="--nu", friction="--friction", model="--model")
         off = extrapolation_calibrated(size_near_m=args.refine, squeeze_m=args.squeeze, nu=args.nu, friction=friction, model=args.model)
         if off:
-            print(f"warning: the extrapolation's order was measured at --refine 0.002, --squeeze 0.003, --nu 0.3, --friction 0.7, "
-                  f"--model linear (notebook 20); here {', '.join(flags[name] for name in off)} differ, so the order is an assumption",
-                  file=sys.stderr)
+            print(f"note: the extrapolation's fixed order was measured at --refine 0.002, --squeeze 0.003, --nu 0.3, --friction 0.7, "
+                  f"--model linear; here {', '.join(flags[name] for name in off)} differ, so a third, finer mesh measures the order "
+                  "instead (slower)", file=sys.stderr)
         e = extrapolated_squeeze(surface, grasp, args.squeeze, Material(args.E, args.nu, args.model), size_near_m=args.refine,
-                                 friction=friction, n_steps=args.steps)
+                                 friction=friction, n_steps=args.steps, levels=3 if off else 2)
         r = e.finer
         _check_opening(r)
         _warn_if_turned(r, args.squeeze)
-        _print_json(({"force_n": e.force_n, "levels": {"size_near_m": e.sizes_m, "force_n": e.forces_n, "n_tets": e.n_tets,
-                                                            "seconds": [round(t, 4) for t in e.seconds]},
-                          "order": e.order, "calibrated": not off, "initial_gap_m": r.initial_gap_m, "final_gap_m": r.steps[-1].gap_m,
-                          "rotation_rad": r.rotation_rad(),
-                          "seconds": round(sum(e.seconds), 4)}))
+        _print_json({"force_n": e.force_n if e.reliable else None, "levels": {"size_near_m": e.sizes_m, "force_n": e.forces_n, "n_tets": e.n_tets,
+                                                                              "seconds": [round(t, 4) for t in e.seconds]},
+                     "order": e.order, "calibrated": not off, "converged": e.reliable, "initial_gap_m": r.initial_gap_m,
+                     "final_gap_m": r.steps[-1].gap_m, "rotation_rad": r.rotation_rad(), "seconds": round(sum(e.seconds), 4)})
+        if not e.reliable:
+            print(f"warning: the three levels' forces {', '.join(f'{f:.5g}' for f in e.forces_n)} N do not converge monotonically at an "
+                  "order in [0.5, 4]: no converged force can be vouched for (force_n null); try a finer --refine", file=sys.stderr)
+            return 3
         return
     if args.refine is not None:
         mesh = graded_mesh(surface, grasp, args.refine, conform=not args.plain_mesh)
@@ -384,10 +387,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plain-mesh", action="store_true", help="with --refine: a graded mesh that ignores where the pads end")
     p.add_argument("--extrapolate", action="store_true",
                    help="with --refine: squeeze on two outline-following meshes, SIZE_M and SIZE_M/sqrt(2), and extrapolate the force "
-                        "with the order notebook 20 measured at 0.002, a 0.003 squeeze, nu 0.3, friction 0.7, linear (there it came "
-                        f"{EXTRAPOLATE_SCORE}; 19 of 22 against the fixed-order 0.71 + 0.5 mm pair; "
-                        "elsewhere a warning and calibrated false); "
-                        "force_n is the extrapolated force, levels the two meshes'")
+                        "with the order measured at 0.002, a 0.003 squeeze, nu 0.3, friction 0.7, linear (there it came "
+                        f"{EXTRAPOLATE_SCORE}; 19 of 22 against the fixed-order 0.71 + 0.5 mm pair); "
+                        "under other conditions a third mesh, SIZE_M/2, and the order the three show (calibrated false; "
+                        "force_n null and exit 3 where they do not converge); force_n is the extrapolated force, levels the meshes'")
     p.add_argument("--contact", default="node", choices=list(CONTACTS),
                    help="node: the surface nodes inside the pads' rectangle; mortar: weighted gaps over the exact rectangle")
     p.add_argument("--quadratic", action="store_true",

@@ -345,7 +345,10 @@ class ExtrapolatedSqueeze:
     (:func:`extrapolated_squeeze`): ``force_n`` (N), each level's ``sizes_m`` near the contacts, ``forces_n``,
     ``n_tets`` and ``seconds`` (s, meshing and squeeze), the ``order`` used, the finer level's
     :class:`ymlab.fem.FEMSqueezeResult`, the flat tetrahedra left out of each level and each level's
-    ``mesh_seconds`` (s, gmsh's meshing alone, part of ``seconds``)."""
+    ``mesh_seconds`` (s, gmsh's meshing alone, part of ``seconds``). With three levels (``levels=3``) the force is
+    Richardson's with the observed order (:func:`richardson`), ``order`` that order, and ``reliable`` False (with
+    ``force_n`` the finest level's, not an extrapolation) where the levels do not converge monotonically at an order
+    in [0.5, 4] (:attr:`Richardson.reliable`)."""
 
     force_n: float
     sizes_m: list
@@ -356,6 +359,7 @@ class ExtrapolatedSqueeze:
     finer: object
     flat_tets: list = dataclasses.field(default_factory=list)  # per level: flat tetrahedra left out (TetMesh.without_flat_tets)
     mesh_seconds: list = dataclasses.field(default_factory=list)  # per level: seconds of meshing, part of ``seconds``
+    reliable: bool = True  # False: three levels that do not converge (force_n is then the finest level's)
 
 
 def gmsh_mesh_or_error(mesh_level, level):
@@ -370,7 +374,8 @@ def gmsh_mesh_or_error(mesh_level, level):
 
 
 def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m: float = 2e-3, order: float = EXTRAPOLATION_ORDER,
-                         ratio: float = math.sqrt(2.0), pads=None, crease_deg: float | None = CREASE_DEG, **squeeze_kwargs) -> ExtrapolatedSqueeze:
+                         ratio: float = math.sqrt(2.0), pads=None, crease_deg: float | None = CREASE_DEG, levels: int = 2,
+                         **squeeze_kwargs) -> ExtrapolatedSqueeze:
     """Squeeze ``grasp`` by ``squeeze_m`` (m) on two meshes that follow the pads' outline (:func:`pad_patches`):
     :func:`graded_mesh`'s size field at ``size_near_m`` (m) near the contacts, and the same field scaled by 1 / ``ratio``
     everywhere (the grade too), meshed as :func:`refinement_study` meshes them (gmsh without the Netgen retry of
@@ -382,20 +387,24 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
     n_steps, …). A level whose gmsh mesh has flat tetrahedra (:meth:`ymlab.meshes.TetMesh.flat_tets`, with which the
     stiffness matrix cannot be factorised) is solved without them, and ``flat_tets`` counts them per level; a
     ValueError where gmsh cannot mesh the cut surface. ``crease_deg``: :func:`pad_patches`'s (None: the recipe before
-    :data:`EXTRAPOLATION_VERSION` 3). What ``python -m ymlab squeeze --refine SIZE --extrapolate`` runs."""
+    :data:`EXTRAPOLATION_VERSION` 3). ``levels=3`` adds a third mesh, ``ratio`` finer again, and extrapolates with the
+    order the three levels show instead of ``order``: for conditions the fixed order was not measured at. What
+    ``python -m ymlab squeeze --refine SIZE --extrapolate`` runs (three levels where the conditions differ)."""
     import time
 
     from .fem import squeeze
     from .gripper import PadGeometry
 
     pads = pads or PadGeometry()
+    if levels not in (2, 3):
+        raise ValueError(f"levels must be 2 (the fixed order) or 3 (the observed order), got {levels}")
     if squeeze_kwargs.get("contact", "node") != "node":
         raise ValueError("the extrapolation's order was measured with node contact; squeeze with contact='node'")
     field = grasp_size_field(surface, [grasp], size_near_m, pads=pads)
     mesh_level = level_mesher(surface, grasp, pads, crease_deg=crease_deg)
     sizes, forces, tets, seconds, result = [], [], [], [], None
     flat, mesh_seconds = [], []
-    for level in (field, field.scaled(ratio ** -1)):
+    for level in [field.scaled(ratio ** -k) if k else field for k in range(levels)]:
         t = time.perf_counter()
         mesh, error = gmsh_mesh_or_error(mesh_level, level)  # as refinement_study meshes: what the order was measured on
         mesh_seconds.append(time.perf_counter() - t)
@@ -408,6 +417,10 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
         size = level.size_near_m
         result = squeeze(mesh, squeeze_m=squeeze_m, material=material, pads=pads, **squeeze_kwargs, **grasp.squeeze_args())
         sizes.append(size), forces.append(result.force_n), tets.append(mesh.n_tets), seconds.append(time.perf_counter() - t)
+    if levels == 3:
+        r = richardson(sizes, forces)
+        return ExtrapolatedSqueeze(r.value if r.reliable else forces[-1], sizes, forces, tets, seconds, r.order, result, flat, mesh_seconds,
+                                   reliable=r.reliable)
     return ExtrapolatedSqueeze(fixed_order_extrapolation(forces[0], forces[1], ratio, order), sizes, forces, tets, seconds, order, result, flat,
                                 mesh_seconds)
 

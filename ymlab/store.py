@@ -33,8 +33,6 @@ import numpy as np
 from .configs import DatasetConfig
 from .files import (CACHE_ROOT, DiskFull, arrays_sha256, atomic_path, cached, check_free_space, file_sha256,  # noqa: F401 - offered here too
                     is_temporary, read_cache_entry)
-from .grasps import load_grasps
-from .meshes import TetMesh
 
 FORMAT = "ymlab-dataset-1"
 SHARD_FORMAT = "ymlab-shard-1"
@@ -139,9 +137,13 @@ class DatasetFolder:
         return len(index)
 
     def mesh(self, object_name: str):
+        from .meshes import TetMesh  # here, not above: reading a dataset for training loads no mesher
+
         return TetMesh.load(self.mesh_path(object_name))
 
     def grasps(self, object_name: str):
+        from .grasps import load_grasps  # (the grasp sampler imports the meshers)
+
         return load_grasps(self.grasps_path(object_name))
 
     def open_shard(self, shard: str):
