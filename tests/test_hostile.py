@@ -112,16 +112,14 @@ def test_shards_record_the_full_digests_of_their_mesh_and_grasp(tiny_dataset):
 
 
 # ------------------------------------------------------------------------------------------ evaluate's conventions
-@pytest.mark.parametrize("path, value, name", [(("squeeze", "squeeze_m"), 0.005, "squeeze"),
-                                               (("squeeze", "camera", "fovy_deg"), 60.0, "field of view")])
-def test_evaluate_refuses_a_dataset_of_another_squeeze_or_field_of_view(tiny_dataset, run, copy_of, path, value, name, capsys):
-    folder = copy_of(tiny_dataset)
-    meta = json.loads((folder / "dataset.json").read_text())
-    node = meta["config"]
-    for key in path[:-1]:
-        node = node[key]
-    node[path[-1]] = value
-    (folder / "dataset.json").write_text(json.dumps(meta))
+@pytest.mark.parametrize("squeeze, fov, name", [(0.005, 45.0, "squeeze"), (0.003, 60.0, "field of view")])
+def test_evaluate_refuses_a_dataset_of_another_squeeze_or_field_of_view(tiny_dataset, run, tmp_path, squeeze, fov, name, capsys):
+    folder = tmp_path / "other"
+    base = DatasetFolder(tiny_dataset).config().squeeze
+    camera = CameraConfig(width_px=64, height_px=64, fovy_deg=fov)
+    generate(folder, DatasetConfig(objects=("lemon",), samples_per_object=2, grasps_per_object=1, seed=4,
+                                   squeeze=SqueezeConfig(squeeze_m=squeeze, camera=camera)), workers=1, progress=False)
+    assert DatasetFolder(folder).config().squeeze.camera.r_m == base.camera.r_m  # the camera distance is the model's
     with pytest.raises(ValueError, match=name):
         evaluate(run, folder)
     assert main(["evaluate", str(run), str(folder)]) == 2
@@ -321,3 +319,96 @@ def test_a_surface_too_fine_for_ftetwild_is_refused_at_once_with_the_remedy():
     assert len(ball.faces) > MAX_FTETWILD_FACES
     with pytest.raises(ValueError, match="327,680 triangles.*simplify it below 100,000"):
         tetrahedralize(ball, cache_dir=None)
+
+
+# ------------------------------------------------------------------------------------------ a second hostile run
+def test_a_training_is_not_carried_on_with_another_dataset(tiny_dataset, tmp_path):
+    other = tmp_path / "other"
+    generate(other, DatasetConfig(objects=("lemon",), samples_per_object=6, grasps_per_object=2,
+                                  squeeze=SqueezeConfig(camera=CameraConfig(width_px=64, height_px=64)), seed=9), workers=1, progress=False)
+    out = tmp_path / "run"
+    train(tiny_dataset, preset("cpu", epochs=2, image_size=32), out, progress=False, stop_after_epochs=1)
+    with pytest.raises(ValueError, match="began training on another dataset"):
+        train(other, preset("cpu", epochs=2, image_size=32), out, progress=False)
+    assert run_status(out)["epochs_done"] == 1
+
+
+def test_a_hand_edited_dataset_json_is_refused_against_its_shards(tiny_dataset, copy_of, run, tmp_path, capsys):
+    folder = copy_of(tiny_dataset)
+    meta = json.loads((folder / "dataset.json").read_text())
+    meta["config"]["E_range_pa"] = [1e4, 1e6]  # still a valid configuration, but not the one the shards were made with
+    (folder / "dataset.json").write_text(json.dumps(meta))
+    assert main(["verify", str(folder)]) == 2
+    assert "is not the one" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="was dataset.json edited"):
+        train(folder, preset("cpu", epochs=1, image_size=32), tmp_path / "t", progress=False)
+    (folder / "dataset.json").write_text("{")
+    assert main(["verify", str(folder)]) == 2 and "dataset.json: not valid JSON" in capsys.readouterr().err
+
+
+def test_evaluate_refuses_a_shard_swapped_in_from_another_dataset(tiny_dataset, copy_of, run, tmp_path):
+    folder = copy_of(tiny_dataset)
+    shard = sorted((folder / "shards").glob("*.h5"))[0]
+    data = bytearray(shard.read_bytes())
+    data[-100] ^= 0xFF  # any other bytes under the shard's name
+    shard.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=f"{shard.name}: damaged shard"):
+        evaluate(run, folder)
+
+
+def test_an_edited_or_damaged_run_is_refused_naming_the_file(tiny_dataset, run, tmp_path):
+    m = _measurement(tiny_dataset, tmp_path)
+    edited = tmp_path / "edited"
+    shutil.copytree(run, edited)
+    meta = json.loads((edited / "config.json").read_text())
+    meta["normalizer"]["log_g_mean"] += 1.0
+    (edited / "config.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="config.json: changed after the training finished"):
+        estimate(edited, **m)
+    broken = tmp_path / "broken"
+    shutil.copytree(run, broken)
+    (broken / "run.sha256").unlink()  # as a run made before its files were recorded
+    (broken / "config.json").write_text("{")
+    with pytest.raises(ValueError, match="config.json: not valid JSON"):
+        evaluate(broken, tiny_dataset)
+    shutil.copy(run / "config.json", broken / "config.json")
+    (broken / "best.pt").write_bytes(b"")
+    with pytest.raises(ValueError, match="best.pt: not a readable model"):
+        estimate(broken, **m)
+
+
+def test_more_grasps_than_samples_is_refused():
+    with pytest.raises(ValueError, match="2 grasp\\(s\\) per object would get no sample"):
+        DatasetConfig(samples_per_object=1, grasps_per_object=3)
+
+
+def test_force_csvs_with_a_bom_opposite_pads_or_too_few_rows(tmp_path):
+    t = np.arange(400) / 1000.0
+    bom = tmp_path / "bom.csv"
+    bom.write_text("\ufefftime_s,force_n\n" + "".join(f"{a},2.0\n" for a in t), encoding="utf-8")
+    assert read_force(bom) == pytest.approx(2.0, rel=1e-6)
+    signs = tmp_path / "signs.csv"
+    signs.write_text("time_s,pad0_n,pad1_n\n" + "".join(f"{a},2.0,-2.0\n" for a in t))
+    with pytest.raises(ValueError, match="opposite signs"):
+        read_force(signs)
+    short = tmp_path / "short.csv"
+    short.write_text("time_s,force_n\n" + "".join(f"{a},2.0\n" for a in t[:30]))
+    with pytest.raises(ValueError, match="force: .*short.csv: averaging window"):
+        read_force(short)
+
+
+def test_a_mesh_of_two_bodies_and_an_output_that_is_a_file(tmp_path, tiny_dataset):
+    two = trimesh.util.concatenate([trimesh.creation.icosphere(radius=0.02), trimesh.creation.icosphere(radius=0.02).apply_translation((0.1, 0, 0))])
+    two.export(tmp_path / "two.obj")
+    with pytest.raises(ValueError, match="2 separate bodies"):
+        load_object(tmp_path / "two.obj")
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(ValueError, match="a file, not a training folder"):
+        train(tiny_dataset, preset("cpu", epochs=1, image_size=32), tmp_path / "afile", progress=False)
+
+
+def test_squeeze_warns_beyond_small_strain(capsys):
+    assert main(["squeeze", "rectangle", "--squeeze", "0.012", "--steps", "2", "--friction", "0"]) == 0
+    assert "beyond the 10% where the linear model's small strains hold" in capsys.readouterr().err
+    assert main(["squeeze", "rectangle", "--squeeze", "0.002", "--steps", "2", "--friction", "0"]) == 0
+    assert "small strains" not in capsys.readouterr().err

@@ -62,6 +62,21 @@ def _check_opening(result) -> None:
                          f"opens ({opening * 1e3:.1f} mm): no such squeeze; check --scale, or grasp it across a narrower part")
 
 
+#: the squeeze, as a share of the object's width between the pads, beyond which a linear solid's force is warned about
+LINEAR_STRAIN_LIMIT = 0.10
+
+
+def _warn_if_strained(result, squeeze_m: float, model: str) -> None:
+    """A warning on stderr where the linear model squeezes the object by more than :data:`LINEAR_STRAIN_LIMIT` of its
+    width between the pads: small-strain elasticity then misstates the force by more than a few per cent (notebook
+    01's Neo-Hookean comparison: 4 % stiffer at 5 %, 9 % at 10 %, 14 % at 15 % strain)."""
+    share = squeeze_m / result.initial_gap_m if result.initial_gap_m > 0 else float("inf")
+    if model == "linear" and share > LINEAR_STRAIN_LIMIT:
+        print(f"warning: the squeeze is {share:.0%} of the object's {result.initial_gap_m * 1e3:.1f} mm between the pads, beyond the "
+              f"{LINEAR_STRAIN_LIMIT:.0%} where the linear model's small strains hold: the force is not reliable; squeeze less, "
+              "or --model neohookean", file=sys.stderr)
+
+
 def _warn_if_turned(result, squeeze_m: float, tolerance: float = 0.02) -> None:
     """A warning on stderr where the object turns so far in the pads that the linear model's kinematics misplaces
     it by more than ``tolerance`` of each pad's travel (``FEMSqueezeResult.rotation_error_m``)."""
@@ -120,6 +135,7 @@ def _cmd_squeeze(args):
                                  friction=friction, n_steps=args.steps, levels=3 if off else 2)
         r = e.finer
         _check_opening(r)
+        _warn_if_strained(r, args.squeeze, args.model)
         _warn_if_turned(r, args.squeeze)
         _print_json({"force_n": e.force_n if e.reliable else None, "levels": {"size_near_m": e.sizes_m, "force_n": e.forces_n, "n_tets": e.n_tets,
                                                                               "seconds": [round(t, 4) for t in e.seconds]},
@@ -139,6 +155,7 @@ def _cmd_squeeze(args):
         contact=args.contact,
     )
     _check_opening(r)
+    _warn_if_strained(r, args.squeeze, args.model)
     _warn_if_turned(r, args.squeeze)
     _print_json(
         (
@@ -310,6 +327,8 @@ def _cmd_evaluate(args):
         p = evaluate(args.run, args.dataset, rows, noise=noise, split_name=args.split, mirror_average=args.mirror_average)
     unfinished = unfinished_message(args.run)
     if args.predictions:
+        if Path(args.predictions).is_dir():
+            raise ValueError(f"--predictions {args.predictions}: a folder; give the CSV file to write")
         Path(args.predictions).parent.mkdir(parents=True, exist_ok=True)
         p.to_csv(args.predictions, index=False, float_format="%.9g")
     by = {"by": args.by, "groups": accuracy_by(p, args.by)} if args.by else {}

@@ -7,6 +7,7 @@ modules import them from here, so loading a dataset for training pulls in neithe
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import re
 from dataclasses import asdict, dataclass
@@ -194,6 +195,10 @@ class DatasetConfig:
             check_nu(self.nu)
         if self.samples_per_object < 1 or self.grasps_per_object < 1:
             raise ValueError("samples_per_object and grasps_per_object must be positive")
+        if self.samples_per_object < self.grasps_per_object:  # sample j takes grasp j mod grasps_per_object
+            raise ValueError(f"samples_per_object {self.samples_per_object} < grasps_per_object {self.grasps_per_object}: "
+                             f"{self.grasps_per_object - self.samples_per_object} grasp(s) per object would get no sample; "
+                             "ask for at most as many grasps as samples")
         lo, hi = self.E_range_pa
         if not 0 < lo < hi:
             raise ValueError(f"E range must satisfy 0 < low < high, got {self.E_range_pa}")
@@ -249,6 +254,12 @@ def _drop_defaults(d: dict, later: dict) -> None:
     for k, default in later.items():
         if d[k] == default:
             del d[k]
+
+
+def config_hash(config: DatasetConfig) -> str:
+    """16 hex digits of SHA-256 over the configuration's JSON: names a dataset's configuration (every shard and
+    every training run records it), not its content (see :func:`ymlab.dataset.dataset_checksum`)."""
+    return hashlib.sha256(config.to_json().encode()).hexdigest()[:16]
 
 
 def family_dataset_config(n_shapes: int, grasps_per_shape: int = 5, samples_per_shape: int = 10, grasp_mu: float = 0.3,

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .configs import FORCE_LABELS, DatasetConfig, family_dataset_config, max_grasp_width_m  # noqa: F401 - offered here too
+from .configs import FORCE_LABELS, DatasetConfig, config_hash, family_dataset_config, max_grasp_width_m  # noqa: F401 - offered here too
 from .objects import is_mesh_file, object_key
 from .store import FORMAT, LOCK, SCALARS, SHARD_FORMAT, DatasetFolder, DiskFull, atomic_path, file_sha256, is_temporary
 from .threads import die_with_parent
@@ -62,12 +62,6 @@ def plan(config: DatasetConfig) -> list[ShardTask]:
             if idx:
                 tasks.append(ShardTask(name, g, idx))
     return tasks
-
-
-def config_hash(config: DatasetConfig) -> str:
-    """16 hex digits of SHA-256 over the configuration's JSON: names a dataset's configuration (every shard and
-    every training run records it), not its content (see :func:`dataset_checksum`)."""
-    return hashlib.sha256(config.to_json().encode()).hexdigest()[:16]
 
 
 def content_hashes(store: DatasetFolder, object_name: str, mesh=None, grasps=None) -> dict:

@@ -101,13 +101,17 @@ def read_force_trace(path, rate_hz: float | None = None, name: str = "force") ->
     try:
         if not path.read_text(errors="replace").strip():
             raise ValueError(f"{name}: {path} is empty; a force CSV has a header and at least 10 rows")
+        import io
+
+        text = path.read_text(encoding="utf-8-sig", errors="replace")  # a spreadsheet's byte-order mark is not part of a name
         with _warnings.catch_warnings():
             _warnings.simplefilter("ignore")  # numpy's warnings about empty or ragged input: the checks below say what is wrong
-            table = np.genfromtxt(path, delimiter=",", names=True, deletechars="", autostrip=True)
+            table = np.genfromtxt(io.StringIO(text), delimiter=",", names=True, deletechars="", autostrip=True)
     except ValueError as exc:
         if str(exc).startswith(f"{name}:"):
             raise
-        raise ValueError(f"{name}: {path} is not a readable CSV ({exc})") from exc
+        first = " ".join(str(exc).split("\n")[:2]).strip()  # numpy lists every ragged line: the first says enough
+        raise ValueError(f"{name}: {path} is not a readable CSV ({first}…)") from None
     except Exception as exc:
         raise ValueError(f"{name}: {path} is not a readable CSV ({exc})") from exc
     cols = list(table.dtype.names or [])
@@ -122,7 +126,7 @@ def read_force_trace(path, rate_hz: float | None = None, name: str = "force") ->
         raise ValueError(f"{name}: {path} needs at least 10 rows below its header")
     data = np.column_stack([table[c] for c in forces]).astype(float)
     if not np.isfinite(data).all():
-        raise ValueError(f"{name}: {path} contains NaN or empty cells")
+        raise ValueError(f"{name}: {path} contains NaN, empty or non-numeric cells")
     if "time_s" in cols:
         t = np.asarray(table["time_s"], float)
         dt = np.diff(t)
@@ -160,7 +164,14 @@ def read_force(source, rate_hz: float | None = None, filt: ForceFilter = ForceFi
                 unit = "; is time_s in seconds (not milliseconds)?" if rate < 2 * filt.cutoff_hz and rate * 1000 >= 2 * filt.cutoff_hz else ""
                 raise ValueError(f"{name}: {path} is sampled at {rate:.6g} Hz, too slowly for the force filter's {filt.cutoff_hz:g} Hz "
                                  f"cutoff (it needs more than {2 * filt.cutoff_hz:g} Hz){unit}")
-            f = extract_force(data, rate, filt).force_n
+            if data.shape[1] == 2 and np.median(data[:, 0]) * np.median(data[:, 1]) < 0:
+                raise ValueError(f"{name}: {path}: pad0_n and pad1_n have opposite signs (medians {np.median(data[:, 0]):.4g} and "
+                                 f"{np.median(data[:, 1]):.4g} N); give each pad's normal force as a positive compression")
+            try:
+                f = extract_force(data, rate, filt).force_n
+            except ValueError as exc:
+                raise ValueError(f"{name}: {path}: {exc} ({len(data)} rows at {rate:.6g} Hz: the filter averages the last "
+                                 f"{filt.window_s:g} s)") from None
     lo, hi = PLAUSIBLE_FORCE_N
     if not (np.isfinite(f) and lo <= f <= hi):
         raise ValueError(f"{name}: {f} N lies outside the plausible {lo}–{hi} N")
@@ -186,6 +197,15 @@ def depth_warnings(depth_m: np.ndarray, camera_r_m: float, name: str = "depth_in
     if not 0.5 * camera_r_m <= median <= 2.0 * camera_r_m:
         return [f"{name}: the median depth {median:.4g} m is far from the {camera_r_m:.4g} m the camera was at in training"]
     return []
+
+
+def _camera_pixels(model_dir) -> str:
+    """``"448²"``: the camera's image size of a training run's dataset, from its conventions (``"square"`` unknown)."""
+    from .training import run_conventions
+
+    conv = run_conventions(model_dir)
+    w, h = conv.get("image_width_px"), conv.get("image_height_px")
+    return f"{w}²" if w and w == h else (f"{w}×{h}" if w and h else "square")
 
 
 def _read_tactile(source) -> np.ndarray:
@@ -244,8 +264,8 @@ def estimate(model_dir, depth_initial, depth_final, force, distance_final_m: flo
     if d0.shape != d1.shape:
         raise ValueError(f"depth_final: shape {d1.shape} differs from depth_initial's {d0.shape}")
     if d0.shape[0] != d0.shape[1]:
-        raise ValueError(f"depth_initial: a {d0.shape[0]}×{d0.shape[1]} image; the model reads square images (the camera's "
-                         "448² in the dataset): crop or pad it square, it is never squashed")
+        raise ValueError(f"depth_initial: a {d0.shape[0]}×{d0.shape[1]} image; the model reads square images (its camera's "
+                         f"{_camera_pixels(dirs[0])} in training): crop or pad it square, it is never squashed")
     F = read_force(force, rate_hz)
     dist1 = _check_distance(distance_final_m, "distance")
     dist0 = _check_distance(distance_initial_m, "distance_initial")

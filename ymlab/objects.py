@@ -306,6 +306,9 @@ def load_object(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
         bad = int((~np.isfinite(mesh.vertices).all(axis=1)).sum())
         raise ValueError(f"{path}: {bad} vertex/vertices contain NaN or infinity")
     mesh.process()
+    bodies = mesh.body_count
+    if bodies > 1:
+        raise ValueError(f"{path}: {bodies} separate bodies; ymlab squeezes one object at a time: give each its own file")
     mesh.apply_scale(scale)
     if not mesh.is_watertight:
         mesh.merge_vertices()

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .configs import DatasetConfig
+from .configs import DatasetConfig, config_hash
 from .files import (CACHE_ROOT, DiskFull, arrays_sha256, atomic_path, cached, check_free_space, file_sha256,  # noqa: F401 - offered here too
                     is_temporary, read_cache_entry)
 
@@ -219,16 +219,21 @@ class DatasetFolder:
 
     def verify(self, shards=None) -> int:
         """Check the index against its recorded checksum and every row of it against its shard's values
-        (:meth:`check_index`), and every shard of the index (or ``shards``) against its recorded checksum, or,
+        (:meth:`check_index`), ``dataset.json`` against the configuration hash each shard records, and every shard of the index (or ``shards``) against its recorded checksum, or,
         where none is recorded, against the arrays' digest it holds; raise ValueError naming the first damaged
         or missing one. Returns how many shards were checked against a recorded checksum (0: none recorded)."""
         recorded = self.recorded_checksums()
         index = self.index()
+        made_with = config_hash(self.config())
         shards = sorted(index["shard"].unique()) if shards is None else shards
         checked = 0
         for shard in shards:
             if not self.shard_path(shard).exists():
                 raise FileNotFoundError(f"{self.shard_path(shard)}: shard listed in the index is missing")
+            own = self.shard_attrs(shard).get("config_hash")
+            if own is not None and str(own) != made_with:
+                raise ValueError(f"{self.meta_path}: its configuration (hash {made_with}) is not the one {shard} was made with ({own}); "
+                                 "was dataset.json edited, or the shard copied from another dataset?")
             ok = self.check_checksum(shard, recorded)
             checked += ok
             if not ok:

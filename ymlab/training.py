@@ -458,6 +458,8 @@ def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after
     from tqdm.auto import tqdm
 
     folder, out = Path(dataset_dir), Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: a file, not a training folder; choose another --out")
     t0 = time.perf_counter()
     torch.manual_seed(config.seed)
     device = _device(config.device)
@@ -483,9 +485,15 @@ def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after
     opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs) if config.lr_schedule == "cosine" else None
     ckpt = out / "checkpoint.pt"
+    dataset = {"folder": str(folder), "config_hash": config_hash(data_config), "samples": len(index)}
+    if ckpt.exists() and (out / "config.json").exists():  # carrying on: on the dataset it began on, or not at all
+        before = read_run_json(out).get("dataset", {})
+        if before.get("config_hash") not in (None, dataset["config_hash"]) or before.get("samples") not in (None, dataset["samples"]):
+            raise ValueError(f"{out}: began training on another dataset ({before.get('folder')}, configuration {before.get('config_hash')}, "
+                             f"{before.get('samples')} samples) than {folder} ({dataset['config_hash']}, {dataset['samples']}); choose another folder")
     history, batch_losses, best, start = _resume(ckpt, config, model, opt, sched, device)
     out.mkdir(parents=True, exist_ok=True)  # only once the inputs are checked: a failed start leaves no folder
-    dataset = {"folder": str(folder), "config_hash": config_hash(data_config), "samples": len(index)}
+    (out / RUN_CHECKSUMS).unlink(missing_ok=True)  # the files change from here on; recorded again when the run ends
     meta = {"train": asdict(config), "normalizer": norm.to_dict(), "dataset": dataset, "conventions": conventions(data_config)}
     if model.tactile is not None:  # what the tactile maps were made with: evaluate checks a dataset's pads against it
         meta.update(tactile_shape=list(model.tactile.shape), **_tactile_record(pad))
@@ -531,10 +539,54 @@ def _train(dataset_dir, config: TrainConfig, out_dir, progress: bool, stop_after
     predictions = pd.concat(tables, ignore_index=True)
     predictions.to_csv(out / "predictions.csv", index=False, float_format="%.9g")
     _write_progress(out, len(history), config.epochs, finished=len(history) >= config.epochs)
+    _write_run_checksums(out)
     return TrainResult(hist, batches, predictions, int(best[1]), time.perf_counter() - t0, out)
 
 
 PROGRESS = "progress.json"
+#: the SHA-256 of a finished run's ``config.json`` and ``best.pt``, written when training ends, checked on loading
+RUN_CHECKSUMS = "run.sha256"
+_RUN_FILES = ("config.json", "best.pt")
+
+
+def read_run_json(out_dir: str | Path, name: str = "config.json") -> dict:
+    """A training folder's JSON file, refused with the file's name where it is missing, not JSON or not an object."""
+    path = Path(out_dir) / name
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: missing; {Path(out_dir)} is not a (finished) training folder")
+    try:
+        meta = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc}); the run is damaged") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: holds a {type(meta).__name__}, not the object a training run writes; the run is damaged")
+    return meta
+
+
+def _write_run_checksums(out: Path) -> None:
+    """Record the SHA-256 of the finished run's files (:data:`RUN_CHECKSUMS`)."""
+    from .files import file_sha256
+
+    lines = "".join(f"{file_sha256(out / name)}  {name}\n" for name in _RUN_FILES if (out / name).is_file())
+    tmp = out / f".{RUN_CHECKSUMS}.tmp"
+    tmp.write_text(lines)
+    os.replace(tmp, out / RUN_CHECKSUMS)
+
+
+def check_run_files(out_dir: str | Path) -> None:
+    """Raise ValueError naming a run file (``config.json``, ``best.pt``) whose bytes differ from those recorded when
+    the training finished: an edited normaliser or weights would otherwise give a confident wrong E."""
+    from .files import file_sha256
+
+    out = Path(out_dir)
+    path = out / RUN_CHECKSUMS
+    if not path.is_file():
+        return  # a run made before they were recorded, or one still training (flagged as unfinished)
+    for line in path.read_text().splitlines():
+        digest, _, name = line.partition("  ")
+        if name in _RUN_FILES and (out / name).is_file() and file_sha256(out / name) != digest:
+            raise ValueError(f"{out / name}: changed after the training finished (its SHA-256 differs from the one in {RUN_CHECKSUMS}); "
+                             "the model's estimates cannot be trusted: train again, or restore the file")
 
 
 def _write_progress(out: Path, epochs_done: int, epochs: int, finished: bool) -> None:
@@ -550,9 +602,9 @@ def run_status(out_dir: str | Path) -> dict:
     before it was written, from its loss history (no history: unfinished, epochs done unknown, None). A model of an
     unfinished run (killed, or stopped early) is its best epoch so far, chosen on too few epochs to be trusted."""
     out = Path(out_dir)
-    epochs = json.loads((out / "config.json").read_text())["train"]["epochs"] if (out / "config.json").is_file() else None
+    epochs = read_run_json(out).get("train", {}).get("epochs") if (out / "config.json").is_file() else None
     if (out / PROGRESS).is_file():
-        p = json.loads((out / PROGRESS).read_text())
+        p = read_run_json(out, PROGRESS)
         return {"epochs_done": p["epochs_done"], "epochs": p["epochs"], "finished": bool(p["finished"])}
     if (out / "loss_history.csv").is_file() and (out / "predictions.csv").is_file():
         import pandas as pd
@@ -587,7 +639,7 @@ def run_conventions(out_dir: str | Path) -> dict:
     """The conventions of a training run (:func:`conventions`); for a run made before they were recorded, those
     of its dataset folder where it still exists, else only the camera distance and approach gap its normaliser
     holds."""
-    meta = json.loads((Path(out_dir) / "config.json").read_text())
+    meta = read_run_json(out_dir)
     if "conventions" in meta:
         return meta["conventions"]
     folder = Path(meta.get("dataset", {}).get("folder", ""))
@@ -599,7 +651,7 @@ def run_conventions(out_dir: str | Path) -> dict:
 
 def run_config(out_dir: str | Path) -> TrainConfig:
     """The :class:`TrainConfig` a training run was made with (from its ``config.json``; no weights loaded)."""
-    train_cfg = json.loads((Path(out_dir) / "config.json").read_text())["train"]
+    train_cfg = read_run_json(out_dir)["train"]
     if isinstance(train_cfg.get("holdout_object"), list):
         train_cfg["holdout_object"] = tuple(train_cfg["holdout_object"])
     return TrainConfig(**train_cfg)
@@ -622,15 +674,46 @@ def _tactile_record(pad) -> dict:
 def load_model(out_dir: str | Path, device: str = "cpu"):
     """(model, normaliser, config) of a finished training run (its best model)."""
     out = Path(out_dir)
-    meta = json.loads((out / "config.json").read_text())
-    cfg = run_config(out)
+    check_run_files(out)
+    meta = read_run_json(out)
+    try:
+        cfg = run_config(out)
+        norm = Normalizer(**meta["normalizer"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{out / 'config.json'}: not the configuration a training run writes ({type(exc).__name__}: {exc}); "
+                         "the run is damaged") from None
     shape = meta.get("tactile_shape")
     if cfg.tactile != (shape is not None):
         raise ValueError(f"{out}: config.json says tactile={cfg.tactile} but {'has no' if shape is None else 'has a'} tactile_shape; the run is damaged")
     model = model_for(cfg, shape)
-    model.load_state_dict(torch.load(out / "best.pt", map_location=device))
+    try:
+        state = torch.load(out / "best.pt", map_location=device)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{out / 'best.pt'}: missing; {out} holds no trained model") from None
+    except Exception as exc:  # noqa: BLE001 - torch raises EOFError, RuntimeError, UnpicklingError on a damaged file
+        raise ValueError(f"{out / 'best.pt'}: not a readable model ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'empty or truncated'}); "
+                         "the run is damaged: train again") from None
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as exc:
+        raise ValueError(f"{out / 'best.pt'}: its weights do not fit the network config.json describes ({str(exc).splitlines()[0]}); "
+                         "the run is damaged") from None
     model.eval()
-    return model, Normalizer(**meta["normalizer"]), cfg
+    return model, norm, cfg
+
+
+_VERIFIED: dict = {}
+
+
+def verified(folder: str | Path) -> None:
+    """:meth:`ymlab.store.DatasetFolder.verify` once per state of the folder in this process (its files' sizes and
+    modification times): evaluating many models on one dataset hashes its shards once."""
+    store = DatasetFolder(folder)
+    files = [store.meta_path, store.index_path, store.checksums_path, *sorted((store.path / "shards").glob("*.h5"))]
+    key = (str(store.path.resolve()), tuple((str(f), f.stat().st_size, f.stat().st_mtime_ns) for f in files if f.exists()))
+    if key not in _VERIFIED:
+        store.verify()
+        _VERIFIED[key] = True
 
 
 def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: SensorNoise | None = None, split_name: str = "test",
@@ -645,6 +728,7 @@ def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: Sen
     model, norm, cfg = load_model(run_dir, "cpu")
     folder = Path(dataset_dir)
     index = load_index(folder)
+    verified(folder)  # a swapped or damaged shard is named here, as train names it
     data_config = DatasetFolder(folder).config()
     squeeze = data_config.squeeze
     if abs(squeeze.camera.r_m - norm.camera_r_m) > 1e-12 or abs(squeeze.approach_gap_m - norm.approach_gap_m) > 1e-12:
@@ -661,7 +745,7 @@ def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: Sen
         warnings.warn(unfinished, RuntimeWarning, stacklevel=2)
     _warn_if_camera_blind(noise, squeeze.camera.r_m)
     if model.tactile is not None:
-        meta = json.loads((Path(run_dir) / "config.json").read_text())
+        meta = read_run_json(run_dir)
         here = _tactile_record(squeeze.gripper.pad)
         if not set(here) <= set(meta):
             raise ValueError(f"{run_dir}: a tactile run that predates recording its pads and maps; reload it once with train() to record them")
@@ -695,7 +779,7 @@ def run_split_rows(run_dir: str | Path, dataset_dir: str | Path, split: str) -> 
         return np.arange(len(index))
     if split not in SPLIT_NAMES:
         raise ValueError(f"split must be one of {SPLIT_NAMES} or 'all', got {split!r}")
-    meta = json.loads((Path(run_dir) / "config.json").read_text())
+    meta = read_run_json(run_dir)
     recorded = meta.get("dataset", {}).get("config_hash")
     here = config_hash(DatasetFolder(dataset_dir).config())
     if recorded != here:
