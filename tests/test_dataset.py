@@ -174,6 +174,7 @@ def test_nu_dataset_draws_nu_without_changing_E(tiny_nu_dataset):
     assert SqueezeDataset(tiny_nu_dataset)[0]["nu"] == pytest.approx(index.nu[0])
 
 
+@pytest.mark.slow
 def test_family_dataset_and_config_checks(tmp_path):
     config = DatasetConfig(objects=("ellipsoid-1", "tube-2"), samples_per_object=2, grasps_per_object=1, grasp_mu=0.1,
                            squeeze=SqueezeConfig(camera=CameraConfig(width_px=32, height_px=32)))
