@@ -1,4 +1,4 @@
-"""Benchmark: the BLAS-calling hot paths other than the squeeze (issue 16), pinned against default threads.
+"""Benchmark: the BLAS-calling hot paths other than the squeeze, pinned against default threads.
 
 Times the grasp sampler (20 grasps on the lemon) and the ν response (8 FEM solves on [0.2, 0.45] for one lemon
 grasp) as ymlab runs them (BLAS pinned to ``$YMLAB_BLAS_THREADS`` = 1), on an idle machine and while a second

@@ -1,6 +1,6 @@
 """Benchmark: the thesis's dataset (10,000 samples: 4 objects x 2,500 over 50 grasps each, 448² depth images)
 generated from scratch with 2 local workers. Prints one JSON line.
-Targets (issue 5): <= 15 min wall, <= 2 GB peak memory per worker, <= 2 GB on disk (<= 200 KB per sample).
+Targets: <= 15 min wall, <= 2 GB peak memory per worker, <= 2 GB on disk (<= 200 KB per sample).
 Usage: python benchmarks/dataset_generation.py [--samples-per-object N] [--workers W] [--folder DIR]
 """
 import argparse

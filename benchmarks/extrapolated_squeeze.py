@@ -4,7 +4,7 @@ grasp, split into gmsh's meshing and the rest (the FEM squeeze), and the force p
 reference (``g_reference`` of ``figures/20_five_levels.csv``: the five-level Richardson value, 1 to 0.5 mm, where
 reliable, else the fixed order on the 0.71 + 0.5 mm pair). ``--cases first`` (default): the first grasp per thesis
 object that notebook 20 refines (thesis sampler, seed 1); ``--cases notebook20``: all 22 of its grasps (3 per thesis
-object and the first grasp of the family's first 10 members, broad sampler). Prints one JSON line. Issue 12's
+object and the first grasp of the family's first 10 members, broad sampler). Prints one JSON line. The convergence
 target: within 2 % of the converged value at ≤ 1 s median per grasp.
 Usage: python benchmarks/extrapolated_squeeze.py [--size-near 2e-3] [--cases first|notebook20] [--n-steps 20]
                                                  [--objects banana lemon orange rectangle]

@@ -1,5 +1,5 @@
 """Benchmark: one mesh per object, fine wherever a pad can land, so that one factorisation serves every grasp
-(issue 12's idea for ≤ 1 s per grasp). gmsh meshes each object once at ``--size-near`` (m) within the pads'
+(an idea for the convergence target's ≤ 1 s per grasp). gmsh meshes each object once at ``--size-near`` (m) within the pads'
 half-diagonal of points spread evenly over its surface (two per pad-diagonal squared of area; trimesh's
 ``sample_surface_even``, seed 0), graded at 0.4 to three times that; node contact, no outline-following (the mesh
 is made before any grasp is known). Then notebook 20's grasps of that object (``--cases``: ``thesis``, the

@@ -1,7 +1,7 @@
 """Notebook 26's blind test once more, on two fresh draws (sampler seeds 17 and 19) scored on the repaired reference.
 
 Notebook 26's 4.48 % (second look, 160 fresh grasps, against converged meshes) was measured on a reference that was
-repaired *after* its first blind scoring had been seen, so it is consistent with issue 14's 5 % target but does not show
+repaired *after* its first blind scoring had been seen, so it is consistent with the 5 % target for grasps never seen but does not show
 that it is met. This run asks the question again with nothing left to choose. Fixed before these grasps were made
 (this file was committed before the run):
 
