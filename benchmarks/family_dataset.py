@@ -1,7 +1,7 @@
-"""Benchmark: a shape-family dataset made for generalisation (issue 14): 1,000 family members of all kinds x 5
+"""Benchmark: a shape-family dataset made for generalisation: 1,000 family members of all kinds x 5
 grasps (broad sampler, mu = 0.3) x 2 E values = 10,000 samples, 448² depth images, gmsh meshes, 2 local workers,
 from scratch. Prints one JSON line.
-Target (issue 14): <= 45 min wall on this 2-core machine; resumable (`generate` is, shard by shard).
+Target: <= 45 min wall on this 2-core machine; resumable (`generate` is, shard by shard).
 Usage: python benchmarks/family_dataset.py [--shapes N] [--grasps-per-shape G] [--samples-per-shape S]
        [--mesher gmsh|ftetwild] [--workers W] [--folder DIR]   (a folder given is kept: it is the dataset)
 """

@@ -3,7 +3,7 @@
 Times the squeeze as ymlab runs it (BLAS pinned to ``$YMLAB_BLAS_THREADS`` = 1 thread), on an idle machine and
 while a second process keeps another core busy, and then with BLAS left at its default thread count
 (``YMLAB_BLAS_THREADS=default``) under the same load: the gap is why ymlab pins (ymlab.threads).
-Prints one JSON line. Target (issue 2): <= 0.5 s per squeeze, <= 1 GB peak memory.
+Prints one JSON line. Target: <= 0.5 s per squeeze, <= 1 GB peak memory.
 Usage: python benchmarks/fem_squeeze.py [--repeats N]
 """
 import argparse

@@ -1,6 +1,6 @@
 """Benchmark: 50 antipodal, collision-free grasps on each of the four objects, one thread.
 
-Prints one JSON line. Target (issue 3): <= 10 s per object on one core.
+Prints one JSON line. Target: <= 10 s per object on one core.
 """
 import os
 

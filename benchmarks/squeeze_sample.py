@@ -1,5 +1,5 @@
 """Benchmark: the per-grasp FEM precompute and one squeeze sample (SAPIEN squeeze and hold, two 448² depth
-renders), one thread. Prints one JSON line. Targets (issue 4): precompute <= 1 s, one sample <= 0.25 s.
+renders), one thread. Prints one JSON line. Targets: precompute <= 1 s, one sample <= 0.25 s.
 """
 import os
 
