@@ -288,7 +288,7 @@ _DECLARED = {"camera_r_m": "camera distance (m)", "camera_fovy_deg": "camera ver
              "approach_gap_m": "approach gap (m)"}
 
 
-def check_conventions(model_conventions: dict, declared: dict, model: str = "the model") -> None:
+def check_conventions(model_conventions: dict, declared: dict, model: str = "the model", what: str = "measurement") -> None:
     """ValueError naming every declared convention of a measurement (``camera_r_m``, ``camera_fovy_deg``,
     ``squeeze_m``, ``approach_gap_m``; None: not declared) that differs from the model's by more than
     :data:`CONVENTION_TOLERANCE` (relative). A model trained at one camera distance or squeeze measures nothing at
@@ -305,4 +305,4 @@ def check_conventions(model_conventions: dict, declared: dict, model: str = "the
         if not (np.isfinite(float(value)) and abs(float(value) - ref) <= CONVENTION_TOLERANCE * abs(ref)):
             bad.append(f"{_DECLARED[key]} {value} where {model} was trained at {ref}")
     if bad:
-        raise ValueError("measurement: " + "; ".join(bad))
+        raise ValueError(f"{what}: " + "; ".join(bad))

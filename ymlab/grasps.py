@@ -347,12 +347,13 @@ def minimum_width_m(surface: trimesh.Trimesh, n_directions: int = 4000) -> float
     most the bounding-box diagonal), so with θ the largest angle from any direction to the nearest sampled one,
     min w ≥ min over the samples − D·θ. θ is taken as √(4π/N), the spacing of N Fibonacci points (their covering
     radius measured over 10⁵ random directions at N = 4000: 0.76 of it), so the bound errs on the narrow side."""
-    pts = np.asarray(surface.convex_hull.vertices, float)
+    hull = surface.convex_hull
+    pts = np.asarray(hull.vertices, float)
     k = np.arange(n_directions) + 0.5
     z = 1 - 2 * k / n_directions
     phi = np.pi * (1 + 5 ** 0.5) * k
     r = np.sqrt(1 - z * z)
-    dirs = np.concatenate([np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1), np.asarray(surface.convex_hull.face_normals, float)])
+    dirs = np.concatenate([np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1), np.asarray(hull.face_normals, float)])
     proj = pts @ dirs.T
     widths = proj.max(axis=0) - proj.min(axis=0)
     diameter = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))

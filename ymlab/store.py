@@ -196,13 +196,16 @@ class DatasetFolder:
 
     def record_checksum(self, shard: str, digest: str | None = None) -> str:
         """Append the shard's SHA-256 (computed unless given) to ``checksums.sha256``; returns it."""
-        name = self.shard_path(shard).name
         digest = digest or file_sha256(self.shard_path(shard))
+        self._append_checksum(digest, f"shards/{self.shard_path(shard).name}")
+        return digest
+
+    def _append_checksum(self, digest: str, entry: str) -> None:
+        """One ``sha256sum`` line for ``entry`` (a path inside the folder), appended and synced to disk."""
         with open(self.checksums_path, "a") as f:
-            f.write(f"{digest}  shards/{name}\n")
+            f.write(f"{digest}  {entry}\n")
             f.flush()
             os.fsync(f.fileno())
-        return digest
 
     def check_checksum(self, shard: str, recorded: dict | None = None) -> bool:
         """Raise ValueError naming the shard if its bytes differ from the checksum recorded for it; False when
@@ -319,10 +322,7 @@ class DatasetFolder:
         with atomic_path(self.index_path) as tmp:
             index.to_csv(tmp, index=False, float_format="%.17g")
             digest = file_sha256(tmp)
-        with open(self.checksums_path, "a") as f:
-            f.write(f"{digest}  {INDEX_NAME}\n")
-            f.flush()
-            os.fsync(f.fileno())
+        self._append_checksum(digest, INDEX_NAME)
 
     def write_shard(self, shard: str, attrs: dict, scalars: dict, force_per_pad_n, depth_initial, depth_final, traces=None) -> Path:
         """Write a complete shard atomically: ``scalars`` (:data:`SCALARS`), the pads' forces (k, 2) in N, the

@@ -734,12 +734,8 @@ def evaluate(run_dir: str | Path, dataset_dir: str | Path, rows=None, noise: Sen
     if abs(squeeze.camera.r_m - norm.camera_r_m) > 1e-12 or abs(squeeze.approach_gap_m - norm.approach_gap_m) > 1e-12:
         raise ValueError(f"{folder}: camera distance or approach gap differ from those the model in {run_dir} was trained with")
     here = conventions(data_config)  # every convention estimate checks: the squeeze and the field of view too
-    try:
-        check_conventions(run_conventions(run_dir), {k: here[k] for k in ("camera_r_m", "camera_fovy_deg", "squeeze_m", "approach_gap_m")},
-                          str(run_dir))
-    except ValueError as exc:
-        raise ValueError(f"{folder}: {str(exc).replace('measurement: ', '', 1)}; the dataset's images and forces mean something else "
-                         "there") from None
+    check_conventions(run_conventions(run_dir), {k: here[k] for k in ("camera_r_m", "camera_fovy_deg", "squeeze_m", "approach_gap_m")},
+                      str(run_dir), what=f"{folder} (its images and forces mean something else there)")
     unfinished = unfinished_message(run_dir)
     if unfinished:
         warnings.warn(unfinished, RuntimeWarning, stacklevel=2)
