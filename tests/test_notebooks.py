@@ -161,19 +161,13 @@ def test_05_dataset(narrative_run):
     assert r["within_grasp_rel_std"] < 0.05
     # pinned: E is drawn from the seed alone
     assert r["E_range_pa"] == pytest.approx([38653.30980680771, 449586.91557912255], rel=1e-12)
-    # the forces labelled towards the converged mesh: every grasp moved, by what notebook 20 measured on its grasps
-    assert r["force_labels"] == "extrapolated" and r["label_uncalibrated_grasps"] == 0
-    moved = r["label_over_mesh"]
-    assert moved["all"]["grasps"] == len(r["label_grasps"]) == 4 * p["GRASPS_PER_OBJECT"]
-    assert 0.6 < moved["all"]["min"] <= moved["all"]["max"] < 1.2
-    assert 0.8 < moved["rectangle"]["min"] <= moved["rectangle"]["max"] < 1.25  # flat faces: the full run's 50 grasps 0.87-1.21
-    assert max(moved[o]["median"] for o in ("banana", "lemon", "orange")) < 0.97  # the curved objects' meshes overstate g
-    for name, span in r["force_per_pa_by_object"].items():  # F/E of the samples: the label's g, give or take the drives
-        labels = [row["g_label_n_per_pa"] for row in r["label_grasps"] if row["object"] == name]
-        assert 0.9 * min(labels) < span["min"] <= span["max"] < 1.05 * max(labels)  # a stiff object closes the drives less
-    # the rectangle's mesh is structured, so its g is pinned (fTetWild's meshes of the curved objects differ from run
-    # to run, so theirs are not)
-    assert [row["g_mesh_n_per_pa"] for row in r["label_grasps"] if row["object"] == "rectangle"] == pytest.approx(RECTANGLE_G_MESH, rel=1e-6)
+    # the thesis's labels, the dataset mesh's own forces: F/E of each object's samples spans its grasps' g on that mesh,
+    # give or take the drives (a stiff object closes them less); the rectangle's structured mesh gives the same g every
+    # run, so its span is pinned (fTetWild's meshes of the curved objects differ from run to run, so theirs are not)
+    assert r["force_labels"] == "mesh" and "label_grasps" not in r
+    span = r["force_per_pa_by_object"]["rectangle"]
+    assert 0.9 * min(RECTANGLE_G_MESH) < span["min"] <= span["max"] < 1.05 * max(RECTANGLE_G_MESH)
+    assert span["max"] / span["min"] > 1.3  # two grasps, two lines: the fan the images must explain
 
 
 def test_06_training(narrative_run):
@@ -870,7 +864,7 @@ def test_23_cross_validated_grasps(quick_run):
         assert all(next(x for x in per_fold if (x["labels"], x["option"], x["fold"]) == (labels, name, k))["test 95 % (%)"] == pytest.approx(v, rel=1e-9)
                    for k, v in runs.items())
     against = r["labels_against_g_inf"]  # notebook 05 (extrapolated labels) runs before it: its g∞ for the grasps both have
-    if "05_dataset" in summary_all:
+    if summary_all.get("05_dataset", {}).get("results", {}).get("label_grasps"):  # 05 run with extrapolated labels
         assert against is not None
     if against is not None:
         assert {x["labels"] for x in against} == {"dataset mesh", "finer mesh"}

@@ -6,6 +6,7 @@ import json
 import math
 import os
 import sys
+import time
 from pathlib import Path
 
 
@@ -358,12 +359,18 @@ def _cmd_estimate(args):
 
 
 def _cmd_notebooks(args):
-    from .runner import part_notebooks, run_notebooks
+    from .runner import ROOT, part_notebooks, run_notebooks, write_run_record
 
     quick = args.quick or os.environ.get("QUICK", "") not in ("", "0")
     out = args.out or ("runs/quick" if quick else "runs/full")
     only = args.only if args.only else (None if args.part == "all" else part_notebooks(args.part))
-    run_notebooks(out, quick=quick, only=only)
+    t0 = time.perf_counter()
+    summary = run_notebooks(out, quick=quick, only=only)
+    name = "-".join(args.only) if args.only else args.part
+    what = f"python -m ymlab notebooks {'--only ' + ' '.join(args.only) if args.only else '--part ' + args.part}{' --quick' if quick else ''}"
+    # a full run records itself beside the figures it made; a quick run in its own folder
+    where = Path(out) / "run_record.json" if quick else ROOT / "figures" / "00_runs" / f"{name}.json"
+    print(f"{sum(v['seconds'] for v in summary.values()):.0f} s of notebooks; recorded in {write_run_record(where, what, summary, time.perf_counter() - t0)}")
 
 
 def build_parser() -> argparse.ArgumentParser:

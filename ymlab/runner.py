@@ -165,6 +165,52 @@ def run_notebooks(
     return summary
 
 
+def machine_description() -> str:
+    """This machine in words: architecture, cores, memory, GPU (from ``nvidia-smi``, if there is one), OS, Python."""
+    import os
+    import platform
+    import shutil
+    import subprocess
+
+    try:
+        memory_gb = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    except (ValueError, OSError, AttributeError):
+        memory_gb = float("nan")
+    gpu = "no GPU"
+    if shutil.which("nvidia-smi"):
+        out = subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True, text=True)
+        gpu = out.stdout.strip().replace("\n", ", ") or gpu
+    osname = platform.freedesktop_os_release().get("PRETTY_NAME", platform.system()) if hasattr(platform, "freedesktop_os_release") else platform.system()
+    return f"{platform.machine()}, {os.cpu_count()} cores, {memory_gb:.0f} GB, {gpu}, {osname}, Python {platform.python_version()}"
+
+
+def git_commit(root: str | Path = ROOT) -> str:
+    """The checkout's commit (12 hex digits), with ``+changes`` where tracked files differ from it; ``unknown``
+    outside git."""
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+changes" if dirty else "")
+
+
+def write_run_record(path: str | Path, what: str, summary: dict[str, dict], wall_seconds: float) -> Path:
+    """Record a run of notebooks as the run saw it: what was run, the commit, the machine, the date and each
+    notebook's seconds (wall). Written by ``python -m ymlab notebooks``, never by hand."""
+    import datetime
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    record = {"what": what, "commit": git_commit(), "machine": machine_description(),
+              "finished_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+              "wall_seconds": round(wall_seconds, 1), "notebook_seconds": {k: v["seconds"] for k, v in summary.items()}}
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    return path
+
+
 def save_table(df, figures_dir: str | Path, name: str):
     """Write a table to ``<figures_dir>/<name>.csv`` and ``.md`` (a pipe table); returns it."""
     from .analysis import to_markdown
