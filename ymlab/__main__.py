@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -340,6 +341,40 @@ def _cmd_evaluate(args):
         return 3  # the figures are printed, but not as a success
 
 
+def _range(values, name):
+    if len(values) not in (1, 2):
+        raise ValueError(f"--{name}: one value (known) or two (a range LOW HIGH), got {len(values)}")
+    return (values[0], values[-1])
+
+
+def _estimate_physics(args, force):
+    from .configs import Priors, SqueezeConfig
+    from .estimate import read_depth, read_force
+    from .objects import load_surface
+    from .physics import estimate_from_surface
+
+    priors = Priors(nu=_range(args.nu, "nu"), friction=_range(args.friction, "friction"), force_gain_sd=args.force_gain_sd,
+                    force_offset_sd_n=args.force_offset_sd, distance_sd_m=args.distance_sd, camera_position_sd_m=args.camera_pose_sd[0],
+                    camera_angle_sd_deg=args.camera_pose_sd[1])
+    depth = read_depth(args.depth_initial, "depth_initial", args.depth_unit)
+    sq = SqueezeConfig()
+    camera = dataclasses.replace(sq.camera, width_px=depth.shape[1], height_px=depth.shape[0],
+                                 **({"r_m": args.camera_distance} if args.camera_distance else {}),
+                                 **({"fovy_deg": args.camera_fov} if args.camera_fov else {}))
+    sq = dataclasses.replace(sq, camera=camera, **({"approach_gap_m": args.approach_gap} if args.approach_gap is not None else {}))
+    pose = None
+    if args.camera_pose:
+        try:
+            raw = json.loads(Path(args.camera_pose).read_text())
+            pose = (raw["R"], raw["t"])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"--camera-pose: {args.camera_pose} is not a JSON file with \"R\" (3×3) and \"t\" (3, m): {exc}") from None
+    surface = load_surface(args.surface, args.scale)
+    F = read_force(force, args.rate)
+    r = estimate_from_surface(surface, depth, F, args.distance_initial, args.distance, camera=camera, camera_pose=pose, squeeze=sq, priors=priors)
+    return {**r.to_dict(), "surface": args.surface}
+
+
 def _cmd_estimate(args):
     from .estimate import estimate
 
@@ -348,6 +383,19 @@ def _cmd_estimate(args):
         force = float(force)
     except ValueError:
         pass
+    if args.surface and args.model:
+        raise ValueError("estimate: give --surface (the physics route) or --model (a trained network), not both")
+    if not (args.surface or args.model):
+        raise ValueError("estimate: give --surface FILE (the object's surface: the physics route, no training needed) or --model FOLDER "
+                         "(a network trained with `python -m ymlab train`)")
+    if args.surface:
+        r = _estimate_physics(args, force)
+        _print_json(r)
+        for w in r["warnings"]:
+            print(f"warning: {w}", file=sys.stderr)
+        return 3 if r["warnings"] else 0
+    if not args.depth_final:
+        raise ValueError("estimate: --model needs --depth-final too (the network reads the image pair)")
     r = estimate(args.model if len(args.model) > 1 else args.model[0], args.depth_initial, args.depth_final, force, args.distance,
                  args.distance_initial, rate_hz=args.rate, camera_r_m=args.camera_distance, camera_fovy_deg=args.camera_fov,
                  squeeze_m=args.squeeze, approach_gap_m=args.approach_gap, depth_unit_m=args.depth_unit, mirror_average=args.mirror_average,
@@ -535,11 +583,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--predictions", metavar="CSV", help="write every row's estimate (the predictions table) to this CSV")
     p.set_defaults(func=_cmd_evaluate)
 
-    p = sub.add_parser("estimate", help="estimate E from your own measurements with a trained model")
-    p.add_argument("--model", required=True, nargs="+", help="training folder (data/training/<preset>_<split>), or several: an "
+    p = sub.add_parser("estimate", help="estimate E from your own measurements: from the object's surface (the physics route, with a "
+                       "95 %% interval) or with a trained model")
+    p.add_argument("--surface", help="the object's closed surface (.obj/.stl, or a built-in object's name): the physics route "
+                   "(ymlab.physics.estimate_from_surface)")
+    p.add_argument("--scale", type=float, default=1.0, help="with --surface: multiply the file's coordinates to get metres")
+    p.add_argument("--model", nargs="+", help="instead of --surface: a training folder (data/training/<preset>_<split>), or several: an "
                    "ensemble (e.g. seeds), whose spread is reported as E_spread_rel")
     p.add_argument("--depth-initial", required=True, help="16-bit PNG (--depth-unit m per count) or .npy (m)")
-    p.add_argument("--depth-final", required=True, help="16-bit PNG (--depth-unit m per count) or .npy (m)")
+    p.add_argument("--depth-final", help="16-bit PNG (--depth-unit m per count) or .npy (m); needed by --model")
     from .estimate import PNG_DEPTH_UNIT_M  # light: numpy and the force filter
 
     p.add_argument("--depth-unit", type=float, default=PNG_DEPTH_UNIT_M, help="m per count of the depth PNGs; default 0.001 (mm; 1e-4 keeps a "
@@ -555,6 +607,20 @@ def build_parser() -> argparse.ArgumentParser:
                    "(for models trained with --augment-mirror)")
     p.add_argument("--tactile", help="for models trained with --tactile: a .npy of the two pads' gap maps before the squeeze (m), shape "
                    "(2, rows, columns) on ymlab.tactile's grid, NaN where the sensor sees nothing")
+    from .configs import Priors
+
+    d = Priors()
+    p.add_argument("--camera-pose", help="with --surface: a JSON file {\"R\": 3×3, \"t\": [m, m, m]}, the camera's pose in grasp coordinates "
+                   "from your hand-eye calibration (default: mounted as in the simulation, ymlab.physics.default_camera_pose)")
+    p.add_argument("--nu", type=float, nargs="+", default=list(d.nu), metavar="NU", help="with --surface: Poisson's ratio, one value "
+                   f"(known) or a range LOW HIGH (uniform); default {d.nu[0]} {d.nu[1]}")
+    p.add_argument("--friction", type=float, nargs="+", default=list(d.friction), metavar="MU", help="with --surface: the pads' Coulomb "
+                   f"friction, one value or a range LOW HIGH; default {d.friction[0]} {d.friction[1]}")
+    p.add_argument("--force-gain-sd", type=float, default=d.force_gain_sd, help=f"with --surface: the force sensor's gain error σ (relative; default {d.force_gain_sd})")
+    p.add_argument("--force-offset-sd", type=float, default=d.force_offset_sd_n, help=f"with --surface: its offset σ (N; default {d.force_offset_sd_n})")
+    p.add_argument("--distance-sd", type=float, default=d.distance_sd_m, help=f"with --surface: the encoder's σ per reading (m; default {d.distance_sd_m})")
+    p.add_argument("--camera-pose-sd", type=float, nargs=2, default=[d.camera_position_sd_m, d.camera_angle_sd_deg], metavar=("M", "DEG"),
+                   help="with --surface: the hand-eye calibration's σ per axis, position (m) and angle (degrees); default 0 0 (known)")
     p.set_defaults(func=_cmd_estimate)
 
     p = sub.add_parser("notebooks", help="run the numbered notebooks in order with papermill")

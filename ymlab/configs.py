@@ -306,3 +306,40 @@ def check_conventions(model_conventions: dict, declared: dict, model: str = "the
             bad.append(f"{_DECLARED[key]} {value} where {model} was trained at {ref}")
     if bad:
         raise ValueError(f"{what}: " + "; ".join(bad))
+
+
+@dataclass(frozen=True)
+class Priors:
+    """What the physics route does not know, and how well the robot's sensors are known (SI units).
+
+    ``nu`` and ``friction``: ranges (low, high) of Poisson's ratio and of the pads' Coulomb friction, uniform (a range
+    of one value: known). ``force_gain_sd`` (relative σ) and ``force_offset_sd_n`` (N): the force sensor's calibration;
+    ``distance_sd_m``: the encoder's noise per tip-distance reading (m); ``camera_position_sd_m`` (m per axis) and
+    ``camera_angle_sd_deg`` (degrees per axis): the hand-eye calibration's error. The defaults: soft solids' ν
+    (0.25-0.45), friction of rubber pads on most objects (0.3-1.0), and the robot sensor levels of
+    :data:`ymlab.sensors.ROBOT_SENSORS` (2 % gain, 0.05 N offset, 0.05 mm encoder noise); the camera pose known."""
+
+    nu: tuple = (0.25, 0.45)
+    friction: tuple = (0.3, 1.0)
+    force_gain_sd: float = 0.02
+    force_offset_sd_n: float = 0.05
+    distance_sd_m: float = 5e-5
+    camera_position_sd_m: float = 0.0
+    camera_angle_sd_deg: float = 0.0
+
+    def __post_init__(self):
+        for name, lo_ok, hi_ok in (("nu", 0.0, 0.499), ("friction", 0.0, 10.0)):
+            v = getattr(self, name)
+            try:
+                lo, hi = (float(x) for x in v)
+            except (TypeError, ValueError):
+                raise ValueError(f"Priors.{name} must be a range (low, high), got {v!r}") from None
+            if not (lo_ok <= lo <= hi <= hi_ok):
+                raise ValueError(f"Priors.{name} must satisfy {lo_ok} <= low <= high <= {hi_ok}, got ({lo}, {hi})")
+            object.__setattr__(self, name, (lo, hi))
+        for name in ("force_gain_sd", "force_offset_sd_n", "distance_sd_m", "camera_position_sd_m", "camera_angle_sd_deg"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"Priors.{name} must be a finite σ >= 0, got {v}")
+        if self.force_gain_sd >= 0.5 or self.camera_angle_sd_deg > 20 or self.camera_position_sd_m > 0.02:
+            raise ValueError("Priors: a force gain σ under 50 %, a camera pose σ under 2 cm and 20° are what the route can linearise")

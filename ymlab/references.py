@@ -360,6 +360,7 @@ class ExtrapolatedSqueeze:
     flat_tets: list = dataclasses.field(default_factory=list)  # per level: flat tetrahedra left out (TetMesh.without_flat_tets)
     mesh_seconds: list = dataclasses.field(default_factory=list)  # per level: seconds of meshing, part of ``seconds``
     reliable: bool = True  # False: three levels that do not converge (force_n is then the finest level's)
+    levels: list = dataclasses.field(default_factory=list)  # every level's FEMSqueezeResult, coarsest first (``finer`` is the last)
 
 
 def gmsh_mesh_or_error(mesh_level, level):
@@ -403,7 +404,7 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
     field = grasp_size_field(surface, [grasp], size_near_m, pads=pads)
     mesh_level = level_mesher(surface, grasp, pads, crease_deg=crease_deg)
     sizes, forces, tets, seconds, result = [], [], [], [], None
-    flat, mesh_seconds = [], []
+    flat, mesh_seconds, results = [], [], []
     for level in [field.scaled(ratio ** -k) if k else field for k in range(levels)]:
         t = time.perf_counter()
         mesh, error = gmsh_mesh_or_error(mesh_level, level)  # as refinement_study meshes: what the order was measured on
@@ -417,12 +418,13 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
         size = level.size_near_m
         result = squeeze(mesh, squeeze_m=squeeze_m, material=material, pads=pads, **squeeze_kwargs, **grasp.squeeze_args())
         sizes.append(size), forces.append(result.force_n), tets.append(mesh.n_tets), seconds.append(time.perf_counter() - t)
+        results.append(result)
     if levels == 3:
         r = richardson(sizes, forces)
         return ExtrapolatedSqueeze(r.value if r.reliable else forces[-1], sizes, forces, tets, seconds, r.order, result, flat, mesh_seconds,
-                                   reliable=r.reliable)
+                                   reliable=r.reliable, levels=results)
     return ExtrapolatedSqueeze(fixed_order_extrapolation(forces[0], forces[1], ratio, order), sizes, forces, tets, seconds, order, result, flat,
-                                mesh_seconds)
+                                mesh_seconds, levels=results)
 
 
 #: Changes where :func:`extrapolated_squeeze` gives another value for the same inputs, so that cached values are
