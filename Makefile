@@ -2,6 +2,7 @@
 #   make reproduce     set up, then run Part I (notebooks 01-07, the thesis) at full scale (QUICK=1: small parameters)
 #   make beyond        notebook 08 (Part II) at full scale (after make reproduce; QUICK=1 as above)
 #   make studies       notebooks 09-26, the studies behind Part II (hours; QUICK=1 as above)
+#   make study STUDY=convergence   one study's notebooks (a folder of studies/)
 #   make test          set up, then the unit tests and notebooks 01-08 at small parameters
 #   make test-studies  notebooks 09-26 at small parameters and the slow numerical checks (CI runs it after make test)
 #   make lab           set up, then open the notebooks in JupyterLab with the project's environment
@@ -10,7 +11,7 @@ VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.ymlab-installed
 
-.PHONY: setup reproduce beyond studies test test-studies benchmarks lab clean-notebooks
+.PHONY: setup reproduce beyond studies study test test-studies benchmarks lab clean-notebooks
 
 setup: $(STAMP)
 
@@ -29,6 +30,9 @@ beyond: setup
 studies: setup
 	$(PY) -m ymlab notebooks --part studies $(QUICK_FLAG)
 
+study: setup
+	$(PY) -m ymlab notebooks --study $(STUDY) $(QUICK_FLAG)
+
 # two workers, one file each at a time (a file's module fixtures, e.g. the notebooks' quick run, are made once)
 test: setup
 	$(PY) -m pytest -q -m "not studies and not slow" -n 2 --dist loadfile --durations=15
@@ -43,4 +47,4 @@ lab: setup
 	$(VENV)/bin/jupyter lab notebooks/
 
 clean-notebooks: setup
-	$(PY) tools/strip_outputs.py notebooks/*.ipynb
+	$(PY) tools/strip_outputs.py notebooks/*.ipynb studies/*/*.ipynb

@@ -98,3 +98,36 @@ def test_licence_and_citation():
     assert 'license = "MIT"' in (ROOT / "pyproject.toml").read_text()
     cff = yaml.safe_load((ROOT / "CITATION.cff").read_text())
     assert cff["cff-version"] == "1.2.0" and cff["license"] == "MIT" and cff["references"][0]["type"] == "thesis"
+
+
+def test_the_narrative_and_the_studies_have_their_places():
+    """notebooks/ holds the main narrative (Parts I and II); every study is a folder of studies/ with a README.md of
+    findings, a LOG.md of its history and its notebooks or script, and every relative link in them resolves."""
+    from ymlab.runner import PARTS, STUDIES, notebook_paths, study_names, study_notebooks
+
+    narrative = {p.stem[:2] for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb")}
+    assert narrative == set(PARTS["thesis"] + PARTS["beyond"])
+    studies = study_names()
+    assert sorted(n for s in studies for n in study_notebooks(s)) == sorted(PARTS["studies"])
+    assert len(notebook_paths()) == len(narrative) + len(PARTS["studies"])
+    assert (STUDIES / "README.md").exists()
+    for s in studies:
+        folder = STUDIES / s
+        assert (folder / "LOG.md").exists(), f"studies/{s} has no LOG.md"
+        assert study_notebooks(s) or list(folder.glob("*.py")), f"studies/{s} has neither notebooks nor a script"
+        for doc in ("README.md", "LOG.md"):
+            text = (folder / doc).read_text()
+            assert not re.search(r"\bissues? \d+", text, re.IGNORECASE), f"studies/{s}/{doc} names an issue"
+            for link in re.findall(r"\]\(([^)#]+)", text):
+                if not link.startswith("http"):
+                    assert (folder / link).exists(), f"studies/{s}/{doc}: {link}"
+        readme = (folder / "README.md").read_text()
+        assert len(readme.split()) <= 600, f"studies/{s}/README.md is longer than a screen or two"
+        assert not re.search(r"\b20\d\d-\d\d-\d\d\b", readme), f"studies/{s}/README.md carries dates: they go in LOG.md"
+
+
+def test_the_package_names_no_notebook():
+    """ymlab is the core: its code and docstrings cite a study's folder, never a notebook by number."""
+    for path in PACKAGE.glob("*.py"):
+        hits = re.findall(r"\bnotebooks? \d\d\b", path.read_text())
+        assert not hits, f"{path.name} names {hits}"

@@ -90,9 +90,9 @@ def _warn_if_turned(result, squeeze_m: float, tolerance: float = 0.02) -> None:
               f"pad's travel): the force is not reliable; {remedies}", file=sys.stderr)
 
 
-#: What ``squeeze --refine 0.002 --extrapolate`` measured against the converged force (notebook 20, section 7;
+#: What ``squeeze --refine 0.002 --extrapolate`` measured against the converged force (studies/convergence, five levels;
 #: ``benchmarks/extrapolated_squeeze.py --cases notebook20``): said by its help and by the default mesh's note.
-EXTRAPOLATE_SCORE = ("within 2 per cent of the converged for 17 of 22 grasps against notebook 20's five-level reference, "
+EXTRAPOLATE_SCORE = ("within 2 per cent of the converged for 17 of 22 grasps against the five-level reference of studies/convergence, "
                      "in about 9 s a grasp")
 
 
@@ -108,7 +108,7 @@ def _cmd_squeeze(args):
     if args.refine is None:
         mesh = _mesh(args)
         print(f"note: {args.object}: forces on this fTetWild mesh are not mesh-converged (on the thesis's objects its force per "
-              f"pascal was 0.82-1.48 x the extrapolated one on notebook 05's 200 grasps); --refine 0.002 --extrapolate came {EXTRAPOLATE_SCORE}",
+              f"pascal was 0.82-1.48 x the extrapolated one on the thesis dataset's 200 grasps); --refine 0.002 --extrapolate came {EXTRAPOLATE_SCORE}",
               file=sys.stderr)
     else:
         import numpy as np
@@ -407,15 +407,21 @@ def _cmd_estimate(args):
 
 
 def _cmd_notebooks(args):
-    from .runner import ROOT, part_notebooks, run_notebooks, write_run_record
+    from .runner import ROOT, part_notebooks, run_notebooks, study_notebooks, write_run_record
 
     quick = args.quick or os.environ.get("QUICK", "") not in ("", "0")
     out = args.out or ("runs/quick" if quick else "runs/full")
-    only = args.only if args.only else (None if args.part == "all" else part_notebooks(args.part))
+    if args.study:
+        only = study_notebooks(args.study)
+        if not only:
+            raise ValueError(f"studies/{args.study} has no notebooks; its README.md says how to run it")
+    else:
+        only = args.only if args.only else (None if args.part == "all" else part_notebooks(args.part))
     t0 = time.perf_counter()
     summary = run_notebooks(out, quick=quick, only=only)
-    name = "-".join(args.only) if args.only else args.part
-    what = f"python -m ymlab notebooks {'--only ' + ' '.join(args.only) if args.only else '--part ' + args.part}{' --quick' if quick else ''}"
+    name = args.study or ("-".join(args.only) if args.only else args.part)
+    chosen = f"--study {args.study}" if args.study else ("--only " + " ".join(args.only) if args.only else "--part " + args.part)
+    what = f"python -m ymlab notebooks {chosen}{' --quick' if quick else ''}"
     # a full run records itself beside the figures it made; a quick run in its own folder
     where = Path(out) / "run_record.json" if quick else ROOT / "figures" / "00_runs" / f"{name}.json"
     print(f"{sum(v['seconds'] for v in summary.values()):.0f} s of notebooks; recorded in {write_run_record(where, what, summary, time.perf_counter() - t0)}")
@@ -456,8 +462,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=20, help="load steps")
     p.add_argument("--refine", type=float, default=None, metavar="SIZE_M",
                    help="mesh with gmsh, SIZE_M (m) under the pads' footprint, graded to 3 x SIZE_M: e.g. 0.0014 gives forces about 8 "
-                        "per cent above the converged (notebook 20), where the default fTetWild mesh gives 10-35 %%; "
-                        "the mesh follows the pads' outline (notebook 20) unless --plain-mesh")
+                        "per cent above the converged (studies/convergence), where the default fTetWild mesh gives 10-35 %%; "
+                        "the mesh follows the pads' outline (studies/convergence) unless --plain-mesh")
     p.add_argument("--plain-mesh", action="store_true", help="with --refine: a graded mesh that ignores where the pads end")
     p.add_argument("--extrapolate", action="store_true",
                    help="with --refine: squeeze on two outline-following meshes, SIZE_M and SIZE_M/sqrt(2), and extrapolate the force "
@@ -564,7 +570,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "the partition is drawn with --split-seed (default 0 with --folds), the same for every fold")
     p.add_argument("--fold", type=int, help="with --folds: which fold (0 … folds-1) is the test set; default 0")
     p.add_argument("--val-fraction", type=float, help="share of the split's units (samples, grasps or objects) for validation, and with "
-                   "--test-split as much again for test; default 0.2 (notebook 09 at full scale: 0.2; notebooks 11, 12, 19 and 22: 0.1, the 80/10/10 split of the objects never seen)")
+                   "--test-split as much again for test; default 0.2 (studies/new_grasps at full scale: 0.2; studies/new_shapes: 0.1, the 80/10/10 split of the objects never seen)")
     p.add_argument("--out", help="training folder (default data/training/<preset>_<split>)")
     p.set_defaults(func=_cmd_train)
 
@@ -629,6 +635,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", nargs="*", help="notebook stems or numbers to run")
     p.add_argument("--part", default="all", choices=["thesis", "beyond", "studies", "all"],
                    help="thesis: 01-07 (the thesis chapter by chapter); beyond: 08; studies: 09-26 (they read what 01-08 made); default all")
+    p.add_argument("--study", help="one study's notebooks (a folder of studies/, e.g. convergence)")
     p.set_defaults(func=_cmd_notebooks)
 
     return ap

@@ -40,7 +40,7 @@ def check_nu_range(nu_range, what: str = "the ν range") -> tuple[float, float]:
 
 
 #: Default squeeze (m): 3 mm is under 9 % of the thinnest object (the banana's 35 mm), where the linear
-#: model's geometric error stays at a few per cent (notebook 01), and the indentation still spans tens of
+#: model's geometric error stays at a few per cent (the linear-elasticity chapter), and the indentation still spans tens of
 #: pixels in a 448² image taken from 5 cm.
 DEFAULT_SQUEEZE_M = 0.003
 

@@ -64,7 +64,7 @@ class GripperGeometry:
     c·x = ∓width/2, the pad spans ``pad.length_m`` along a centred on the axis; each finger continues from the
     pad's top edge for ``finger_length_m`` against the approach (towards −a), with the pad's thickness and width;
     the body sits above the fingers, ``body_height_m`` along −a, spanning the full opening along c plus the
-    fingers' thickness, ``body_depth_m`` along b. SAPIEN's gripper (notebook 04) is built from the same boxes.
+    fingers' thickness, ``body_depth_m`` along b. SAPIEN's gripper (the squeeze chapter) is built from the same boxes.
     """
 
     pad: PadGeometry = PadGeometry()

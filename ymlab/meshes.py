@@ -23,7 +23,7 @@ from .objects import is_object_name, load_surface, make_object
 from .threads import die_with_parent
 
 #: fTetWild's target edge length as a fraction of the bounding-box diagonal used for every dataset.
-#: Chosen by the convergence study of notebook 02 (a ~5k-tet lemon).
+#: Chosen by the convergence study of the meshes chapter (a ~5k-tet lemon).
 DEFAULT_EDGE_LENGTH_R = 0.1
 
 #: Where fTetWild results are cached unless told otherwise (under ``$YMLAB_CACHE``; see :mod:`ymlab.store`).
@@ -102,7 +102,7 @@ class TetMesh(_NodalMesh):
         it, the faces it shared become boundary faces, a slit whose two sides are tied at its four nodes (they part
         only where the displacement is not linear across it), where with it the stiffness matrix is numerically
         indefinite or stiffened. A node of the slit can become a surface node (contact looks for candidates among
-        those; far from the pads, as in the case of notebook 24 that was looked at, it changes nothing)."""
+        those; far from the pads, as in the case of studies/grasp_from_depth that was looked at, it changes nothing)."""
         flat = self.flat_tets(rel_volume)
         if len(flat) == len(self.tets):
             raise ValueError("every tetrahedron of this mesh is flat")

@@ -113,7 +113,7 @@ _BUILDERS = {"banana": banana, "lemon": lemon, "orange": orange, "rectangle": re
 #: Kinds of the procedural shape family; a family member is named ``"<kind>-<seed>"``, e.g. ``"tube-7"``.
 #: New kinds are appended, so every member keeps its shape.
 FAMILY_KINDS = ("ellipsoid", "superquadric", "tube", "egg", "capsule", "box", "blob")
-#: The kinds of notebook 08's family (the first three).
+#: The kinds of Part II's family (the first three).
 FIRST_FAMILY_KINDS = FAMILY_KINDS[:3]
 _FAMILY_NAME = re.compile(r"^(?P<kind>[a-z]+)-(?P<seed>\d{1,6})$")
 #: Widest the two shorter axes of a family member may be (m): the fingers open to 8.5 cm and a squeeze starts
@@ -148,7 +148,7 @@ def family_name(kind: str, seed: int) -> str:
 
 
 def family_names(n_per_kind: int, first_seed: int = 0, kinds=FAMILY_KINDS) -> list[str]:
-    """``n_per_kind`` members of each of ``kinds`` (default all; notebook 08 uses :data:`FIRST_FAMILY_KINDS`),
+    """``n_per_kind`` members of each of ``kinds`` (default all; Part II uses :data:`FIRST_FAMILY_KINDS`),
     seeds ``first_seed`` … (kinds interleaved)."""
     return [family_name(k, first_seed + i) for i in range(n_per_kind) for k in kinds]
 

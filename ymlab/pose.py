@@ -24,11 +24,11 @@ The method, per image (seconds on one core):
    those polished on the render-and-compare score (Nelder–Mead over the six pose parameters); the lowest score wins.
 
 Symmetric objects have several equally good poses (the box's, the orange's), which give nearly the same g, so the pose
-error is not what to read: the force per pascal at the estimated grasp against the true one is (notebook 24). The
+error is not what to read: the force per pascal at the estimated grasp against the true one is (studies/grasp_from_depth). The
 polish does not hold the contacts on the surface, and :func:`estimate_grasp` does not check that the final closing axis
-meets the object: a corner grasp can end with its axis just beyond the edge (notebook 24, rectangle grasps 8 and 49).
+meets the object: a corner grasp can end with its axis just beyond the edge (studies/grasp_from_depth, rectangle grasps 8 and 49).
 
-A second look (:class:`PoseRetry`, :func:`estimate_grasp_retried`; notebook 25): an estimate whose cost is high or whose
+A second look (:class:`PoseRetry`, :func:`estimate_grasp_retried`; studies/grasp_from_depth): an estimate whose cost is high or whose
 closing axis misses the object is one the robot can see has failed, so the estimate is made again from fresh draws (another
 seed), and the best accepted attempt is kept. The first attempt is :func:`estimate_grasp` unchanged.
 """
@@ -105,7 +105,7 @@ class PoseRetry:
     render-and-compare cost is at most ``above_m`` (m) and its closing axis meets the object on both sides; otherwise
     the next attempt is :func:`estimate_grasp` with ``PoseConfig.seed + k·seed_step`` (fresh surface samples and
     hypotheses), up to ``attempts`` in all. The first accepted attempt is kept, or, when none is, the cheapest whose axis
-    meets the object (the cheapest of all when none does). Chosen on development grasps (seed 7, notebook 25)."""
+    meets the object (the cheapest of all when none does). Chosen on development grasps (seed 7, studies/grasp_from_depth)."""
 
     above_m: float = 1e-4
     attempts: int = 3
@@ -127,7 +127,7 @@ class PoseRetry:
     def kept(self, scores_m, meets) -> tuple[int, int]:
         """(the attempt kept, the attempts made) when attempts with these costs (m) and axis checks come in order:
         the first accepted, else the cheapest whose axis meets the object, else the cheapest. Replays the policy on
-        attempts made in advance (notebook 25 compares thresholds this way)."""
+        attempts made in advance (studies/grasp_from_depth compares thresholds this way)."""
         scores, meets = np.asarray(scores_m, float), np.asarray(meets, bool)
         if len(scores) == 0 or len(scores) != len(meets):
             raise ValueError("PoseRetry.kept needs one cost and one axis check per attempt")

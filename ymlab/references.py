@@ -14,7 +14,7 @@ between two pads is *stiffer* than Hertz's estimate. To first order (Tatara's li
 
 Richardson: forces f₁, f₂, f₃ on meshes of sizes h, h/r, h/r² converging as f = f∞ + C hᵖ give the observed
 order p = ln((f₁ − f₂)/(f₂ − f₃)) / ln r and f∞ = f₃ + (f₃ − f₂)/(rᵖ − 1). With the order known beforehand,
-two levels suffice: f∞ ≈ f₂ + (f₂ − f₁)/(rᵖ − 1) (:func:`fixed_order_extrapolation`; notebook 20 measures the order
+two levels suffice: f∞ ≈ f₂ + (f₂ − f₁)/(rᵖ − 1) (:func:`fixed_order_extrapolation`; studies/convergence measures the order
 that outline-following meshes of the pads' grasps follow, :data:`EXTRAPOLATION_ORDER`).
 """
 from __future__ import annotations
@@ -159,10 +159,10 @@ def monotone_sequence(values) -> bool:
 
 #: The order p with which :func:`extrapolated_squeeze` extrapolates a squeeze from two outline-following meshes √2
 #: apart (2 and 1.41 mm near the contacts by default): the p in 0.5–2.5 whose extrapolations, on the meshes
-#: :func:`graded_mesh` makes, lie closest (median |g/g∞ − 1|) to the converged g∞ of notebook 20's 18 reliable
+#: :func:`graded_mesh` makes, lie closest (median |g/g∞ − 1|) to the converged g∞ of the 18 reliable
 #: four-level sequences (thesis objects and family members, 3 mm squeeze, node contact, linear material; section 5).
 #: An empirical order, between the first order of the pads' edges and the second of smooth linear-tetrahedron
-#: fields; chosen on the grasps it is scored on, so notebook 20 also scores it with p chosen on the other grasps
+#: fields; chosen on the grasps it is scored on, so studies/convergence also scores it with p chosen on the other grasps
 #: only (leave one grasp out, and one group of objects for the other).
 EXTRAPOLATION_ORDER = 1.2
 
@@ -381,7 +381,7 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
     :func:`graded_mesh`'s size field at ``size_near_m`` (m) near the contacts, and the same field scaled by 1 / ``ratio``
     everywhere (the grade too), meshed as :func:`refinement_study` meshes them (gmsh without the Netgen retry of
     :func:`ymlab.meshes.gmsh_without_slivers`, which moves g by about 2 % on some 2 mm meshes), and extrapolate the
-    force with the fixed ``order`` (:func:`fixed_order_extrapolation`). The default order was measured (notebook 20,
+    force with the fixed ``order`` (:func:`fixed_order_extrapolation`). The default order was measured (studies/convergence,
     section 5) at :data:`EXTRAPOLATION_CONDITIONS`: 2 and 1.41 mm, a 3 mm squeeze, ν = 0.3, friction 0.7, the linear
     material and node contact, on the thesis's objects and family members under the standard pads; elsewhere it is an assumption
     (:func:`extrapolation_calibrated` says which). ``squeeze_kwargs`` go to :func:`ymlab.fem.squeeze` (friction,
@@ -430,7 +430,7 @@ def extrapolated_squeeze(surface, grasp, squeeze_m: float, material, size_near_m
 #: Changes where :func:`extrapolated_squeeze` gives another value for the same inputs, so that cached values are
 #: made again: 3 since the patches of an outline-following mesh keep the surface's creases (:data:`CREASE_DEG`;
 #: the box's values, see :func:`extrapolation_version`); 2 since its levels leave flat tetrahedra out (before, a mesh with one either failed to factorise or,
-#: where the factorisation went through, was stiffened by it: notebook 24's rectangle grasp 37 by 4.7 % at 1.41 mm).
+#: where the factorisation went through, was stiffened by it: a rectangle grasp of studies/grasp_from_depth by 4.7 % at 1.41 mm).
 EXTRAPOLATION_VERSION = 3
 
 
@@ -582,7 +582,7 @@ def refinement_study(surface, grasp, squeeze_m: float, base, levels: int = 4, ra
     cut along :func:`pad_outline_planes`, meshed in patches by ``mesher(surface, size_field, patches=…)``); ``order`` 2
     squeezes each level's ten-node tetrahedra (:meth:`ymlab.meshes.TetMesh.quadratic`, node contact only). Flat
     tetrahedra are left out of each level (:meth:`ymlab.meshes.TetMesh.without_flat_tets`; counted in ``flat_tets``).
-    ``crease_deg``: :func:`pad_patches`'s with ``conform`` (None: the recipe of notebook 20's committed run)."""
+    ``crease_deg``: :func:`pad_patches`'s with ``conform`` (None: the recipe of studies/convergence's committed run)."""
     import time
 
     from .fem import CONTACTS, Material, squeeze

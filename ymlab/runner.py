@@ -1,5 +1,8 @@
 """Run the numbered notebooks in order with papermill, writing executed copies to a run folder.
 
+The main narrative is ``notebooks/`` (Part I the thesis, Part II beyond it); the studies behind Part II are
+``studies/<topic>/``, each notebook numbered in one sequence with the narrative's and run in its own folder.
+
 Each notebook has a cell tagged ``parameters`` with full-scale defaults; :data:`QUICK_PARAMETERS` holds the
 small values that the tests and ``QUICK=1`` use. Every notebook writes what it measured to
 ``<figures_dir>/<notebook stem>.json``, which is what the tests assert on.
@@ -13,6 +16,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = ROOT / "notebooks"
+STUDIES = ROOT / "studies"
 
 #: Small parameters per notebook (by file stem) for a run of a few minutes.
 QUICK_PARAMETERS: dict[str, dict] = {
@@ -95,8 +99,12 @@ def _parameters_source(path: Path) -> str:
 
 
 def notebook_paths() -> list[Path]:
-    """The numbered notebooks, in order."""
-    return sorted(p for p in NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
+    """The numbered notebooks, the narrative's and the studies', in order of their numbers."""
+    found = [*NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"), *STUDIES.glob("*/[0-9][0-9]_*.ipynb")]
+    stems = [p.stem for p in found]
+    if len(set(stems)) != len(stems):
+        raise RuntimeError(f"two notebooks share a name: {sorted(s for s in stems if stems.count(s) > 1)}")
+    return sorted(found, key=lambda p: p.stem)
 
 
 #: The notebooks by part, by number: Part I the thesis chapter by chapter (``make reproduce``), Part II beyond it
@@ -106,6 +114,18 @@ PARTS: dict[str, tuple[str, ...]] = {
     "beyond": ("08",),
     "studies": tuple(f"{k:02d}" for k in range(9, 27)),
 }
+
+
+def study_names() -> list[str]:
+    """The studies: the folders of ``studies/`` (each has a README.md of findings and a LOG.md of its history)."""
+    return sorted(p.name for p in STUDIES.iterdir() if p.is_dir() and (p / "README.md").exists())
+
+
+def study_notebooks(name: str) -> list[str]:
+    """The numbers of one study's notebooks, in order (none for a study run by a script: its README says how)."""
+    if name not in study_names():
+        raise ValueError(f"unknown study {name!r}; the studies are {', '.join(study_names())}")
+    return sorted(p.stem[:2] for p in (STUDIES / name).glob("[0-9][0-9]_*.ipynb"))
 
 
 def part_notebooks(part: str) -> list[str]:
@@ -150,7 +170,7 @@ def run_notebooks(
             params["DATA_DIR"] = str(data)
         t0 = time.perf_counter()
         papermill.execute_notebook(
-            str(path), str(out_dir / path.name), parameters=params, cwd=str(NOTEBOOKS), progress_bar=False, kernel_name="python3",
+            str(path), str(out_dir / path.name), parameters=params, cwd=str(path.parent), progress_bar=False, kernel_name="python3",
             kernel_manager_class=_ipc_kernel_manager(Path(sockets.name)),
         )
         seconds = time.perf_counter() - t0

@@ -340,7 +340,7 @@ def _train_epoch(model, opt, norm, data: "_Batches", epoch: int, config: TrainCo
 
 def protocol_config(preset_name: str, split: str, seed: int, val_fraction: float, epochs: int | None = None, image_size: int | None = None,
                     **changes) -> TrainConfig:
-    """A preset under the test protocol of notebooks 09-10: train / validation / test by ``split``
+    """A preset under the test protocol of studies/new_grasps and studies/sensors: train / validation / test by ``split``
     (``test_split=True``), ``seed`` and ``val_fraction``; ``epochs`` and ``image_size`` only where given (None:
     the preset's), then ``changes``."""
     sizes = {k: v for k, v in {"epochs": epochs, "image_size": image_size}.items() if v is not None}
@@ -434,8 +434,8 @@ def train(dataset_dir: str | Path, config: TrainConfig, out_dir: str | Path, pro
     ``config.flush_denormal`` the run flushes subnormal floats to zero while it trains, on the calling thread
     (``torch.set_flush_denormal`` sets a per-thread flag: torch's other intra-op threads keep them), and
     restores the thread's flag afterwards. Measured on this CPU with 2 threads
-    (notebook 12): with weight decay 1e-3 the small CNN's late epochs ran 3 x slower without it (8.2 against
-    2.5 s an epoch of 2,000 family samples at epoch 33); notebook 11's baseline ran 0-30 % faster with it and
+    (studies/new_shapes): with weight decay 1e-3 the small CNN's late epochs ran 3 x slower without it (8.2 against
+    2.5 s an epoch of 2,000 family samples at epoch 33); studies/new_shapes' baseline ran 0-30 % faster with it and
     gave bit-identical predictions.
     """
     if config.flush_denormal:
