@@ -1,6 +1,6 @@
 # ymlab: the commands of the README.
 #   make reproduce     set up, then run Part I (notebooks 01-07, the thesis) at full scale (QUICK=1: small parameters)
-#   make beyond        notebook 08 (Part II) at full scale (after make reproduce; QUICK=1 as above)
+#   make beyond        Part II, notebooks 08 and 27, at full scale (08 after make reproduce; QUICK=1 as above)
 #   make studies       notebooks 09-26, the studies behind Part II (hours; QUICK=1 as above)
 #   make study STUDY=convergence   one study's notebooks (a folder of studies/)
 #   make test          set up, then the unit tests and notebooks 01-08 at small parameters

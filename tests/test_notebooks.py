@@ -1040,3 +1040,21 @@ def test_26_blind_test(quick_run):
         x = by_grasp[(f["blind_seed"], f["object"], f["grasp_id"])]
         assert math.isnan(x["g_inf_true_n_per_pa" if f["at"] == "true" else f"g_inf_{f['at']}_n_per_pa"])
     assert len({(f["blind_seed"], f["object"], f["grasp_id"]) for f in r["reference_failures"]}) == sum(bool(x["failed"]) for x in ref)
+
+
+def test_27_estimate_a_real_object(narrative_run):
+    """A mesh file of the notebook's own making, squeezed with a ν and μ the estimator is not told: E by the physics
+    route within a few per cent, the truth inside both 95 % intervals, the robot's sensors widening the interval by
+    what their sources cost, and the priors' ranges costing what they should."""
+    r = narrative_run[0]["27_estimate_a_real_object"]["results"]
+    assert r["object"]["watertight"] and r["object"]["extent_mm"] == pytest.approx([43.19, 43.19, 62.0], abs=0.05)
+    E = r["ideal"]["E_true_pa"]
+    for case in ("ideal", "robot"):
+        lo, hi = r[case]["E_95_pa"]
+        assert lo < E < hi and abs(r[case]["error_pct"]) < 8, case
+    ideal, robot = r["ideal"]["budget_95_pct"], r["robot"]["budget_95_pct"]
+    assert robot["encoder"] > ideal["encoder"]  # the encoder's steps on top of its noise
+    assert 3 < ideal["nu"] < 10  # ν unknown on [0.25, 0.45]
+    assert ideal["registration"] == robot["registration"] and ideal["discretisation"] == robot["discretisation"]  # their error models
+    assert r["ideal"]["seconds"]["total"] < 60 and not r["ideal"]["warnings"]
+    assert any("registration" in w for w in r["robot"]["warnings"])  # the stereo camera's noise raises the fit's cost

@@ -1,6 +1,7 @@
 """ymlab: estimating Young's modulus of soft objects from a robot's squeeze.
 
-One module per pipeline stage; the numbered notebooks in ``notebooks/`` walk through them in order.
+One module per pipeline stage; the numbered notebooks in ``notebooks/`` walk through them in order, and
+``studies/`` holds the research behind them.
 
 - :mod:`ymlab.objects`: the thesis's four synthetic objects, the procedural family, loading your own meshes
 - :mod:`ymlab.meshes`: tetrahedral meshes (fTetWild, gmsh), quality, the structured box mesh
@@ -16,7 +17,9 @@ One module per pipeline stage; the numbered notebooks in ``notebooks/`` walk thr
 - :mod:`ymlab.model`: the Siamese regressor
 - :mod:`ymlab.training`: training, checkpoints, evaluation of a run on any dataset
 - :mod:`ymlab.analysis`: chapter 5's tables and tests, the model-based baseline
-- :mod:`ymlab.estimate`: E (and ν) from your own measurements
+- :mod:`ymlab.estimate`: E (and ν) from your own measurements with a trained model; reading depth images and force traces
+- :mod:`ymlab.physics`: E with a 95 % interval from the object's surface and one squeeze (the physics route)
+- :mod:`ymlab.pose`: the grasp registered on the initial depth image
 - :mod:`ymlab.threads`: how many BLAS threads the small solves use
 - :mod:`ymlab.vulkan`: a CPU Vulkan device (Mesa lavapipe) for SAPIEN's renderer
 - :mod:`ymlab.runner`: executing the notebooks with papermill
@@ -32,6 +35,7 @@ _LAZY = {
     "OBJECT_NAMES": "objects", "load_object": "objects", "make_object": "objects", "write_objects": "objects",
     "Grasp": "grasps", "SqueezeConfig": "configs",
     "SimObject": "simulation", "SqueezeResult": "simulation", "simulate_sample": "simulation",
+    "Priors": "configs", "estimate_from_surface": "physics", "load_surface": "objects",
 }
 
 
@@ -59,12 +63,15 @@ __all__ = [
     "fem_squeeze",
     "Material",
     "OBJECT_NAMES",
+    "Priors",
     "PadGeometry",
     "SqueezeStep",
     "TetMesh",
     "box_tet_mesh",
+    "estimate_from_surface",
     "grasp_frame",
     "load_object",
+    "load_surface",
     "make_object",
     "object_mesh",
     "simulate_sample",

@@ -634,7 +634,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="folder for the executed notebooks (default runs/full or runs/quick)")
     p.add_argument("--only", nargs="*", help="notebook stems or numbers to run")
     p.add_argument("--part", default="all", choices=["thesis", "beyond", "studies", "all"],
-                   help="thesis: 01-07 (the thesis chapter by chapter); beyond: 08; studies: 09-26 (they read what 01-08 made); default all")
+                   help="thesis: 01-07 (the thesis chapter by chapter); beyond: 08 and 27; studies: 09-26 (they read what 01-08 made); default all")
     p.add_argument("--study", help="one study's notebooks (a folder of studies/, e.g. convergence)")
     p.set_defaults(func=_cmd_notebooks)
 

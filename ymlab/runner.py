@@ -111,8 +111,8 @@ def notebook_paths() -> list[Path]:
 #: (``make beyond``), and the studies behind Part II (``make studies``), which read the data Parts I and II make.
 PARTS: dict[str, tuple[str, ...]] = {
     "thesis": tuple(f"{k:02d}" for k in range(1, 8)),
-    "beyond": ("08",),
-    "studies": tuple(f"{k:02d}" for k in range(9, 27)),
+    "beyond": ("08", "27"),
+    "studies": tuple(f"{k:02d}" for k in range(9, 27)),  # 27, estimating E of a real object, is Part II's
 }
 
 
