@@ -41,3 +41,29 @@ def test_evaluate_by_object_and_predictions(tiny_dataset, tmp_path, capsys):
 
 def test_kinds_are_the_family_prefix():
     assert [object_kind(n) for n in ("tube-7", "lemon", "my-part", "blob-12")] == ["tube", "lemon", "my-part", "blob"]
+
+
+def test_train_starts_from_an_earlier_runs_configuration_and_sets_any_field(tmp_path, capsys):
+    """``train --config run/config.json`` reads the run's TrainConfig back field for field (tuples too), ``--set``
+    reaches every field of the dataclass, and a field it does not have is refused by name before any training."""
+    import dataclasses
+    import json
+
+    from ymlab.__main__ import _set_fields, main
+    from ymlab.training import TrainConfig, preset, train_config_from_json, train_config_with
+
+    config = preset("cpu", split="object", holdout_object=("lemon", "orange"), test_split=True, val_fraction=0.1, tactile=True,
+                    augment_mirror=True, weight_decay=1e-3, seed=4)
+    (tmp_path / "config.json").write_text(json.dumps({"train": dataclasses.asdict(config), "dataset": {}}))
+    assert train_config_from_json(tmp_path / "config.json") == config
+    (tmp_path / "fields.json").write_text(json.dumps({"epochs": 3, "lr": 5e-4}))
+    assert train_config_from_json(tmp_path / "fields.json") == TrainConfig(epochs=3, lr=5e-4)
+    changes = _set_fields(["lr=5e-4", "holdout_object=[\"banana\"]", "sensors=robot", "split_seed=null", "augment_mirror=true"])
+    assert changes == {"lr": 5e-4, "holdout_object": ["banana"], "sensors": "robot", "split_seed": None, "augment_mirror": True}
+    assert train_config_with(config, changes).holdout_object == ("banana",)
+    assert {f.name for f in dataclasses.fields(TrainConfig)} >= {"lr", "weight_decay", "lr_schedule", "batch_size", "train_objects"}
+    for args, message in ((["--set", "learning_rate=1"], "unknown training field"), (["--set", "lr"], "is not FIELD=VALUE"),
+                          (["--config", str(tmp_path / "missing.json")], "not a readable JSON"), (["--set", "lr=-1"], "lr must be positive")):
+        assert main(["train", str(tmp_path), "--out", str(tmp_path / "run"), *args]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()

@@ -282,8 +282,23 @@ def _cmd_verify(args):
         return 3
 
 
+def _set_fields(pairs) -> dict:
+    """{field: value} from ``--set FIELD=VALUE`` pairs, each value read as JSON where it parses (numbers, true/false,
+    null, lists), else as a string."""
+    out = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep or not name:
+            raise ValueError(f"--set: {pair!r} is not FIELD=VALUE")
+        try:
+            out[name] = json.loads(value)
+        except ValueError:
+            out[name] = value
+    return out
+
+
 def _cmd_train(args):
-    from .training import preset, run_dir, train
+    from .training import preset, run_dir, train, train_config_from_json, train_config_with
 
     changes = {k: v for k, v in {"epochs": args.epochs, "image_size": args.image_size, "split": args.split, "holdout_object": args.holdout_object,
                                  "device": args.device, "seed": args.seed, "split_seed": args.split_seed, "force_noise_n": args.force_noise, "depth_noise_m": args.depth_noise,
@@ -304,7 +319,8 @@ def _cmd_train(args):
         changes["test_split"] = True
     if args.folds is not None and args.split_seed is None:
         changes["split_seed"] = 0  # one partition for every fold, whatever --seed each fold trains with
-    config = preset(args.preset, **changes)
+    base = train_config_from_json(args.config) if args.config else preset(args.preset)
+    config = train_config_with(base.replace(**changes), _set_fields(args.set or []))
     out = args.out or run_dir("data", args.preset, config.split, suffix=f"f{config.fold}of{config.folds}" if config.folds else "")
     r = train(args.dataset, config, out)
     _print_json({"out": str(out), "epochs": len(r.history), "best_epoch": r.best_epoch, "val_p95_pct": float(r.history.val_p95_pct.min()),
@@ -571,6 +587,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fold", type=int, help="with --folds: which fold (0 … folds-1) is the test set; default 0")
     p.add_argument("--val-fraction", type=float, help="share of the split's units (samples, grasps or objects) for validation, and with "
                    "--test-split as much again for test; default 0.2 (studies/new_grasps at full scale: 0.2; studies/new_shapes: 0.1, the 80/10/10 split of the objects never seen)")
+    p.add_argument("--config", metavar="JSON", help="start from an earlier run's configuration (its config.json) instead of --preset: the "
+                   "options above and --set change it; what reproduces a notebook's or study's run")
+    p.add_argument("--set", action="append", metavar="FIELD=VALUE", help="any field of ymlab.training.TrainConfig (repeatable; the value read "
+                   "as JSON where it parses), e.g. --set lr=5e-4 --set weight_decay=1e-3")
     p.add_argument("--out", help="training folder (default data/training/<preset>_<split>)")
     p.set_defaults(func=_cmd_train)
 

@@ -140,6 +140,30 @@ class TrainConfig:
         return sensor_noise(self.sensors, self.seed, **own)
 
 
+def train_config_from_json(source) -> TrainConfig:
+    """The :class:`TrainConfig` in a JSON file: a training run's ``config.json`` (its ``"train"`` entry) or the
+    configuration's fields alone. Unknown fields are refused by name; a tuple's JSON list comes back a tuple."""
+    path = Path(source)
+    try:
+        raw = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"--config: {path} is not a readable JSON file ({exc})") from None
+    fields = raw.get("train", raw) if isinstance(raw, dict) else None
+    if not isinstance(fields, dict):
+        raise ValueError(f"--config: {path} holds no training configuration (a run's config.json or TrainConfig's fields)")
+    return train_config_with(TrainConfig(), fields, f"--config {path}")
+
+
+def train_config_with(config: TrainConfig, changes: dict, what: str = "--set") -> TrainConfig:
+    """``config`` with ``changes`` ({field: value}) applied, every field name checked against :class:`TrainConfig`'s
+    and JSON lists made tuples (``holdout_object``)."""
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = sorted(set(changes) - known)
+    if unknown:
+        raise ValueError(f"{what}: unknown training field(s) {unknown}; TrainConfig has {sorted(known)}")
+    return config.replace(**{k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()})
+
+
 PRESETS = {
     "thesis": TrainConfig(),
     "cpu": TrainConfig(backbone="small", head="physics", image_size=64, epochs=40, lr=2e-3, lr_schedule="cosine", preload=True),
