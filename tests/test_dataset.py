@@ -45,6 +45,7 @@ def test_index_and_shards(reference):
     assert per_sample < 200e3  # the 448² figure is measured by benchmarks/dataset_generation.py
 
 
+@pytest.mark.slow
 def test_two_workers_identical(reference, tmp_path):
     _, checksum = reference
     generate(tmp_path / "two", SMALL, workers=2, progress=False)
@@ -60,6 +61,7 @@ def test_interrupted_then_resumed_is_identical(reference, tmp_path):
     assert dataset_checksum(folder) == checksum
 
 
+@pytest.mark.slow
 def test_killed_run_leaves_no_partial_shard_and_resumes(reference, tmp_path):
     _, checksum = reference
     folder = tmp_path / "killed"
@@ -195,6 +197,7 @@ def test_family_dataset_and_config_checks(tmp_path):
         DatasetConfig(objects=("lemon", "lemon"))
 
 
+@pytest.mark.slow
 def test_failed_shard_is_named_others_kept_and_rerun_redoes_it(reference, tmp_path):
     """A shard that fails (here: a grasp moved 20 cm off the object, so its pads touch nothing) is named in
     the error; every other shard is written; after the grasp file is put back, a rerun redoes only that shard

@@ -349,6 +349,7 @@ def test_a_node_with_no_consistent_stick_slip_state_is_solved(monkeypatch):
         force()
 
 
+@pytest.mark.slow
 def test_two_contacts_with_no_equilibrium_are_solved_by_retaining_the_nodes_near_the_pads(monkeypatch):
     """tests/data/two_contacts_no_equilibrium: a capsule's side lies along the pads, so the first node touching
     each pad can sit at opposite ends of it, on a line oblique to the pads by more than the friction angle; no
@@ -603,7 +604,7 @@ def test_quadratic_mesh_refuses_what_it_does_not_support(cube_mesh, model, conta
         QuadraticTetMesh(cube_mesh.quadratic())
 
 
-@pytest.mark.parametrize("friction", [0.1, 0.0, math.inf])
+@pytest.mark.parametrize("friction", [pytest.param(0.1, marks=pytest.mark.slow), 0.0, math.inf])
 def test_reduced_contact_system_gives_the_full_systems_solution(lemon_mesh, friction, monkeypatch):
     """Node contact solves its KKT system reduced to the DOFs no constraint fixes (``_solve_kkt_nodes``): the same
     squeeze as the full system (``REDUCED_KKT = False``, what mortar contact solves) to rounding, iteration for
