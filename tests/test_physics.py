@@ -112,3 +112,35 @@ def test_the_command_line_says_what_is_missing(lemon_squeeze, capsys):
     assert main(["estimate", "--depth-initial", str(folder / "d0.npy"), "--force", "1.0", "--distance", "0.0349",
                  "--distance-initial", "0.035", "--surface", "lemon"]) == 2
     assert "at least 0.1 mm" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_cut_gmsh_cannot_mesh_is_cut_again_a_hair_off_and_said(lemon_squeeze, monkeypatch):
+    """Where gmsh cannot mesh the surface cut along the pads' outline at the registered grasp (it happens on some
+    users' meshes), the route cuts it again 0.2° off and says so. E moves by less than half the interval's half-width:
+    3.7 % on this grasp, the two meshes' noise under a 0.2° turn, which the extrapolation amplifies (the coarse and
+    the fine g moved 1.0 and 0.4 % in opposite directions); the registration's error model holds such noise, since it
+    was measured the same way."""
+    import ymlab.references as references
+    from ymlab.configs import Priors
+    from ymlab.physics import estimate_from_surface
+    from ymlab.objects import make_object
+    from ymlab.pose import camera_in_grasp
+
+    folder, row, true_grasp, cfg = lemon_squeeze
+    args = (make_object("lemon"), np.load(folder / "d0.npy"), row.force_n, row.distance_initial_m, row.distance_final_m)
+    kw = dict(camera=cfg.squeeze.camera, camera_pose=camera_in_grasp(true_grasp, cfg.squeeze.camera), squeeze=cfg.squeeze,
+              priors=Priors(nu=(0.3, 0.3), friction=(0.7, 0.7)))
+    plain = estimate_from_surface(*args, **kw)
+    real, calls = references.extrapolated_squeeze, []
+
+    def first_cut_fails(*a, **k):
+        calls.append(a[1])
+        if len(calls) == 1:
+            raise ValueError("grasp 0: gmsh could not mesh the surface cut along its pads' outline at 0.002 m (PLC Error)")
+        return real(*a, **k)
+
+    monkeypatch.setattr(references, "extrapolated_squeeze", first_cut_fails)
+    again = estimate_from_surface(*args, **kw)
+    assert len(calls) == 2 and any("cut 0.2° about the closing axis" in w for w in again.warnings)
+    assert abs(again.E_pa / plain.E_pa - 1) < 0.25 * (plain.E_high_pa - plain.E_low_pa) / plain.E_pa

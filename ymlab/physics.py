@@ -58,6 +58,11 @@ DISCRETISATION_LOG_SD = 0.0156
 #: grasps moved by draws of the hand-eye calibration's error, solved on the coarser mesh, where that error is given
 CAMERA_POSE_DRAWS = 3
 
+#: turns (degrees, about the closing axis) of the grasp at which the outline-following meshes are cut again where gmsh
+#: cannot mesh the cut at the registered grasp (with a 0.05 mm shift along the approach per retry): far below the
+#: registration's own error, so the force is that grasp's
+CUT_PERTURBATIONS_DEG = (0.0, 0.2, -0.3)
+
 
 @dataclass
 class PhysicsEstimate:
@@ -213,7 +218,22 @@ def estimate_from_surface(surface, depth_initial_m, force_n: float, distance_ini
     mu_c = float(np.clip(0.7, *priors.friction))
     t0 = time.perf_counter()
     pads = squeeze.gripper.pad
-    e = extrapolated_squeeze(surface, grasp, delta, Material(1.0, nu_c), size_near_m=size_near_m, pads=pads, friction=mu_c, n_steps=n_steps)
+    e = None
+    for k, turn_deg in enumerate(CUT_PERTURBATIONS_DEG):  # gmsh fails on some cuts of users' meshes: cut again a hair's breadth off
+        fem_grasp = grasp if turn_deg == 0 else _moved_grasp(grasp, surface, width, np.radians([turn_deg, 0, 0]), np.array([0, 5e-5 * k, 0]))
+        try:
+            e = extrapolated_squeeze(surface, fem_grasp, delta, Material(1.0, nu_c), size_near_m=size_near_m, pads=pads, friction=mu_c,
+                                     n_steps=n_steps)
+        except ValueError as exc:
+            if "gmsh could not mesh" not in str(exc) or k == len(CUT_PERTURBATIONS_DEG) - 1:
+                raise
+            continue
+        if turn_deg:
+            warnings.append(f"fem: gmsh could not mesh the surface cut at the registered grasp; it was cut {turn_deg}° about the closing "
+                            f"axis and {5e-5 * k * 1e3:.2f} mm along the approach off it instead")
+        grasp_fem = fem_grasp
+        break
+    grasp = grasp_fem
     g = float(e.force_n)
     seconds["fem"] = time.perf_counter() - t0
     if not (np.isfinite(g) and g > 0):
