@@ -26,8 +26,11 @@ filtered pad force F (N), the tips' distances d₀ and d₁ (m). The route:
 
 Not covered: a surface that is not the object (a scan's error), a nonlinear material beyond ~10 % strain (warned),
 depth noise beyond what the registration's development grasps had (ideal depth; the route warns where the fit cost
-is high). Time: registration a few seconds, the two-level FEM about 10 s, each extra solve about 1 s on one core;
-the object's surface model is kept between calls, so a second estimate on the same object skips its preparation.
+is high). Where gmsh cannot mesh the surface cut along the pads' outline at the registered grasp, the cut is made again
+0.2° off (:data:`CUT_PERTURBATIONS_DEG`) and the result says so. Time on one core: registration a few seconds, the
+two-level FEM about 9 s, each sensitivity solve about 1 s (``benchmarks/physics_estimate.py``). The surface's
+registration model is kept between calls in one process, which saves only about 0.1 s: a second squeeze of the same
+object costs as much as the first, since its grasp, and so its meshes, are new.
 """
 from __future__ import annotations
 
