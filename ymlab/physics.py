@@ -15,7 +15,7 @@ filtered pad force F (N), the tips' distances d₀ and d₁ (m). The route:
      (quadratic through three points) from solves on the coarser mesh at the ranges' ends, taken as separable;
    - the discretisation of g: normal in log g with σ = :data:`DISCRETISATION_LOG_SD`, the spread of the two-level
      value against five-level converged references;
-   - the registration: drawn from :data:`REGISTRATION_LOG_ERROR_QUANTILES`, the measured error in log g of the
+   - the registration: drawn from :data:`REGISTRATION_LOG_ERROR_QUANTILES`, the measured error in log E of the
      registered grasp against the true one on development grasps with ideal depth and a known camera pose; with a
      hand-eye calibration error (``Priors.camera_position_sd_m``, ``camera_angle_sd_deg``) also normal with the spread
      of log g over :data:`CAMERA_POSE_DRAWS` grasps moved by draws of that error (coarser mesh);
@@ -44,7 +44,7 @@ from .configs import CameraConfig, Priors, SqueezeConfig
 from .grasps import Grasp
 from .pose import PoseConfig, PoseRetry, SurfaceModel, axis_meets_object, camera_in_grasp, estimate_grasp_retried, grasp_of, pose_of
 
-#: log(g_registered / g_true) on 79 development grasps (the thesis's four objects, ideal depth, the camera pose known,
+#: log(E_registered / E_true) = log(g_true / g_registered) on 79 development grasps (the thesis's four objects, ideal depth, the camera pose known,
 #: the second look of :class:`ymlab.pose.PoseRetry`), g from the two-level FEM at both grasps, so that the
 #: discretisation cancels: (quantile in per cent, value). From ``figures/25_converged.csv`` (column ``error_pct``);
 #: ``tests/test_physics.py`` ties the two together.
