@@ -864,7 +864,9 @@ def test_23_cross_validated_grasps(quick_run):
         assert all(next(x for x in per_fold if (x["labels"], x["option"], x["fold"]) == (labels, name, k))["test 95 % (%)"] == pytest.approx(v, rel=1e-9)
                    for k, v in runs.items())
     against = r["labels_against_g_inf"]  # notebook 05 (extrapolated labels) runs before it: its g∞ for the grasps both have
-    if summary_all.get("05_dataset", {}).get("results", {}).get("label_grasps"):  # 05 run with extrapolated labels
+    from ymlab.runner import ROOT
+
+    if (ROOT / "figures" / "05_dataset_extrapolated_labels.json").exists():  # 05's extrapolated-label record (G_INF_RECORD)
         assert against is not None
     if against is not None:
         assert {x["labels"] for x in against} == {"dataset mesh", "finer mesh"}
