@@ -44,7 +44,7 @@ benchmarks: setup
 	for b in benchmarks/*.py; do $(PY) $$b; done
 
 lab: setup
-	$(VENV)/bin/jupyter lab notebooks/
+	$(VENV)/bin/jupyter lab --notebook-dir=. notebooks/01_linear_elasticity.ipynb
 
 clean-notebooks: setup
 	$(PY) tools/strip_outputs.py notebooks/*.ipynb studies/*/*.ipynb
