@@ -67,3 +67,20 @@ def test_train_starts_from_an_earlier_runs_configuration_and_sets_any_field(tmp_
         assert main(["train", str(tmp_path), "--out", str(tmp_path / "run"), *args]) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+def test_a_run_of_notebooks_records_itself_after_every_notebook(tmp_path):
+    """The run record (what, commit, machine, each notebook's seconds) is written as each notebook finishes, so a run
+    cut short keeps what it finished, and names a notebook that failed."""
+    import json
+
+    from ymlab.runner import run_notebooks, write_run_record
+
+    record = tmp_path / "record.json"
+    summary = run_notebooks(tmp_path / "run", quick=True, only=["01"], record=(record, "a test"))
+    r = json.loads(record.read_text())
+    assert r["what"] == "a test" and r["failed"] is None and set(r["notebook_seconds"]) == {"01_linear_elasticity"}
+    assert r["notebook_seconds"]["01_linear_elasticity"] == summary["01_linear_elasticity"]["seconds"] <= r["wall_seconds"]
+    assert "cores" in r["machine"] and r["commit"] != "" and r["finished_utc"].endswith("+00:00")
+    write_run_record(record, "a test", summary, 1.0, failed="02_objects_and_meshes")
+    assert json.loads(record.read_text())["failed"] == "02_objects_and_meshes"

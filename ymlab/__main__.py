@@ -7,7 +7,6 @@ import json
 import math
 import os
 import sys
-import time
 from pathlib import Path
 
 
@@ -423,7 +422,7 @@ def _cmd_estimate(args):
 
 
 def _cmd_notebooks(args):
-    from .runner import ROOT, part_notebooks, run_notebooks, study_notebooks, write_run_record
+    from .runner import ROOT, part_notebooks, run_notebooks, study_notebooks
 
     quick = args.quick or os.environ.get("QUICK", "") not in ("", "0")
     out = args.out or ("runs/quick" if quick else "runs/full")
@@ -433,14 +432,13 @@ def _cmd_notebooks(args):
             raise ValueError(f"studies/{args.study} has no notebooks; its README.md says how to run it")
     else:
         only = args.only if args.only else (None if args.part == "all" else part_notebooks(args.part))
-    t0 = time.perf_counter()
-    summary = run_notebooks(out, quick=quick, only=only)
     name = args.study or ("-".join(args.only) if args.only else args.part)
     chosen = f"--study {args.study}" if args.study else ("--only " + " ".join(args.only) if args.only else "--part " + args.part)
     what = f"python -m ymlab notebooks {chosen}{' --quick' if quick else ''}"
-    # a full run records itself beside the figures it made; a quick run in its own folder
+    # a full run records itself beside the figures it made (after every notebook); a quick run in its own folder
     where = Path(out) / "run_record.json" if quick else ROOT / "figures" / "00_runs" / f"{name}.json"
-    print(f"{sum(v['seconds'] for v in summary.values()):.0f} s of notebooks; recorded in {write_run_record(where, what, summary, time.perf_counter() - t0)}")
+    summary = run_notebooks(out, quick=quick, only=only, record=(where, what))
+    print(f"{sum(v['seconds'] for v in summary.values()):.0f} s of notebooks; recorded in {where}")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -143,8 +143,12 @@ def run_notebooks(
     figures_dir: str | Path | None = None,
     only: list[str] | None = None,
     extra_parameters: dict[str, dict] | None = None,
+    record: tuple | None = None,
 ) -> dict[str, dict]:
     """Execute the notebooks in order; returns {stem: {"seconds": …, "results": <the notebook's JSON>}}.
+
+    ``record``: (path, what) of a run record (:func:`write_run_record`), written after every notebook, and with the
+    notebook that failed where one does, so that a run cut short keeps the times of what it finished.
 
     ``figures_dir`` is where the notebooks write figures and result files (default: ``figures/`` for a full
     run, ``<out_dir>/figures`` for a quick one, so that quick runs never overwrite the committed figures).
@@ -159,6 +163,7 @@ def run_notebooks(
     # hold only what can be recomputed
     data = out_dir / "data" if quick else ROOT / "data"
     summary = {}
+    started = time.perf_counter()
     sockets = tempfile.TemporaryDirectory(prefix="ymlab-kernel-")
     for path in notebook_paths():
         if only and path.stem not in only and path.stem[:2] not in only:
@@ -169,15 +174,22 @@ def run_notebooks(
         if "DATA_DIR" in _parameters_source(path):
             params["DATA_DIR"] = str(data)
         t0 = time.perf_counter()
-        papermill.execute_notebook(
-            str(path), str(out_dir / path.name), parameters=params, cwd=str(path.parent), progress_bar=False, kernel_name="python3",
-            kernel_manager_class=_ipc_kernel_manager(Path(sockets.name)),
-        )
+        try:
+            papermill.execute_notebook(
+                str(path), str(out_dir / path.name), parameters=params, cwd=str(path.parent), progress_bar=False, kernel_name="python3",
+                kernel_manager_class=_ipc_kernel_manager(Path(sockets.name)),
+            )
+        except BaseException:
+            if record:
+                write_run_record(*record, summary, time.perf_counter() - started, failed=path.stem)
+            raise
         seconds = time.perf_counter() - t0
         result_file = figures / f"{path.stem}.json"
         results = json.loads(result_file.read_text()) if result_file.exists() else {}
         summary[path.stem] = {"seconds": round(seconds, 1), "results": results}
         print(f"{path.name}: {seconds:.1f} s", flush=True)
+        if record:
+            write_run_record(*record, summary, time.perf_counter() - started)
     sockets.cleanup()
     summary_file = out_dir / "summary.json"
     previous = json.loads(summary_file.read_text()) if summary_file.exists() else {}
@@ -205,28 +217,31 @@ def machine_description() -> str:
 
 
 def git_commit(root: str | Path = ROOT) -> str:
-    """The checkout's commit (12 hex digits), with ``+changes`` where tracked files differ from it; ``unknown``
-    outside git."""
+    """The checkout's commit (12 hex digits), with ``+changes`` where tracked files other than the run outputs in
+    ``figures/`` differ from it; ``unknown`` outside git."""
     import subprocess
 
     try:
         head = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True, text=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)figures"], cwd=root,
+                               capture_output=True, text=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("+changes" if dirty else "")
 
 
-def write_run_record(path: str | Path, what: str, summary: dict[str, dict], wall_seconds: float) -> Path:
-    """Record a run of notebooks as the run saw it: what was run, the commit, the machine, the date and each
-    notebook's seconds (wall). Written by ``python -m ymlab notebooks``, never by hand."""
+def write_run_record(path: str | Path, what: str, summary: dict[str, dict], wall_seconds: float, failed: str | None = None) -> Path:
+    """Record a run of notebooks as the run saw it: what was run, the commit, the machine, the date, each finished
+    notebook's seconds (wall) and the notebook that failed, if one did. Written by ``python -m ymlab notebooks``
+    (after every notebook), never by hand."""
     import datetime
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     record = {"what": what, "commit": git_commit(), "machine": machine_description(),
               "finished_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-              "wall_seconds": round(wall_seconds, 1), "notebook_seconds": {k: v["seconds"] for k, v in summary.items()}}
+              "wall_seconds": round(wall_seconds, 1), "notebook_seconds": {k: v["seconds"] for k, v in summary.items()},
+              "failed": failed}
     path.write_text(json.dumps(record, indent=2) + "\n")
     return path
 
