@@ -52,6 +52,7 @@ def test_two_workers_identical(reference, tmp_path):
     assert dataset_checksum(tmp_path / "two") == checksum
 
 
+@pytest.mark.slow
 def test_interrupted_then_resumed_is_identical(reference, tmp_path):
     _, checksum = reference
     folder = tmp_path / "resumed"
@@ -300,6 +301,7 @@ def test_damaged_shard_of_the_same_size_is_caught_by_its_checksum(reference, tmp
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_second_run_into_a_locked_folder_is_refused_and_a_stale_lock_replaced(reference, tmp_path):
     """While another process holds the folder (a running generate), a second generate is refused with the
     holder's PID and touches nothing; once that process is killed, its lock is stale and the run proceeds."""
@@ -525,6 +527,7 @@ def test_object_split_without_a_holdout_draws_unseen_objects_for_validation_and_
         split_indices(index[index.object.isin(["o1", "o2", "o3", "o4"])], "object", 0.1)  # 4 objects x 0.1: none
 
 
+@pytest.mark.slow
 def test_a_contact_refined_dataset_keeps_the_grasps_and_samples_and_refines_the_mesh(reference, tmp_path):
     """``contact_size_m``: the grasps are sampled on the mesher's mesh as without it, then gmsh remeshes each object
     finer around every grasp's contacts; the samples' E and noise seeds are those of the dataset without it."""

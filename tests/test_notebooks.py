@@ -1060,3 +1060,4 @@ def test_27_estimate_a_real_object(narrative_run):
     assert ideal["registration"] == robot["registration"] and ideal["discretisation"] == robot["discretisation"]  # their error models
     assert r["ideal"]["seconds"]["total"] < 60 and not r["ideal"]["warnings"]
     assert any("registration" in w for w in r["robot"]["warnings"])  # the stereo camera's noise raises the fit's cost
+    assert set(r["largest_source"]) == {"the thesis's sensors", "a robot's"} and set(r["largest_source"].values()) <= set(ideal)

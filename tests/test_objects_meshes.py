@@ -83,6 +83,7 @@ def test_tetmesh_orients_and_validates():
         TetMesh(nodes[:, :2], [[0, 1, 2, 3]])
 
 
+@pytest.mark.slow
 def test_tetrahedralize_lemon_quality_and_cache(tmp_path):
     surf = make_object("lemon")
     m = tetrahedralize(surf, cache_dir=tmp_path)
@@ -125,6 +126,7 @@ def test_ftetwild_past_its_time_limit_is_stopped_and_started_again(monkeypatch):
     assert m.volumes.min() > 0 and m.volumes.sum() == pytest.approx(surf.volume, rel=0.03)
 
 
+@pytest.mark.slow
 def test_ftetwild_gives_the_same_mesh_every_run_and_another_with_another_seed(monkeypatch):
     import shutil
     import sys
@@ -179,6 +181,7 @@ def test_superquadric_surface_satisfies_its_equation():
     assert ell.volume == pytest.approx(4 / 3 * np.pi * a * b * c, rel=0.01)  # the polyhedron under-fills by < 1 %
 
 
+@pytest.mark.slow
 def test_the_family_has_a_thousand_closed_members_that_fit_the_gripper():
     from ymlab.objects import FAMILY_KINDS, FAMILY_MAX_WIDTH_M, family_names
 

@@ -30,6 +30,7 @@ def test_physics_head_predicts_E_from_F_and_g():
     assert float(loss_fn(m, norm, exact, E, F)) < 1e-10
 
 
+@pytest.mark.slow
 def test_overfits_a_tiny_batch():
     torch.manual_seed(0)
     m = SiameseRegressor("small", "thesis", 32)
