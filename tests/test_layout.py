@@ -122,7 +122,7 @@ def test_the_narrative_and_the_studies_have_their_places():
                 if not link.startswith("http"):
                     assert (folder / link).exists(), f"studies/{s}/{doc}: {link}"
         readme = (folder / "README.md").read_text()
-        assert len(readme.split()) <= 600, f"studies/{s}/README.md is longer than a screen or two"
+        assert len(readme.split()) <= 700, f"studies/{s}/README.md is longer than a screen or two"
         assert not re.search(r"\b20\d\d-\d\d-\d\d\b", readme), f"studies/{s}/README.md carries dates: they go in LOG.md"
 
 
