@@ -144,3 +144,13 @@ def test_a_cut_gmsh_cannot_mesh_is_cut_again_a_hair_off_and_said(lemon_squeeze, 
     again = estimate_from_surface(*args, **kw)
     assert len(calls) == 2 and any("cut 0.2° about the closing axis" in w for w in again.warnings)
     assert abs(again.E_pa / plain.E_pa - 1) < 0.25 * (plain.E_high_pa - plain.E_low_pa) / plain.E_pa
+
+
+def test_the_priors_of_a_sensor_model_carry_its_steps():
+    from ymlab.physics import priors_for_sensors
+    from ymlab.sensors import ROBOT_SENSORS, SensorNoise
+
+    p = priors_for_sensors(SensorNoise(**ROBOT_SENSORS), nu=(0.3, 0.3))
+    assert p.force_gain_sd == 0.02 and p.nu == (0.3, 0.3) and p.friction == Priors().friction
+    assert p.force_offset_sd_n == pytest.approx(np.hypot(0.05, 0.01 / np.sqrt(12)), rel=1e-12)
+    assert p.distance_sd_m == pytest.approx(np.hypot(5e-5, 1e-4 / np.sqrt(12)), rel=1e-12)  # 0.058 mm: the steps count

@@ -28,9 +28,9 @@ Not covered: a surface that is not the object (a scan's error), a nonlinear mate
 depth noise beyond what the registration's development grasps had (ideal depth; the route warns where the fit cost
 is high). Where gmsh cannot mesh the surface cut along the pads' outline at the registered grasp, the cut is made again
 0.2° off (:data:`CUT_PERTURBATIONS_DEG`) and the result says so. Time on one core: registration a few seconds, the
-two-level FEM about 9 s, each sensitivity solve about 1 s (``benchmarks/physics_estimate.py``). The surface's
-registration model is kept between calls in one process, which saves only about 0.1 s: a second squeeze of the same
-object costs as much as the first, since its grasp, and so its meshes, are new.
+two-level FEM about 9 s, each sensitivity solve about 1 s (``benchmarks/physics_estimate.py``). A second squeeze of
+the same object costs as much as the first: its grasp, and so its meshes, are new (the surface's registration
+samples take about 0.1 s, so keeping them would save nothing worth keeping).
 """
 from __future__ import annotations
 
@@ -42,7 +42,8 @@ import numpy as np
 
 from .configs import CameraConfig, Priors, SqueezeConfig
 from .grasps import Grasp
-from .pose import PoseConfig, PoseRetry, SurfaceModel, axis_meets_object, camera_in_grasp, estimate_grasp_retried, grasp_of, pose_of
+from .sensors import SensorNoise, tip_squeeze_m
+from .pose import PoseConfig, PoseRetry, axis_meets_object, camera_in_grasp, estimate_grasp_retried, grasp_of, pose_of
 
 #: log(E_registered / E_true) = log(g_true / g_registered) on 79 development grasps (the thesis's four objects, ideal depth, the camera pose known,
 #: the second look of :class:`ymlab.pose.PoseRetry`), g from the two-level FEM at both grasps, so that the
@@ -139,18 +140,30 @@ def _moved_grasp(grasp: Grasp, surface, width_m: float, rotation_rad: np.ndarray
     return grasp_of(Q @ _rotation(np.asarray(rotation_rad, float)), p + Q @ np.asarray(shift_m, float), width_m, surface)
 
 
-_SURFACE_MODELS: dict = {}  # surface hash -> SurfaceModel: a second estimate on the same object skips the sampling
+def _squeeze_with_recut(surface, grasp, width_m, squeeze_m, material, size_near_m, pads, friction, n_steps):
+    """(:func:`ymlab.references.extrapolated_squeeze` at ``grasp``, the grasp it was made at, "" or the message saying
+    so): where gmsh cannot mesh the surface cut along the pads' outline, the grasp is turned by the next of
+    :data:`CUT_PERTURBATIONS_DEG` about its closing axis and shifted 0.05 mm per retry along its approach, and cut again."""
+    from .references import extrapolated_squeeze
+
+    for k, turn_deg in enumerate(CUT_PERTURBATIONS_DEG):
+        at = grasp if k == 0 else _moved_grasp(grasp, surface, width_m, np.radians([turn_deg, 0, 0]), np.array([0, 5e-5 * k, 0]))
+        try:
+            e = extrapolated_squeeze(surface, at, squeeze_m, material, size_near_m=size_near_m, pads=pads, friction=friction, n_steps=n_steps)
+        except ValueError as exc:
+            if "gmsh could not mesh" not in str(exc) or k == len(CUT_PERTURBATIONS_DEG) - 1:
+                raise
+            continue
+        said = "" if k == 0 else (f"fem: gmsh could not mesh the surface cut at the registered grasp; it was cut {turn_deg}° about the "
+                                  f"closing axis and {5e-2 * k:.2f} mm along the approach off it instead")
+        return e, at, said
 
 
-def _surface_model(surface, config: PoseConfig) -> SurfaceModel:
-    from .meshes import surface_hash
-
-    key = (surface_hash(surface), config.surface_spacing_m, config.seed)
-    if key not in _SURFACE_MODELS:
-        if len(_SURFACE_MODELS) >= 8:
-            _SURFACE_MODELS.pop(next(iter(_SURFACE_MODELS)))
-        _SURFACE_MODELS[key] = SurfaceModel(surface, config.surface_spacing_m, config.seed)
-    return _SURFACE_MODELS[key]
+def priors_for_sensors(noise: SensorNoise, **changes) -> Priors:
+    """The priors that say what a sensor model's errors are (:class:`ymlab.sensors.SensorNoise`): its force gain σ, its
+    offset σ with its step's (q/√12), the encoder's σ with its step's; ``changes`` set the other fields (ν, μ, …)."""
+    return Priors(force_gain_sd=noise.force_gain_sigma, force_offset_sd_n=float(np.hypot(noise.force_offset_sigma_n, noise.force_quantum_n / np.sqrt(12))),
+                  distance_sd_m=float(np.hypot(noise.distance_sigma_m, noise.distance_quantum_m / np.sqrt(12))), **changes)
 
 
 def _solve_g(mesh, grasp, squeeze_m, nu, friction, pads, n_steps):
@@ -173,7 +186,7 @@ def estimate_from_surface(surface, depth_initial_m, force_n: float, distance_ini
     ``squeeze``: the gripper, pads and approach gap; ``size_near_m``: the coarser mesh's size at the contacts (m);
     ``n_steps``: the FEM's load steps; ``samples``, ``seed``: the Monte Carlo draws."""
     from .fem import Material
-    from .references import extrapolated_squeeze, grasp_size_field, level_mesher
+    from .references import grasp_size_field, level_mesher
 
     t_start = time.perf_counter()
     seconds, warnings = {}, []
@@ -186,9 +199,9 @@ def estimate_from_surface(surface, depth_initial_m, force_n: float, distance_ini
     d0, d1 = float(distance_initial_m), float(distance_final_m)
     if not (np.isfinite(d0) and np.isfinite(d1) and 0 < d1 < d0):
         raise ValueError(f"distance: the final tip distance {d1} m must be positive and below the initial {d0} m")
-    delta = d0 - d1 - 2 * squeeze.approach_gap_m
+    delta = float(tip_squeeze_m(d0, d1, squeeze.approach_gap_m))
     if delta < 1e-4:
-        raise ValueError(f"distance: the tips closed by {d0 - d1:.3g} m, which leaves a squeeze of {delta:.3g} m after the "
+        raise ValueError(f"distance: the tips closed by {d0 - d1:.3g} m, which leaves a squeeze of {d0 - d1 - 2 * squeeze.approach_gap_m:.3g} m after the "
                          f"approach gaps (2 × {squeeze.approach_gap_m} m); the physics route needs at least 0.1 mm")
     width = d0 - 2 * squeeze.approach_gap_m
     camera = camera or dataclasses.replace(squeeze.camera, width_px=depth.shape[1], height_px=depth.shape[0])
@@ -203,8 +216,7 @@ def estimate_from_surface(surface, depth_initial_m, force_n: float, distance_ini
 
     # 1. registration
     t0 = time.perf_counter()
-    model = _surface_model(surface, pose)
-    est, made = estimate_grasp_retried(surface, depth, camera, R, t, d0, squeeze, pose, retry, model)
+    est, made = estimate_grasp_retried(surface, depth, camera, R, t, d0, squeeze, pose, retry)
     grasp = est.grasp
     seconds["registration"] = time.perf_counter() - t0
     meets = axis_meets_object(surface, grasp)
@@ -221,22 +233,9 @@ def estimate_from_surface(surface, depth_initial_m, force_n: float, distance_ini
     mu_c = float(np.clip(0.7, *priors.friction))
     t0 = time.perf_counter()
     pads = squeeze.gripper.pad
-    e = None
-    for k, turn_deg in enumerate(CUT_PERTURBATIONS_DEG):  # gmsh fails on some cuts of users' meshes: cut again a hair's breadth off
-        fem_grasp = grasp if turn_deg == 0 else _moved_grasp(grasp, surface, width, np.radians([turn_deg, 0, 0]), np.array([0, 5e-5 * k, 0]))
-        try:
-            e = extrapolated_squeeze(surface, fem_grasp, delta, Material(1.0, nu_c), size_near_m=size_near_m, pads=pads, friction=mu_c,
-                                     n_steps=n_steps)
-        except ValueError as exc:
-            if "gmsh could not mesh" not in str(exc) or k == len(CUT_PERTURBATIONS_DEG) - 1:
-                raise
-            continue
-        if turn_deg:
-            warnings.append(f"fem: gmsh could not mesh the surface cut at the registered grasp; it was cut {turn_deg}° about the closing "
-                            f"axis and {5e-5 * k * 1e3:.2f} mm along the approach off it instead")
-        grasp_fem = fem_grasp
-        break
-    grasp = grasp_fem
+    e, grasp, recut = _squeeze_with_recut(surface, grasp, width, delta, Material(1.0, nu_c), size_near_m, pads, mu_c, n_steps)
+    if recut:
+        warnings.append(recut)
     g = float(e.force_n)
     seconds["fem"] = time.perf_counter() - t0
     if not (np.isfinite(g) and g > 0):

@@ -71,7 +71,7 @@ def run_case(c: dict, data: Path) -> list[dict]:
     """Every condition's estimate for one blind squeeze (read back where made before)."""
     from ymlab.dataset import generate
     from ymlab.objects import load_surface
-    from ymlab.physics import estimate_from_surface
+    from ymlab.physics import estimate_from_surface, priors_for_sensors
     from ymlab.pose import camera_in_grasp
     from ymlab.sensors import D405_LIKE, ROBOT_SENSORS_CLOSE, SensorNoise, camera_depth, measured_distances, measured_forces
     from ymlab.store import DatasetFolder
@@ -97,17 +97,15 @@ def run_case(c: dict, data: Path) -> list[dict]:
     d0_robot, d1_robot = (float(x[0]) for x in measured_distances(index.distance_initial_m, index.distance_final_m, index["sample"], robot))
     pose_off = _turned(R, t, rng, *HAND_EYE)
     known = Priors(nu=(c["nu"], c["nu"]), friction=(c["friction"], c["friction"]), force_gain_sd=0.0, force_offset_sd_n=0.0, distance_sd_m=0.0)
-    robot_levels = dict(force_gain_sd=robot.force_gain_sigma, force_offset_sd_n=float(np.hypot(robot.force_offset_sigma_n, robot.force_quantum_n / np.sqrt(12))),
-                        distance_sd_m=float(np.hypot(robot.distance_sigma_m, robot.distance_quantum_m / np.sqrt(12))))
     ideal = (depth, float(row.force_n), float(row.distance_initial_m), float(row.distance_final_m), (R, t))
     settings = {
         CONDITIONS[0]: (ideal, known),
         CONDITIONS[1]: ((d405, *ideal[1:]), known),
         CONDITIONS[2]: ((*ideal[:4], pose_off), dataclasses.replace(known, camera_position_sd_m=HAND_EYE[0], camera_angle_sd_deg=HAND_EYE[1])),
         CONDITIONS[3]: (ideal, dataclasses.replace(known, nu=NU_PRIOR, friction=MU_PRIOR)),
-        CONDITIONS[4]: ((depth, F_robot, d0_robot, d1_robot, (R, t)), dataclasses.replace(known, **robot_levels)),
+        CONDITIONS[4]: ((depth, F_robot, d0_robot, d1_robot, (R, t)), priors_for_sensors(robot, nu=known.nu, friction=known.friction)),
         CONDITIONS[5]: ((d405, F_robot, d0_robot, d1_robot, pose_off),
-                        Priors(nu=NU_PRIOR, friction=MU_PRIOR, camera_position_sd_m=HAND_EYE[0], camera_angle_sd_deg=HAND_EYE[1], **robot_levels)),
+                        priors_for_sensors(robot, nu=NU_PRIOR, friction=MU_PRIOR, camera_position_sd_m=HAND_EYE[0], camera_angle_sd_deg=HAND_EYE[1])),
     }
     rows = []
     for condition, ((d, F, d0, d1, pose), priors) in settings.items():
